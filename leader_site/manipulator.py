@@ -1,0 +1,94 @@
+"""The leader: a 2-DOF manipulator used as haptic device, (1) and (36)-(38), Table 2.
+
+    (1)  M(q) q̈ + C(q, q̇) q̇ + g(q) + F_v q̇ + F_c sgn(q̇) = τ_m + τ_h
+
+| signal | unit  | meaning                                        |
+|--------|-------|------------------------------------------------|
+| q      | rad   | joint positions [q1, q2]; q2 = 0 hangs down    |
+| q̇      | rad/s | joint velocities                               |
+| τ_m    | N m   | controller torque (14)                         |
+| τ_h    | N m   | operator torque                                |
+
+The paper lists viscous and Coulomb friction in Table 2 but leaves them out of (1); they enter
+as above (SPEC §1). Gravity (38) is restoring by default (SPEC §6), `gravity_sign = -1` flips it.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from teleop.signals import smooth_sign, smooth_sign_slope
+
+
+class ManipulatorParams(NamedTuple):
+    """Table 2 parameters (θ1..θ9) plus the friction smoothing."""
+
+    theta1: float  # kg m²  m1 L1² + J1 + m2 L2²
+    theta2: float  # kg m²  m2 l2²
+    theta3: float  # kg m²  L1 l2 m2
+    theta4: float  # kg m²  m2 l2² + J2
+    theta5: float  # N m    l2 m2 g
+    f_v1: float  # N m s  θ6 viscous, joint 1
+    f_v2: float  # N m s  θ7 viscous, joint 2
+    f_c1: float  # N m    θ8 Coulomb, joint 1
+    f_c2: float  # N m    θ9 Coulomb, joint 2
+    eps_rad_s: float  # rad/s  sgn(q̇) ≈ tanh(q̇/ε)
+    gravity_sign: float  # +1: restoring about q2 = 0 (SPEC §6 default)
+
+
+@njit(cache=True)
+def inertia(p, q, M):
+    """(36) M(q) = [[θ1 + θ2 sin²q2, θ3 cos q2], [θ3 cos q2, θ4]], written into M (2, 2)."""
+    s2 = np.sin(q[1])
+    c2 = np.cos(q[1])
+    M[0, 0] = p.theta1 + p.theta2 * s2 * s2
+    M[0, 1] = p.theta3 * c2
+    M[1, 0] = M[0, 1]
+    M[1, 1] = p.theta4
+
+
+@njit(cache=True)
+def coriolis(p, q, qd, C):
+    """(37) C(q, q̇), the Christoffel form of (36), so that Ṁ − 2C is skew-symmetric."""
+    s2 = np.sin(q[1])
+    sin_2q2 = np.sin(2.0 * q[1])
+    C[0, 0] = 0.5 * p.theta2 * qd[1] * sin_2q2
+    C[0, 1] = -p.theta3 * qd[1] * s2 + 0.5 * p.theta2 * qd[0] * sin_2q2  # c12
+    C[1, 0] = -0.5 * p.theta2 * qd[0] * sin_2q2
+    C[1, 1] = 0.0
+
+
+@njit(cache=True)
+def gravity(p, q, g):
+    """(38) g(q) = [0, θ5 sin q2]ᵀ (times gravity_sign)."""
+    g[0] = 0.0
+    g[1] = p.gravity_sign * p.theta5 * np.sin(q[1])
+
+
+@njit(cache=True)
+def friction(p, qd, f):
+    """F_v q̇ + F_c sgn(q̇), Table 2 (θ6..θ9)."""
+    f[0] = p.f_v1 * qd[0] + p.f_c1 * smooth_sign(qd[0], p.eps_rad_s)
+    f[1] = p.f_v2 * qd[1] + p.f_c2 * smooth_sign(qd[1], p.eps_rad_s)
+
+
+@njit(cache=True)
+def friction_slope(p, qd, d):
+    """Diagonal of ∂(friction)/∂q̇, for the linearly implicit step."""
+    d[0] = p.f_v1 + p.f_c1 * smooth_sign_slope(qd[0], p.eps_rad_s)
+    d[1] = p.f_v2 + p.f_c2 * smooth_sign_slope(qd[1], p.eps_rad_s)
+
+
+@njit(cache=True)
+def kinetic_energy(p, q, qd):
+    """½ q̇ᵀ M(q) q̇ [J]."""
+    M = np.empty((2, 2))
+    inertia(p, q, M)
+    return 0.5 * (qd[0] * (M[0, 0] * qd[0] + M[0, 1] * qd[1]) + qd[1] * (M[1, 0] * qd[0] + M[1, 1] * qd[1]))
+
+
+@njit(cache=True)
+def potential_energy(p, q):
+    """∫ g dq = θ5 (1 − cos q2) (times gravity_sign) [J]."""
+    return p.gravity_sign * p.theta5 * (1.0 - np.cos(q[1]))

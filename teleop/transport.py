@@ -1,0 +1,389 @@
+"""Zenoh transport of the co-simulation (the one module that speaks Zenoh).
+
+Topology: the netem proxy is the hub. It opens a ROUTER-mode session listening on an endpoint
+(DEFAULT_ENDPOINT) and both sites connect to it as CLIENTS, so every sample physically crosses
+the proxy process. In direct mode (no proxy) the leader is the router and the follower its
+client. Scouting is off everywhere: a process talks only to the endpoints it is given.
+
+Payloads are opaque bytes here (teleop.wire encodes them). Zenoh runs subscriber, liveliness and
+queryable callbacks on its own threads; they only copy bytes into thread-safe structures
+(`Inbox`, `Presence`) that the owning thread reads, and never call Zenoh.
+
+Shutdown: a session with a callback subscriber that is never closed hangs the interpreter at exit
+(zenoh-python#434), so a `Link` must be used as a context manager, and a process calls
+`install_sigterm_handler()` so that SIGTERM unwinds its `with` blocks.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import FrameType, TracebackType
+from typing import Literal
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_LEASE_MS = 1000  # a hung process is declared dead after ~0.75 lease
+DEFAULT_INBOX_LEN = 1024
+MODES = ("client", "peer", "router")
+
+Mode = Literal["client", "peer", "router"]
+
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_log = logging.getLogger(__name__)
+
+
+class TransportError(RuntimeError):
+    """A Zenoh operation failed (cannot open, bad endpoint, failed query)."""
+
+
+def _check_name(kind: str, value: str) -> str:
+    if not isinstance(value, str) or _NAME.fullmatch(value) is None:
+        raise ValueError(f"{kind} {value!r} must match [A-Za-z0-9_-]{{1,64}}")
+    return value
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run; names (run id, sites, processes) match [A-Za-z0-9_-]{1,64}."""
+
+    run_id: str
+
+    def __post_init__(self) -> None:
+        _check_name("run id", self.run_id)
+
+    @property
+    def root(self) -> str:
+        """Prefix of every key of the run."""
+        return f"teleop/{self.run_id}"
+
+    def raw(self, site: str) -> str:
+        """States published by `site` towards the proxy."""
+        return f"{self.root}/{_check_name('site', site)}/state"
+
+    def delivered(self, site: str) -> str:
+        """States the proxy delivers to `site`."""
+        return f"{self.root}/to_{_check_name('site', site)}/state"
+
+    def status(self, name: str) -> str:
+        """Status reports of process `name`."""
+        return f"{self.root}/{_check_name('process name', name)}/status"
+
+    def alive(self, name: str) -> str:
+        """Liveliness token of process `name`."""
+        return f"{self.root}/alive/{_check_name('process name', name)}"
+
+    @property
+    def alive_any(self) -> str:
+        """Liveliness tokens of every process of the run."""
+        return f"{self.root}/alive/*"
+
+    @property
+    def control(self) -> str:
+        """Queryable of the proxy's control plane."""
+        return f"{self.root}/netem/control"
+
+
+def keys(run_id: str) -> Keys:
+    """The key expressions of run `run_id` (ValueError if the id is not a valid name)."""
+    return Keys(run_id)
+
+
+def make_config(
+    mode: Mode,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    *,
+    lease_ms: int = DEFAULT_LEASE_MS,
+    connect_timeout_ms: int = 0,
+) -> zenoh.Config:
+    """A Zenoh configuration with explicit endpoints only.
+
+    mode: "router" (the proxy, or the leader in direct mode) needs `listen`; "client" (a site)
+    needs `connect` and no `listen`. lease_ms: transport lease [ms]; each process declares its own,
+    and a peer that stops responding is dropped after ~0.75 of it (a killed one at once, the socket
+    closes). connect_timeout_ms: how long the first connection is retried before `Link` raises
+    (0: one attempt; -1: forever); later losses are retried forever.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} is not one of {MODES}")
+    if mode == "client" and (not connect or listen):
+        raise ValueError("a client needs connect endpoints and no listen endpoints")
+    if mode == "router" and not listen:
+        raise ValueError("a router needs listen endpoints")
+    if lease_ms <= 0:
+        raise ValueError(f"lease_ms={lease_ms} must be > 0")
+    settings = {
+        "mode": mode,
+        "connect/endpoints": list(connect),
+        "listen/endpoints": list(listen),
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        "scouting/delay": 0,  # nothing to scout: skip the 500 ms wait in open()
+        "transport/link/tx/lease": lease_ms,
+        "connect/timeout_ms": connect_timeout_ms,
+        "connect/exit_on_failure": True,
+        "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
+        # Payloads are far below the shared-memory threshold, and the sites may not share /dev/shm.
+        "transport/shared_memory/enabled": False,
+    }
+    config = zenoh.Config()
+    for key, value in settings.items():
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:  # unknown key or bad value: a bug here, or an endpoint typo
+            raise ValueError(f"zenoh config {key}={value!r}: {exc}") from None
+    return config
+
+
+@dataclass(frozen=True)
+class Received:
+    """A payload as it arrived: its bytes and the local wall clock at arrival (time.time_ns())."""
+
+    payload: bytes
+    recv_wall_ns: int
+
+
+class Inbox:
+    """Bounded FIFO of received payloads, filled by a Zenoh thread, read by one consumer.
+
+    When full, the oldest item is dropped and counted in `overflows`.
+    """
+
+    def __init__(self, maxlen: int) -> None:
+        if maxlen <= 0:
+            raise ValueError(f"maxlen={maxlen} must be > 0")
+        self._items: collections.deque[Received] = collections.deque(maxlen=maxlen)
+        self._cond = threading.Condition()
+        self.received = 0
+        self.overflows = 0
+
+    def push(self, item: Received) -> None:
+        """Append `item` and wake waiters (called on the Zenoh callback thread)."""
+        with self._cond:
+            if len(self._items) == self._items.maxlen:
+                self.overflows += 1
+            self._items.append(item)
+            self.received += 1
+            self._cond.notify_all()
+
+    def get(self, timeout_s: float = 0.0) -> Received | None:
+        """The oldest item, waiting up to `timeout_s` [s] for one; None if none came."""
+        with self._cond:
+            if self._items or self._cond.wait_for(lambda: bool(self._items), timeout_s):
+                return self._items.popleft()
+            return None
+
+    def drain(self) -> list[Received]:
+        """Every queued item, oldest first, without waiting."""
+        with self._cond:
+            items = list(self._items)
+            self._items.clear()
+            return items
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait up to `timeout_s` [s] until `predicate()` holds; it is evaluated with the inbox
+        lock held, now and after every arrival. Returns the last value of the predicate."""
+        with self._cond:
+            return self._cond.wait_for(predicate, timeout_s)
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._items)
+
+
+AliveCallback = Callable[[str, bool, int], None]
+
+
+class Presence:
+    """Set of live process names (the last chunk of each liveliness token's key).
+
+    `on_change(name, alive, wall_ns)` runs on a Zenoh thread at every change; keep it short.
+    """
+
+    def __init__(self, on_change: AliveCallback | None = None) -> None:
+        self._names: set[str] = set()
+        self._cond = threading.Condition()
+        self._on_change = on_change
+
+    def update(self, name: str, alive: bool) -> None:
+        """Record that `name` became alive or gone (called on the Zenoh liveliness thread)."""
+        with self._cond:
+            if alive:
+                self._names.add(name)
+            else:
+                self._names.discard(name)
+            self._cond.notify_all()
+        if self._on_change is not None:
+            self._on_change(name, alive, time.time_ns())
+
+    def names(self) -> frozenset[str]:
+        """Names alive now."""
+        with self._cond:
+            return frozenset(self._names)
+
+    def wait_for(self, predicate: Callable[[frozenset[str]], bool], timeout_s: float) -> bool:
+        """Wait up to `timeout_s` [s] until `predicate(names)` holds; returns its last value."""
+        with self._cond:
+            return self._cond.wait_for(lambda: predicate(frozenset(self._names)), timeout_s)
+
+    def wait_alive(self, name: str, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` [s] until `name` is alive."""
+        return self.wait_for(lambda names: name in names, timeout_s)
+
+    def wait_gone(self, name: str, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` [s] until `name` is not alive."""
+        return self.wait_for(lambda names: name not in names, timeout_s)
+
+
+class Outlet:
+    """Publisher of payloads on one key: reliable, blocking under back-pressure (never drops
+    silently), real-time priority, express (sent at once, not batched)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._publisher = session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        self._matched = False
+        self._cond = threading.Condition()
+        # The listener also reports the current status once it is known (measured, zenoh 1.10).
+        self._listener = self._publisher.declare_matching_listener(self._on_matching)
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        with self._cond:
+            self._matched = status.matching
+            self._cond.notify_all()
+
+    def put(self, payload: bytes) -> None:
+        """Publish `payload`."""
+        self._publisher.put(payload)
+
+    @property
+    def matched(self) -> bool:
+        """Whether some subscriber currently matches the key."""
+        with self._cond:
+            return self._matched
+
+    def wait_matched(self, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` [s] until a subscriber matches the key."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._matched, timeout_s)
+
+
+class Link:
+    """One Zenoh session and the entities a process declares on it; a context manager.
+
+    Everything declared through the link lives until `close()` (idempotent, run on `with` exit).
+    """
+
+    def __init__(self, config: zenoh.Config) -> None:
+        try:
+            self._session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise TransportError(f"cannot open zenoh session: {exc}") from None
+        self._entities: list[object] = []  # keeps declarations alive until close
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session."""
+        self._entities.clear()
+        self._session.close()
+
+    def publisher(self, key: str) -> Outlet:
+        """A publisher on `key` (see Outlet)."""
+        outlet = Outlet(self._session, key)
+        self._entities.append(outlet)
+        return outlet
+
+    def subscribe(self, key: str, *, maxlen: int = DEFAULT_INBOX_LEN) -> Inbox:
+        """An inbox receiving every payload put on `key` (a key expression, wildcards allowed)."""
+        inbox = Inbox(maxlen)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                inbox.push(Received(sample.payload.to_bytes(), time.time_ns()))
+
+        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        return inbox
+
+    def declare_alive(self, key: str) -> None:
+        """Declare a liveliness token on `key` (e.g. Keys.alive(name)) until the link closes."""
+        self._entities.append(self._session.liveliness().declare_token(key))
+
+    def watch_alive(self, key: str, on_change: AliveCallback | None = None) -> Presence:
+        """Track the liveliness tokens matching `key` (e.g. Keys.alive_any), present ones included."""
+        presence = Presence(on_change)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            presence.update(name, sample.kind == zenoh.SampleKind.PUT)
+
+        subscriber = self._session.liveliness().declare_subscriber(key, on_sample, history=True)
+        self._entities.append(subscriber)
+        return presence
+
+    def serve(self, key: str, handler: Callable[[bytes], bytes]) -> None:
+        """Answer queries on `key` with `handler(request payload)` (run on a Zenoh thread).
+
+        If the handler raises, the querier receives an error reply naming the exception.
+        """
+
+        def on_query(query: zenoh.Query) -> None:
+            request = b"" if query.payload is None else query.payload.to_bytes()
+            try:
+                reply = handler(request)
+            except Exception as exc:  # the querier must hear of it; the handler thread goes on
+                _log.exception("query handler on %s failed", key)
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+            else:
+                query.reply(key, reply)
+
+        self._entities.append(self._session.declare_queryable(key, on_query))
+
+    def query(self, key: str, payload: bytes = b"", timeout_s: float = 1.0) -> list[bytes]:
+        """Query `key`; the payloads of the replies received within `timeout_s` [s].
+
+        Raises TransportError if a queryable replied with an error.
+        """
+        replies = self._session.get(key, payload=payload, timeout=timeout_s)
+        payloads = []
+        for reply in replies:
+            if reply.ok is None:
+                raise TransportError(f"query {key} failed: {reply.err.payload.to_string()}")
+            payloads.append(reply.ok.payload.to_bytes())
+        return payloads
+
+
+def install_sigterm_handler() -> None:
+    """Make SIGTERM raise SystemExit(143) in the main thread, so `with` blocks close sessions.
+
+    Must be called from the main thread.
+    """
+
+    def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        sys.exit(128 + signum)
+
+    signal.signal(signal.SIGTERM, on_sigterm)
