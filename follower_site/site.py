@@ -61,11 +61,10 @@ def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, log)
             u[i] = parts[0, i] + parts[1, i] + parts[2, i] + parts[3, i]
         window_value(f_e_windows, t, f_e)
         mu_c, mu_v = plant.terrain(pp, t)                  # Table 4
-        plant.body_rhs(pp, s, u, f_e, mu_c, mu_v, acc)     # (4)-(6)
+        plant.body_rhs(pp, s, u, f_e, mu_c, mu_v, acc, dg)  # (4)-(6)
         if step == 0:
             _log(log, u, parts, f_e, e_s, r_s, zd, mu_c, mu_v, W_s)
         ctl.damping_diagonal(pc, r_s, dc)
-        plant.ground_slopes(pp, s[plant.V], s[plant.OMEGA], s[plant.V_Y], mu_c, mu_v, dg)
         dv = h * acc[0] / (pp.m + h * (dc[0] + dg[0]))
         dw = h * acc[1] / (pp.J + h * (dc[1] + dg[1]))
         dvy = h * acc[2] / (pp.m + h * dg[2])

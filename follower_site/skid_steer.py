@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from teleop.signals import smooth_sign, smooth_sign_slope
+from teleop.signals import smooth_sign
 
 # Pose and body velocities inside the follower state vector.
 X, Y, PHI, V, OMEGA, V_Y = 0, 1, 2, 3, 4, 5
@@ -61,49 +61,41 @@ def terrain(p, t):
 
 
 @njit(cache=True)
-def ground_forces(p, v, omega, v_y, mu_c, mu_v, F):
-    """Wheel-ground friction: F = [F_x, M_z, F_y] written into F (3,) (signs: resistive)."""
+def ground_forces(p, v, omega, v_y, mu_c, mu_v, F, D):
+    """Wheel-ground friction F = [F_x, M_z, F_y] (resistive) into F (3,), and the diagonal of
+    ∂F/∂[v, ω, v_y] into D (3,) for the linearly implicit step."""
     n_i = p.m * p.g * np.cos(p.slope_rad) / 4.0
-    F[0] = 0.0
-    F[1] = 0.0
-    F[2] = 0.0
+    for k in range(3):
+        F[k] = 0.0
+        D[k] = 0.0
     for k in range(4):
         x_i = p.a if k < 2 else -p.a
         y_i = p.b if k % 2 == 0 else -p.b
         v_xi = v - y_i * omega
         v_yi = v_y + x_i * omega
-        f_xi = p.mu_r * n_i * smooth_sign(v_xi, p.eps_m_s) + mu_v * v_xi
-        f_yi = p.kappa_F * mu_c * n_i * smooth_sign(v_yi, p.eps_m_s) + mu_v * v_yi
+        sx = smooth_sign(v_xi, p.eps_m_s)
+        sy = smooth_sign(v_yi, p.eps_m_s)
+        f_xi = p.mu_r * n_i * sx + mu_v * v_xi
+        f_yi = p.kappa_F * mu_c * n_i * sy + mu_v * v_yi
         F[0] += f_xi
         F[1] += x_i * f_yi - y_i * f_xi
         F[2] += f_yi
-
-
-@njit(cache=True)
-def ground_slopes(p, v, omega, v_y, mu_c, mu_v, D):
-    """Diagonal of ∂[F_x, M_z, F_y]/∂[v, ω, v_y], for the linearly implicit step."""
-    n_i = p.m * p.g * np.cos(p.slope_rad) / 4.0
-    D[0] = 0.0
-    D[1] = 0.0
-    D[2] = 0.0
-    for k in range(4):
-        x_i = p.a if k < 2 else -p.a
-        y_i = p.b if k % 2 == 0 else -p.b
-        dfx = p.mu_r * n_i * smooth_sign_slope(v - y_i * omega, p.eps_m_s) + mu_v
-        dfy = p.kappa_F * mu_c * n_i * smooth_sign_slope(v_y + x_i * omega, p.eps_m_s) + mu_v
+        dfx = p.mu_r * n_i * (1.0 - sx * sx) / p.eps_m_s + mu_v   # d tanh(x/ε)/dx = (1 − tanh²)/ε
+        dfy = p.kappa_F * mu_c * n_i * (1.0 - sy * sy) / p.eps_m_s + mu_v
         D[0] += dfx
         D[1] += x_i * x_i * dfy + y_i * y_i * dfx
         D[2] += dfy
 
 
 @njit(cache=True)
-def body_rhs(p, s, u, f_e, mu_c, mu_v, acc):
-    """(4)-(6): acc = [m v̇, J ω̇, m v̇_y], the generalised forces on the body (3,)."""
+def body_rhs(p, s, u, f_e, mu_c, mu_v, acc, D):
+    """(4)-(6): acc = [m v̇, J ω̇, m v̇_y], the generalised forces on the body (3,);
+    D (3,) receives the friction slopes (see ground_forces)."""
     v = s[V]
     omega = s[OMEGA]
     v_y = s[V_Y]
     F = np.empty(3)
-    ground_forces(p, v, omega, v_y, mu_c, mu_v, F)
+    ground_forces(p, v, omega, v_y, mu_c, mu_v, F, D)
     grav = p.m * p.g * np.sin(p.slope_rad)            # g_s(θ) = [m g sin θ, 0]
     acc[0] = u[0] + f_e[0] + p.m * omega * v_y - F[0] - grav   # (4)-(5), −P v_y = +m ω v_y
     acc[1] = u[1] + f_e[1] - F[1]

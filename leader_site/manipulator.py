@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from teleop.signals import smooth_sign, smooth_sign_slope
+from teleop.signals import smooth_sign
 
 
 class ManipulatorParams(NamedTuple):
@@ -67,17 +67,14 @@ def gravity(p, q, g):
 
 
 @njit(cache=True)
-def friction(p, qd, f):
-    """F_v q̇ + F_c sgn(q̇), Table 2 (θ6..θ9)."""
-    f[0] = p.f_v1 * qd[0] + p.f_c1 * smooth_sign(qd[0], p.eps_rad_s)
-    f[1] = p.f_v2 * qd[1] + p.f_c2 * smooth_sign(qd[1], p.eps_rad_s)
-
-
-@njit(cache=True)
-def friction_slope(p, qd, d):
-    """Diagonal of ∂(friction)/∂q̇, for the linearly implicit step."""
-    d[0] = p.f_v1 + p.f_c1 * smooth_sign_slope(qd[0], p.eps_rad_s)
-    d[1] = p.f_v2 + p.f_c2 * smooth_sign_slope(qd[1], p.eps_rad_s)
+def friction(p, qd, f, d):
+    """F_v q̇ + F_c sgn(q̇) (Table 2, θ6..θ9) into f (2,); its diagonal slope ∂f/∂q̇ into d (2,)."""
+    s1 = smooth_sign(qd[0], p.eps_rad_s)
+    s2 = smooth_sign(qd[1], p.eps_rad_s)
+    f[0] = p.f_v1 * qd[0] + p.f_c1 * s1
+    f[1] = p.f_v2 * qd[1] + p.f_c2 * s2
+    d[0] = p.f_v1 + p.f_c1 * (1.0 - s1 * s1) / p.eps_rad_s  # d tanh(x/ε)/dx = (1 − tanh²)/ε
+    d[1] = p.f_v2 + p.f_c2 * (1.0 - s2 * s2) / p.eps_rad_s
 
 
 @njit(cache=True)

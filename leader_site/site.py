@@ -64,13 +64,12 @@ def leader_tick(x, W_m, remote, t0, h, n_sub, pp, pc, tau_h_windows, adapt, log)
         plant.inertia(pp, q, M)                            # (36)
         plant.coriolis(pp, q, qd, C)                       # (37)
         plant.gravity(pp, q, g)                            # (38)
-        plant.friction(pp, qd, f)
+        plant.friction(pp, qd, f, df)
         for i in range(2):
             tau_i = parts[0, i] + parts[1, i] + parts[2, i] + parts[3, i]
             rhs[i] = tau_i + tau_h[i] - (C[i, 0] * qd[0] + C[i, 1] * qd[1]) - g[i] - f[i]  # (1)
         if step == 0:
             _log(log, parts, tau_h, e_m, r_m, W_m)
-        plant.friction_slope(pp, qd, df)
         ctl.damping_diagonal(pc, r_m, qd, dc)
         a00 = M[0, 0] + h * (dc[0] + df[0])
         a11 = M[1, 1] + h * (dc[1] + df[1])

@@ -18,8 +18,8 @@ def smooth_sign(x, eps):
 @njit(cache=True)
 def smooth_sign_slope(x, eps):
     """d/dx tanh(x/ε) = sech²(x/ε)/ε, used by the linearly implicit step."""
-    c = np.cosh(x / eps)
-    return 1.0 / (eps * c * c)
+    s = np.tanh(x / eps)
+    return (1.0 - s * s) / eps
 
 
 @njit(cache=True)

@@ -207,7 +207,8 @@ AliveCallback = Callable[[str, bool, int], None]
 class Presence:
     """Set of live process names (the last chunk of each liveliness token's key).
 
-    `on_change(name, alive, wall_ns)` runs on a Zenoh thread at every change; keep it short.
+    `on_change(name, alive, wall_ns)` runs on a Zenoh thread at every change, before waiters
+    wake; keep it short and do not call Zenoh from it.
     """
 
     def __init__(self, on_change: AliveCallback | None = None) -> None:
@@ -222,9 +223,9 @@ class Presence:
                 self._names.add(name)
             else:
                 self._names.discard(name)
+            if self._on_change is not None:  # under the lock: waiters wake after it has run
+                self._on_change(name, alive, time.time_ns())
             self._cond.notify_all()
-        if self._on_change is not None:
-            self._on_change(name, alive, time.time_ns())
 
     def names(self) -> frozenset[str]:
         """Names alive now."""

@@ -279,10 +279,10 @@ def _check_obj(value: Any, depth: int) -> None:
         return
     if depth >= MAX_OBJ_DEPTH:
         raise WireError("schema", f"nested deeper than {MAX_OBJ_DEPTH}")
-    if isinstance(value, (list, tuple)):
+    if type(value) in (list, tuple):  # exact: msgpack.ExtType is a namedtuple
         for item in value:
             _check_obj(item, depth + 1)
-    elif isinstance(value, dict):
+    elif type(value) is dict:
         for key, item in value.items():
             if type(key) is not str:
                 raise WireError("schema", f"map key {key!r} is not a str")

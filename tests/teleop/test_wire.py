@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import pathlib
 import random
+import re
 import struct
 from dataclasses import replace
 
@@ -27,6 +29,7 @@ from teleop.wire import (
 )
 
 RUN = "run-7"
+IMPORTS_MSGPACK = re.compile(r"^\s*(import|from)\s+msgpack\b", re.MULTILINE)
 
 
 def sample(**overrides: object) -> StateMessage:
@@ -156,6 +159,11 @@ def test_constructor_rejects_invalid_fields(overrides: dict[str, object], reason
     assert info.value.reason == reason
 
 
+def test_replace_revalidates() -> None:
+    with pytest.raises(WireError):
+        replace(sample(), seq=-3)
+
+
 def test_encode_rejects_oversize() -> None:
     with pytest.raises(WireError) as info:
         encode(sample(run_id="r" * MAX_PAYLOAD_BYTES))
@@ -166,9 +174,10 @@ def test_encode_rejects_oversize() -> None:
 
 
 def test_decode_rejects_oversize_before_unpacking() -> None:
-    # A valid msgpack array padded past the limit: only the size check can reject it first.
-    assert reason_of(b"\x91" + b"\xc4" + bytes([255]) + b"\0" * 255 + b"\0" * 300) == "oversize"
-    assert reason_of(b"\xff" * (MAX_PAYLOAD_BYTES + 1)) == "oversize"
+    # Valid msgpack that unpacking would call "schema", and garbage it would call "malformed".
+    assert reason_of(pack(b"\0" * MAX_PAYLOAD_BYTES)) == "oversize"
+    assert reason_of(b"\xc1" * (MAX_PAYLOAD_BYTES + 1)) == "oversize"
+    assert reason_of(b"\xc1" * MAX_PAYLOAD_BYTES) == "malformed"
 
 
 @pytest.mark.parametrize(
@@ -371,13 +380,8 @@ def test_decode_obj_rejects(data: bytes, reason: str) -> None:
 
 
 def test_only_wire_imports_msgpack() -> None:
-    import pathlib
-
-    package = pathlib.Path(wire.__file__).parent
-    importers = sorted(p.name for p in package.rglob("*.py") if "msgpack" in p.read_text())
+    root = pathlib.Path(wire.__file__).parent.parent
+    sources = [p for pkg in ("teleop", "leader_site", "follower_site", "netem")
+               for p in (root / pkg).rglob("*.py")]
+    importers = [p.name for p in sources if IMPORTS_MSGPACK.search(p.read_text())]
     assert importers == ["wire.py"]
-
-
-def test_replace_revalidates() -> None:
-    with pytest.raises(WireError):
-        replace(sample(), seq=-3)
