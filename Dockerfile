@@ -43,7 +43,7 @@ RUN python3 -m venv /opt/venv
 # is generated from it (build-system.requires + project.dependencies + EXTRAS),
 # so editing a .py file never re-downloads anything.
 ARG EXTRAS=
-COPY pyproject.toml /tmp/teleop-deps/pyproject.toml
+COPY --chown=teleop:teleop pyproject.toml /tmp/teleop-deps/pyproject.toml
 RUN python -c 'import sys, tomllib; m = tomllib.load(open(sys.argv[1], "rb")); \
 opt = m["project"].get("optional-dependencies", {}); \
 extras = [r for e in sys.argv[2].replace(",", " ").split() for r in opt[e]]; \

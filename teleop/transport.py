@@ -27,16 +27,15 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import FrameType, TracebackType
-from typing import Literal
+from typing import Literal, get_args
 
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_LEASE_MS = 1000  # a hung process is declared dead after ~0.75 lease
 DEFAULT_INBOX_LEN = 1024
-MODES = ("client", "peer", "router")
-
 Mode = Literal["client", "peer", "router"]
+MODES: tuple[Mode, ...] = get_args(Mode)
 
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _log = logging.getLogger(__name__)
@@ -147,8 +146,10 @@ def make_config(
 
 @dataclass(frozen=True)
 class Received:
-    """A payload as it arrived: its bytes and the local wall clock at arrival (time.time_ns())."""
+    """A payload as it arrived: the subscription `key` that got it, its bytes, and the local
+    wall clock at arrival (time.time_ns()) [ns]."""
 
+    key: str
     payload: bytes
     recv_wall_ns: int
 
@@ -319,16 +320,22 @@ class Link:
         self._entities.append(outlet)
         return outlet
 
-    def subscribe(self, key: str, *, maxlen: int = DEFAULT_INBOX_LEN) -> Inbox:
-        """An inbox receiving every payload put on `key` (a key expression, wildcards allowed)."""
-        inbox = Inbox(maxlen)
+    def subscribe(
+        self, key: str, *, inbox: Inbox | None = None, maxlen: int = DEFAULT_INBOX_LEN
+    ) -> Inbox:
+        """An inbox receiving every payload put on `key` (a key expression, wildcards allowed).
+
+        Pass the `inbox` of another subscription to wait on several keys at once (the proxy's
+        two directions); `Received.key` tells them apart. Otherwise a new one of `maxlen`.
+        """
+        target = Inbox(maxlen) if inbox is None else inbox
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
-                inbox.push(Received(sample.payload.to_bytes(), time.time_ns()))
+                target.push(Received(key, sample.payload.to_bytes(), time.time_ns()))
 
         self._entities.append(self._session.declare_subscriber(key, on_sample))
-        return inbox
+        return target
 
     def declare_alive(self, key: str) -> None:
         """Declare a liveliness token on `key` (e.g. Keys.alive(name)) until the link closes."""

@@ -196,16 +196,24 @@ def test_router_session_routes_and_also_subscribes_and_publishes() -> None:
     endpoint = free_endpoint()
     with router(endpoint) as hub, client(endpoint) as leader, client(endpoint) as follower:
         hub_in = hub.subscribe(K.raw("leader"))
-        hub_out = hub.publisher(K.delivered("follower"))
+        hub.subscribe(K.raw("follower"), inbox=hub_in)  # one inbox for both directions
+        to_follower = hub.publisher(K.delivered("follower"))
         follower_in = follower.subscribe(K.delivered("follower"))
         leader_out = leader.publisher(K.raw("leader"))
+        follower_out = follower.publisher(K.raw("follower"))
         follower_sees_raw = follower.subscribe(K.raw("leader"))  # routed too, untouched by hub
-        assert leader_out.wait_matched(WAIT_S) and hub_out.wait_matched(WAIT_S)
+        assert leader_out.wait_matched(WAIT_S) and to_follower.wait_matched(WAIT_S)
+        assert follower_out.wait_matched(WAIT_S)
 
         for i in range(20):
             leader_out.put(b"%d" % i)
-        for payload in expect(hub_in, 20):
-            hub_out.put(b"via-hub:" + payload)
+        follower_out.put(b"from follower")
+        assert hub_in.wait_for(lambda: len(hub_in) == 21, WAIT_S)
+        arrivals = hub_in.drain()
+        assert [r.payload for r in arrivals if r.key == K.raw("follower")] == [b"from follower"]
+        for item in arrivals:
+            if item.key == K.raw("leader"):
+                to_follower.put(b"via-hub:" + item.payload)
         assert expect(follower_in, 20) == [b"via-hub:%d" % i for i in range(20)]
         assert expect(follower_sees_raw, 20) == [b"%d" % i for i in range(20)]
 
@@ -318,7 +326,7 @@ def test_failing_query_handler_gives_the_querier_an_error() -> None:
 def test_inbox_keeps_the_newest_and_counts_overflows() -> None:
     inbox = Inbox(maxlen=3)
     for i in range(5):
-        inbox.push(Received(b"%d" % i, i))
+        inbox.push(Received("k", b"%d" % i, i))
     assert (inbox.received, inbox.overflows, len(inbox)) == (5, 2, 3)
     assert [r.payload for r in inbox.drain()] == [b"2", b"3", b"4"]
     assert inbox.get() is None
@@ -327,7 +335,7 @@ def test_inbox_keeps_the_newest_and_counts_overflows() -> None:
 def test_inbox_get_wakes_on_arrival_and_times_out() -> None:
     inbox = Inbox(maxlen=4)
     assert inbox.get(timeout_s=0.05) is None
-    threading.Timer(0.05, inbox.push, [Received(b"late", 1)]).start()
+    threading.Timer(0.05, inbox.push, [Received("k", b"late", 1)]).start()
     item = inbox.get(timeout_s=WAIT_S)
     assert item is not None and item.payload == b"late"
 
