@@ -15,9 +15,24 @@
 #
 # The build context is whitelisted in .dockerignore (packages, scenarios,
 # pyproject.toml, README.md): a new top-level package needs a line there too.
-# Few steps follow the big dependency layer on purpose: on this engine
-# (fuse-overlayfs, legacy builder) every step above it costs seconds.
+# Few steps come after the big dependency layer on purpose: on this engine
+# (fuse-overlayfs, legacy builder) each step stacked on it costs 2-5 s.
 ARG BASE_IMAGE=python:3.11-slim-bookworm
+
+# Stage 1: the requirement list, generated from pyproject.toml
+# (build-system.requires + project.dependencies + EXTRAS). The dependency layer
+# below is keyed on this list's content, not on pyproject.toml, so editing the
+# pytest or tool settings there re-runs only this cheap stage.
+FROM ${BASE_IMAGE} AS requirements
+ARG EXTRAS=
+COPY pyproject.toml /tmp/pyproject.toml
+RUN python3 -c 'import sys, tomllib; m = tomllib.load(open(sys.argv[1], "rb")); \
+opt = m["project"].get("optional-dependencies", {}); \
+extras = [r for e in sys.argv[2].replace(",", " ").split() for r in opt[e]]; \
+print("\n".join(m["build-system"]["requires"] + m["project"]["dependencies"] + extras))' \
+        /tmp/pyproject.toml "${EXTRAS}" > /tmp/requirements.txt
+
+# Stage 2: the image.
 FROM ${BASE_IMAGE}
 
 ARG PIP_INDEX_URL
@@ -39,20 +54,13 @@ RUN useradd --create-home --uid 1000 --shell /bin/bash teleop \
 USER teleop
 RUN python3 -m venv /opt/venv
 
-# Dependencies: this layer depends on pyproject.toml only. The requirement list
-# is generated from it (build-system.requires + project.dependencies + EXTRAS),
-# so editing a .py file never re-downloads anything.
-ARG EXTRAS=
-COPY --chown=teleop:teleop pyproject.toml /tmp/teleop-deps/pyproject.toml
-RUN python -c 'import sys, tomllib; m = tomllib.load(open(sys.argv[1], "rb")); \
-opt = m["project"].get("optional-dependencies", {}); \
-extras = [r for e in sys.argv[2].replace(",", " ").split() for r in opt[e]]; \
-print("\n".join(m["build-system"]["requires"] + m["project"]["dependencies"] + extras))' \
-        /tmp/teleop-deps/pyproject.toml "${EXTRAS}" > /tmp/teleop-deps/requirements.txt \
-    && cat /tmp/teleop-deps/requirements.txt \
-    && pip install -r /tmp/teleop-deps/requirements.txt \
+# Dependencies: a cached layer unless the requirement list itself changes, so
+# editing a .py file (or pyproject's tool settings) never re-downloads anything.
+COPY --from=requirements --chown=teleop:teleop /tmp/requirements.txt /tmp/teleop-requirements.txt
+RUN cat /tmp/teleop-requirements.txt \
+    && pip install -r /tmp/teleop-requirements.txt \
     && pip check \
-    && rm -rf /tmp/teleop-deps
+    && rm /tmp/teleop-requirements.txt
 
 # The project itself: no deps, no network (the build backend is already in the
 # venv), non-editable; the source copy is removed, the scenarios are kept.

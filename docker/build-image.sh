@@ -34,7 +34,7 @@ for v in PIP_INDEX_URL PIP_EXTRA_INDEX_URL PIP_TRUSTED_HOST \
 done
 
 echo "build-image: building $IMAGE from $BASE_IMAGE" >&2
-if ! docker build "${args[@]}" -t "$IMAGE" "$@" .; then
+if ! docker build --force-rm "${args[@]}" -t "$IMAGE" "$@" .; then
     echo "build-image: ERROR: docker build of $IMAGE failed (base $BASE_IMAGE: $(secs "$t0" "$t1") s)" >&2
     exit 1
 fi

@@ -108,10 +108,11 @@ def make_config(
     """A Zenoh configuration with explicit endpoints only.
 
     mode: "router" (the proxy, or the leader in direct mode) needs `listen`; "client" (a site)
-    needs `connect` and no `listen`. lease_ms: transport lease [ms]; each process declares its own,
-    and a peer that stops responding is dropped after ~0.75 of it (a killed one at once, the socket
-    closes). connect_timeout_ms: how long the first connection is retried before `Link` raises
-    (0: one attempt; -1: forever); later losses are retried forever.
+    needs `connect` and no `listen`. lease_ms: transport lease [ms] this process declares; if it
+    stops responding, the others drop it after ~0.75 lease (measured; a killed process at once,
+    its socket closes), so every process of a run uses the same short lease. connect_timeout_ms: how long the first connection is retried before `Link` raises
+    (0: one attempt; -1: forever). After a loss a client reconnects by itself (the
+    router restarting, measured: back within 0.3 s, subscriptions and tokens re-declared).
     """
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} is not one of {MODES}")
@@ -131,7 +132,13 @@ def make_config(
         "transport/link/tx/lease": lease_ms,
         "connect/timeout_ms": connect_timeout_ms,
         "connect/exit_on_failure": True,
-        "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
+        # Retry 0.1, 0.2, 0.4 ... 1 s apart (default 1 s): a site starting just before the proxy
+        # connects within ~0.1 s of it.
+        "connect/retry": {
+            "period_init_ms": 100,
+            "period_max_ms": 1000,
+            "period_increase_factor": 2,
+        },
         # Payloads are far below the shared-memory threshold, and the sites may not share /dev/shm.
         "transport/shared_memory/enabled": False,
     }
@@ -342,7 +349,7 @@ class Link:
         self._entities.append(self._session.liveliness().declare_token(key))
 
     def watch_alive(self, key: str, on_change: AliveCallback | None = None) -> Presence:
-        """Track the liveliness tokens matching `key` (e.g. Keys.alive_any), present ones included."""
+        """Track the liveliness tokens matching `key` (e.g. Keys.alive_any), present ones too."""
         presence = Presence(on_change)
 
         def on_sample(sample: zenoh.Sample) -> None:

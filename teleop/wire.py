@@ -20,7 +20,8 @@ becomes a length check):
 
 Strictness on the wire: integers must be msgpack ints (a bool is not an int), floats must be
 msgpack floats (an int in a float field is rejected: our encoder never writes one, so it means
-a foreign or buggy sender), all floats finite, all integers in [0, 2**63). Floats are written as
+a foreign or buggy sender; a float32 cannot be told apart after unpacking and widens exactly, so
+it passes), all floats finite, all integers in [0, 2**63). Floats are written as
 float64 and round-trip bit-exactly (-0.0 and subnormals included). In Python, `StateMessage`
 accepts any real number for pos/vel and stores it as float.
 

@@ -61,25 +61,28 @@ CHILD = textwrap.dedent(
     import sys
     from teleop.transport import Link, install_sigterm_handler, keys, make_config
 
-    endpoint, name = sys.argv[1], sys.argv[2]
+    endpoint, run_id, name = sys.argv[1:]
     install_sigterm_handler()
     with Link(make_config("client", connect=[endpoint])) as link:
-        inbox = link.subscribe(keys("t1").delivered(name))
-        link.declare_alive(keys("t1").alive(name))
+        inbox = link.subscribe(keys(run_id).delivered(name))
+        link.declare_alive(keys(run_id).alive(name))
         if inbox.get(timeout_s=60.0) is None:  # the parent tells it when to return
             sys.exit(3)
     """
 )
 
 
+Spawn = Callable[[str, str], subprocess.Popen[bytes]]
+
+
 @pytest.fixture
-def spawn() -> Iterator[Callable[[str, str], subprocess.Popen[bytes]]]:
-    """Start a child client process `name` on an endpoint; all are killed at teardown."""
+def spawn() -> Iterator[Spawn]:
+    """Start a child client process `name` of run RUN on an endpoint; killed at teardown."""
     children: list[subprocess.Popen[bytes]] = []
 
     def start(endpoint: str, name: str) -> subprocess.Popen[bytes]:
         env = {**os.environ, "PYTHONPATH": str(REPO)}
-        child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, name], cwd=REPO, env=env)
+        child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, RUN, name], cwd=REPO, env=env)
         children.append(child)
         return child
 
@@ -223,8 +226,8 @@ def test_unconnected_peers_with_scouting_off_do_not_find_each_other() -> None:
     with Link(make_config("peer", listen=[a_ep])) as a, \
             Link(make_config("peer", listen=[b_ep])) as b, \
             Link(make_config("peer", connect=[a_ep])) as a_friend:
-        isolated = b.subscribe("teleop/t1/**")
-        control = a_friend.subscribe("teleop/t1/**")
+        isolated = b.subscribe(f"{K.root}/**")
+        control = a_friend.subscribe(f"{K.root}/**")
         b.declare_alive(K.alive("b"))
         seen_by_a = a.watch_alive(K.alive_any)
         out = a.publisher(K.raw("leader"))
@@ -239,7 +242,7 @@ def test_unconnected_peers_with_scouting_off_do_not_find_each_other() -> None:
 # --- liveliness and failure detection ----------------------------------------------------------
 
 
-def test_killed_client_token_disappears_within_a_second(spawn: Callable[..., subprocess.Popen[bytes]]) -> None:
+def test_killed_client_token_disappears_within_a_second(spawn: Spawn) -> None:
     endpoint = free_endpoint()
     with router(endpoint) as hub, client(endpoint) as other:
         at_hub = hub.watch_alive(K.alive_any)
@@ -254,14 +257,12 @@ def test_killed_client_token_disappears_within_a_second(spawn: Callable[..., sub
         assert time.monotonic() - start < 1.0
 
 
-def test_hung_client_is_declared_gone_after_the_short_lease(
-    spawn: Callable[..., subprocess.Popen[bytes]],
-) -> None:
+def test_hung_client_is_declared_gone_after_the_short_lease(spawn: Spawn) -> None:
     """SIGSTOP keeps the socket open: only the 1 s lease (default 10 s) can notice it."""
     endpoint = free_endpoint()
     events: list[tuple[str, bool]] = []
     with router(endpoint) as hub:
-        presence = hub.watch_alive(K.alive_any, on_change=lambda n, alive, _: events.append((n, alive)))
+        presence = hub.watch_alive(K.alive_any, lambda n, alive, _: events.append((n, alive)))
         child = spawn(endpoint, "leader")
         assert presence.wait_alive("leader", 5.0)
         start = time.monotonic()
@@ -271,9 +272,7 @@ def test_hung_client_is_declared_gone_after_the_short_lease(
     assert events == [("leader", True), ("leader", False)]
 
 
-def test_sigterm_unwinds_the_session_and_the_process_exits(
-    spawn: Callable[..., subprocess.Popen[bytes]],
-) -> None:
+def test_sigterm_unwinds_the_session_and_the_process_exits(spawn: Spawn) -> None:
     endpoint = free_endpoint()
     with router(endpoint) as hub:
         presence = hub.watch_alive(K.alive_any)
@@ -284,15 +283,15 @@ def test_sigterm_unwinds_the_session_and_the_process_exits(
         assert presence.wait_gone("leader", 1.0)
 
 
-def test_process_with_a_callback_subscriber_exits_after_its_link_closes(
-    spawn: Callable[..., subprocess.Popen[bytes]],
-) -> None:
+def test_process_with_a_callback_subscriber_exits_after_its_link_closes(spawn: Spawn) -> None:
     endpoint = free_endpoint()
     with router(endpoint) as hub:
         presence = hub.watch_alive(K.alive_any)
         child = spawn(endpoint, "follower")
         assert presence.wait_alive("follower", 5.0)
-        hub.publisher(K.delivered("follower")).put(b"return now")
+        out = hub.publisher(K.delivered("follower"))
+        assert out.wait_matched(WAIT_S)
+        out.put(b"return now")
         assert child.wait(timeout=3.0) == 0
 
 

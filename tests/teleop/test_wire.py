@@ -265,7 +265,9 @@ def test_decode_rejects_nonfinite(index: int, bad: float) -> None:
     assert reason_of(pack(items)) == "nonfinite"
 
 
-@pytest.mark.parametrize(("index", "value"), [(3, -1), (4, -1), (5, -7), (8, -1), (9, -1), (3, 2**64 - 1)])
+@pytest.mark.parametrize(
+    ("index", "value"), [(3, -1), (4, -1), (5, -7), (8, -1), (9, -1), (3, 2**64 - 1)]
+)
 def test_decode_rejects_out_of_range_ints(index: int, value: int) -> None:
     items = items_of(sample())
     items[index] = value

@@ -1,0 +1,13 @@
+"""python -m follower_site: the follower site process (see teleop.netsite)."""
+
+import sys
+
+from teleop.netsite import site_main
+
+
+def main(argv: list[str] | None = None) -> int:
+    return site_main("follower", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

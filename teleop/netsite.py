@@ -1,0 +1,343 @@
+"""A site as a networked process: the same site step as the in-process runner, fed by Zenoh.
+
+Per exchange tick j, as in teleop/runner.py:
+1. send the site's state at t_j (seq = j) on its raw key (the proxy delays it);
+2. take the latest remote sample due by t_j:
+   - lockstep (virtual time): the proxy stamps each message with its release time and forwards
+     it at once (drop notices included); the site waits until it holds the remote's message of
+     tick j (every later one is released after t_j, since d ≥ 0), then releases those due;
+   - realtime: ticks are paced by absolute wall-clock deadlines from a common start; the proxy
+     holds each message until its release, and the site takes whatever has arrived;
+3. integrate its plant and controller to t_{j+1} (leader_tick or follower_tick).
+Records stream to disk (rows.f64, timing.f64) so memory stays flat; meta.json closes the run.
+"""
+
+import json
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from follower_site import site as fsite
+from leader_site import site as lsite
+from netem.profiles import delay_at
+from teleop import scenario, system, trajectory, transport, wire
+from teleop.runner import tick_time
+
+CLOCKS = ("realtime", "lockstep")
+START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far ahead
+SPIN_NS = 300_000             # realtime: sleep until this close to a deadline, then spin
+WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before giving up
+FLUSH_ROWS = 1000
+INBOX_LEN = 8192              # > the longest lookahead (T/period = 1150 ticks at s6)
+
+
+class SiteFailure(RuntimeError):
+    """The run cannot go on (the other site or the proxy is gone); the message says which."""
+
+
+@dataclass(frozen=True)
+class SiteConfig:
+    site: str                      # leader | follower
+    scenario: Path
+    overrides: tuple[str, ...]
+    case: str | None
+    setting: str | None
+    seed: int | None
+    duration_s: float | None
+    run_id: str
+    connect: tuple[str, ...]
+    listen: tuple[str, ...]
+    clock: str
+    direct: bool
+    out: Path
+
+
+class _Leader:
+    name, other, inbound = "leader", "follower", "d1"
+
+    def __init__(self, rs):
+        self.setup = system.leader(rs)
+        self.state = self.setup.x0.copy()
+        self.W = system.weights(rs)[0]
+        self.log = np.empty(lsite.LOG_WIDTH)
+        self.width = trajectory.LEADER_WIDTH
+
+    def outgoing(self, out):
+        lsite.outgoing(self.state, out)
+
+    def initial_remote(self, rs, out):
+        fsite.outgoing(system.follower(rs).s0, system.follower(rs).control, out)
+
+    def tick(self, remote, t0, h, n_sub, row):
+        n = len(self.state)
+        row[:n] = self.state
+        S = self.setup
+        lsite.leader_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.tau_h_windows, True, self.log)
+        row[n:n + len(self.log)] = self.log
+
+
+class _Follower:
+    name, other, inbound = "follower", "leader", "d2"
+
+    def __init__(self, rs):
+        self.setup = system.follower(rs)
+        self.state = self.setup.s0.copy()
+        self.W = system.weights(rs)[1]
+        self.log = np.empty(fsite.LOG_WIDTH)
+        self.width = trajectory.FOLLOWER_WIDTH
+
+    def outgoing(self, out):
+        fsite.outgoing(self.state, self.setup.control, out)
+
+    def initial_remote(self, rs, out):
+        lsite.outgoing(system.leader(rs).x0, out)
+
+    def tick(self, remote, t0, h, n_sub, row):
+        n = len(self.state)
+        row[:n] = self.state
+        S = self.setup
+        fsite.follower_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.f_e_windows, True, self.log)
+        row[n:n + len(self.log)] = self.log
+
+
+@dataclass
+class _Counters:
+    sent: int = 0
+    delivered: int = 0
+    drop_notices: int = 0
+    stale: int = 0                 # replayed or out-of-order sequence numbers
+    lateness_ns: list = field(default_factory=list)
+
+
+class _Recorder:
+    """Rows appended to DIR/rows.f64 in blocks: a bounded buffer, a file that grows."""
+
+    def __init__(self, path: Path, width: int, dtype=np.float64):
+        self.fh = open(path, "wb")
+        self.buf = np.empty((FLUSH_ROWS, width), dtype=dtype)
+        self.n = 0
+        self.total = 0
+
+    def row(self) -> np.ndarray:
+        return self.buf[self.n]
+
+    def commit(self):
+        self.n += 1
+        self.total += 1
+        if self.n == FLUSH_ROWS:
+            self.flush()
+
+    def flush(self):
+        self.fh.write(self.buf[:self.n].tobytes())
+        self.fh.flush()
+        self.n = 0
+
+    def close(self):
+        self.flush()
+        self.fh.close()
+
+
+def _inbound_key(cfg: SiteConfig, keys: transport.Keys, other: str) -> str:
+    return keys.raw(other) if cfg.direct else keys.delivered(cfg.site)
+
+
+def run(cfg: SiteConfig) -> int:
+    sc = scenario.load(cfg.scenario, cfg.overrides)
+    rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
+    link_setup = system.link(rs)
+    site = _Leader(rs) if cfg.site == "leader" else _Follower(rs)
+    prof = (link_setup.d1 if site.inbound == "d1" else link_setup.d2).compiled()
+    keys = transport.keys(cfg.run_id)
+    router = cfg.direct and cfg.site == "leader"
+    conf = transport.make_config("router" if router else "client", () if router else cfg.connect,
+                                 cfg.listen if router else (), connect_timeout_ms=10_000)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    period_ns, n_sub = rs.period_ns, sc.run.substeps
+    h = period_ns * 1e-9 / n_sub
+    counters = _Counters()
+    rejects = wire.RejectCounter(run_id=cfg.run_id, sender=site.other)
+    recorder = _Recorder(cfg.out / "rows.f64", site.width)
+    arrivals = _Recorder(cfg.out / "arrivals.i64", 4, np.int64)  # seq, send wall, receive wall, imposed delay [ns]
+    timing = open(cfg.out / "timing.f64", "wb")
+    outcome = "completed"
+    try:
+        with transport.Link(conf) as link:
+            inbox = link.subscribe(_inbound_key(cfg, keys, site.other), maxlen=INBOX_LEN)
+            starts = link.subscribe(keys.status("leader"), maxlen=64) if cfg.site == "follower" else None
+            presence = link.watch_alive(keys.alive_any)
+            outlet = link.publisher(keys.raw(cfg.site))
+            status = link.publisher(keys.status(cfg.site))
+            link.declare_alive(keys.alive(cfg.site))
+            needed = {site.other} | (set() if cfg.direct else {"netem"})
+            if not presence.wait_for(lambda names: needed <= names, 30.0):
+                raise SiteFailure(f"{cfg.site}: {', '.join(sorted(needed - presence.names()))} never came up")
+            if not outlet.wait_matched(10.0):
+                raise SiteFailure(f"{cfg.site}: nobody subscribes to {keys.raw(cfg.site)}")
+            epoch_ns = _agree_start(cfg, status, starts)
+            remote = np.zeros(4)
+            if link_setup.hold_initial:
+                site.initial_remote(rs, remote)
+            body = np.empty(4)
+            pending: deque = deque()
+            last_seq = -1
+            last_release = -1  # FIFO: every later message is released at or after this [ns]
+            held_t_ns = -1
+            mono0 = time.perf_counter_ns() + (epoch_ns - time.time_ns())
+            for j in range(rs.n_ticks):
+                t_ns = j * period_ns
+                t0 = tick_time(j, period_ns)
+                if cfg.clock == "realtime":
+                    late = _pace(mono0 + t_ns)
+                    counters.lateness_ns.append(late)
+                site.outgoing(body)
+                msg = wire.StateMessage(cfg.run_id, cfg.site, j, t_ns, time.time_ns(),
+                                        (float(body[0]), float(body[1])), (float(body[2]), float(body[3])))
+                outlet.put(wire.encode(msg))
+                counters.sent += 1
+                # Receive: everything that arrived; in lockstep, wait for the remote's tick j.
+                while True:
+                    if inbox.overflows and cfg.clock == "lockstep":
+                        raise SiteFailure(f"{cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
+                    for item in inbox.drain():
+                        m = rejects.try_decode(item.payload)
+                        if m is None:
+                            continue
+                        if m.seq <= last_seq:
+                            counters.stale += 1
+                            continue
+                        last_seq = m.seq
+                        last_release = _release(m)
+                        pending.append(m)
+                        if not m.dropped:
+                            a = arrivals.row()
+                            a[0], a[1], a[2] = m.seq, m.wall_ns, item.recv_wall_ns
+                            a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
+                            arrivals.commit()
+                    # Everything due by t_j is in hand once the remote's tick j is, or once a message
+                        # released after t_j is (FIFO: later ones come no earlier): lookahead.
+                    if cfg.clock == "realtime" or last_seq >= j or last_release > t_ns:
+                        break
+                    if not inbox.wait_for(lambda: len(inbox) > 0, WAIT_REMOTE_S):
+                        gone = needed - presence.names()
+                        raise SiteFailure(f"{cfg.site}: no message of tick {j} from {site.other} in {WAIT_REMOTE_S:g} s"
+                                          + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
+                while pending and (cfg.clock == "realtime" or _release(pending[0]) <= t_ns):
+                    m = pending.popleft()
+                    if m.dropped:
+                        counters.drop_notices += 1
+                        continue
+                    counters.delivered += 1
+                    remote[0], remote[1] = m.pos
+                    remote[2], remote[3] = m.vel
+                    held_t_ns = m.t_ns
+                row = recorder.row()
+                site.tick(remote, t0, h, n_sub, row)
+                row[-2] = delay_at(prof[0], prof[1], prof[2], prof[3], t0)
+                row[-1] = (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan
+                recorder.commit()
+                if j % 1000 == 0:
+                    status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0}))
+            if cfg.clock == "realtime":
+                drift_ns = (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns
+            else:
+                drift_ns = 0
+            status.put(wire.encode_obj({"kind": "done", "site": cfg.site}))
+    except SystemExit:
+        outcome = "terminated"
+        raise
+    finally:
+        recorder.close()
+        arrivals.close()
+        timing.write(np.asarray(counters.lateness_ns, dtype=np.float64).tobytes())
+        timing.close()
+        meta = {"site": cfg.site, "run_id": cfg.run_id, "clock": cfg.clock, "outcome": outcome,
+                "rows": recorder.total, "width": site.width, "sent": counters.sent,
+                "delivered": counters.delivered, "drop_notices": counters.drop_notices,
+                "stale": counters.stale, "rejected": rejects.rejected, "rejected_by_reason": rejects.counts(),
+                "drift_ns": locals().get("drift_ns")}
+        (cfg.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return 0
+
+
+def _release(m: wire.StateMessage) -> int:
+    """When a message is due: the proxy's stamp, or its send time in direct mode (no delay)."""
+    return m.t_ns if m.release_ns is None else m.release_ns
+
+
+def _pace(deadline_mono_ns: int) -> int:
+    """Wait for an absolute monotonic deadline; returns the lateness [ns] (0 if on time)."""
+    now = time.perf_counter_ns()
+    if deadline_mono_ns - now > SPIN_NS:
+        time.sleep((deadline_mono_ns - now - SPIN_NS) * 1e-9)
+    while (now := time.perf_counter_ns()) < deadline_mono_ns:
+        pass
+    return now - deadline_mono_ns
+
+
+def _agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
+    """The common start (wall ns): the leader announces it on its status key, the follower waits for it."""
+    if cfg.site == "leader":
+        epoch = time.time_ns() + START_LEAD_NS
+        for _ in range(3):
+            status.put(wire.encode_obj({"kind": "start", "epoch_ns": epoch}))
+            time.sleep(0.02)
+        return epoch
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        item = starts.get(timeout_s=0.5)
+        if item is None:
+            continue
+        try:
+            obj = wire.decode_obj(item.payload)
+        except wire.WireError:
+            continue
+        if obj.get("kind") == "start" and isinstance(obj.get("epoch_ns"), int):
+            return obj["epoch_ns"]
+    raise SiteFailure("follower: the leader never announced the start")
+
+
+def add_site_args(p) -> None:
+    """The flags every site program takes (same names, same meaning)."""
+    p.add_argument("--scenario", type=Path, required=True)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE")
+    p.add_argument("--case")
+    p.add_argument("--setting", choices=scenario.SETTINGS)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--duration", type=float)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
+    p.add_argument("--clock", choices=CLOCKS, default="realtime")
+    p.add_argument("--direct", action="store_true", help="no proxy: the leader listens, the follower connects")
+    p.add_argument("--out", type=Path, required=True)
+
+
+def site_main(site: str, argv: list[str] | None = None) -> int:
+    import argparse
+
+    from teleop.cli import USER_ERRORS
+
+    p = argparse.ArgumentParser(prog=f"python -m {site}_site", description=f"The {site} site process.")
+    add_site_args(p)
+    a = p.parse_args(argv)
+    try:
+        cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.setting, a.seed, a.duration,
+                         a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
+                         tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out)
+        transport.keys(cfg.run_id)
+    except ValueError as exc:
+        print(f"{site}: error: {exc}", file=sys.stderr)
+        return 2
+    transport.install_sigterm_handler()
+    try:
+        return run(cfg)
+    except USER_ERRORS as exc:
+        print(f"{site}: error: {exc}", file=sys.stderr)
+        return 2
+    except (SiteFailure, transport.TransportError) as exc:
+        print(f"{site}: {exc}", file=sys.stderr)
+        return 1
