@@ -21,7 +21,7 @@ $(STAMP_TEST): $(STAMP)
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/teleop simulate scenarios/test_b.toml --case s2 --setting B --out $(OUT)/demo
+	$(VENV)/bin/teleop launch scenarios/test_b.toml --case s2 --setting B --clock realtime --out $(OUT)/demo --force
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest -q

@@ -48,17 +48,50 @@ def bench_sweep(jobs: int) -> None:
           f"(target <= 30 s), {wall / len(rows) * jobs:.2f} s per run per worker")
 
 
+def _launch(clock: str, duration_s: float, tmp: Path) -> dict:
+    from teleop.launch import launch
+
+    path = SCENARIOS / "test_b.toml"
+    rs = system.spec(scenario.load(path), "s2", "B", None, duration_s)
+    return launch(rs, path, [], clock, tmp / f"{clock}-{duration_s:g}", direct=False, force=False, progress=False)
+
+
+def _fmt(p: dict) -> str:
+    return f"p50 {p['p50']:.3f} / p99 {p['p99']:.3f} / max {p['max']:.3f} ms"
+
+
+def bench_networked() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        short = _launch("realtime", 10.0, Path(tmp))
+        m = _launch("realtime", 100.0, Path(tmp))
+        for site in ("leader", "follower"):
+            t = m["timing"][site]
+            print(f"realtime 100 s, {site}: tick lateness {_fmt(t['tick_lateness_ms'])} (target p99 <= 2 ms), "
+                  f"overruns {t['overruns']}, drift {t['drift_ms']:.3f} ms (target <= 5 ms)")
+        for d in ("d1", "d2"):
+            link = m["link"][d]
+            print(f"realtime 100 s, {d}: achieved - imposed delay {_fmt(link['delay_error_ms'])} "
+                  f"(target p50 <= 1, p99 <= 3 ms); sent {link['sent']}, delivered {link['delivered']}")
+        for name, p in m["processes"].items():
+            print(f"realtime, {name}: CPU {p['cpu_s']:.1f} s over 100 s ({p['cpu_s']:.0f} %), peak RSS "
+                  f"{p['max_rss_mb']:.0f} MB at 100 s vs {short['processes'][name]['max_rss_mb']:.0f} MB at 10 s")
+        ls = _launch("lockstep", 100.0, Path(tmp))
+        print(f"lockstep 100 s Test B s2: {ls['wall_s']:.1f} s wall including start-up (target <= 30 s)")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m teleop.bench", description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--only", choices=["inprocess", "sweep"], action="append")
+    p.add_argument("--only", choices=["inprocess", "sweep", "networked"], action="append")
     args = p.parse_args(argv)
-    only = set(args.only or ["inprocess", "sweep"])
+    only = set(args.only or ["inprocess", "sweep", "networked"])
     if "inprocess" in only:
         bench_inprocess(args.repeat)
     if "sweep" in only:
         bench_sweep(args.jobs)
+    if "networked" in only:
+        bench_networked()
     return 0
 
 

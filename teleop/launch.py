@@ -180,12 +180,12 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
                     time.sleep(0.02)
                 _stop(children)
                 break
-            if progress and rows_path.exists():
+            if progress and sys.stderr.isatty() and rows_path.exists():
                 t_sim = rows_path.stat().st_size / row_bytes * rs.period_ns * 1e-9
                 sys.stderr.write(f"\r  {clock}: t = {t_sim:6.1f} / {rs.duration_s:g} s")
                 sys.stderr.flush()
             time.sleep(0.1)
-        if progress:
+        if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
         metrics = assemble(stage, rs, clock, direct, children, time.perf_counter() - t0)
     except BaseException:

@@ -1,0 +1,92 @@
+"""The networked system against the in-process runner, and the launcher's failure handling."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop import runner, scenario, system
+from teleop.cli import main
+from teleop.launch import LaunchFailure, launch
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def _same(a: dict, b: dict) -> None:
+    for key in b:
+        x, y = np.asarray(a[key]), np.asarray(b[key])
+        assert x.shape == y.shape, key
+        eq = (x == y) | (np.isnan(x) & np.isnan(y))
+        bad = np.flatnonzero(~eq.reshape(len(x), -1).all(axis=1))
+        assert bad.size == 0, f"{key} differs first at tick {bad[0]}: {x[bad[0]]!r} vs {y[bad[0]]!r}"
+
+
+@pytest.mark.parametrize("case, setting", [("s0", "A"), ("s0", "B"), ("s2", "A"), ("s2", "B")])
+def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting):
+    path = SCENARIOS / "test_b.toml"
+    rs = system.spec(scenario.load(path), case, setting, 1, 20.0)
+    m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
+    ref = runner.simulate(rs)
+    _same(dict(np.load(tmp_path / "run" / "trajectory.npz")), ref.trajectory)
+    for key, value in ref.metrics.items():
+        assert m[key] == value, key
+    assert m["link"]["d1"]["rejected"] == 0 and m["link"]["d2"]["sent"] == 20000
+
+
+def test_lockstep_direct_mode_equals_zero_delay(tmp_path):
+    path = SCENARIOS / "test_b.toml"
+    rs = system.spec(scenario.load(path), "s0", "B", 1, 5.0)
+    launch(rs, path, [], "lockstep", tmp_path / "run", direct=True, force=False, progress=False)
+    _same(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
+
+
+def test_realtime_run_meets_loose_timing_and_agrees_with_in_process(tmp_path):
+    path = SCENARIOS / "test_b.toml"
+    rs = system.spec(scenario.load(path), "s2", "B", 1, 8.0)
+    m = launch(rs, path, [], "realtime", tmp_path / "run", direct=False, force=False, progress=False)
+    ref = runner.simulate(rs).metrics
+    for site in ("leader", "follower"):
+        t = m["timing"][site]
+        assert t["tick_lateness_ms"]["p50"] < 2.0 and abs(t["drift_ms"]) < 50.0, (site, t)
+    for d in ("d1", "d2"):
+        assert m["link"][d]["delay_error_ms"]["p50"] < 5.0, m["link"][d]
+        assert m["link"][d]["delivered"] > 0.8 * m["link"][d]["sent"]
+    for key in ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w"):
+        assert m[key] == pytest.approx(ref[key], rel=0.10), key  # stated real-time tolerance: 10 %
+
+
+def test_launcher_stops_everything_when_a_child_dies(tmp_path):
+    """Kill the follower mid-run: the launcher stops the others, exits non-zero naming it, leaves no process."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "teleop.cli", "launch", str(SCENARIOS / "test_b.toml"),
+                             "--clock", "realtime", "--duration", "60", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 60
+    children: dict[str, int] = {}
+    while time.monotonic() < deadline and len(children) < 3:
+        ps = subprocess.run(["pgrep", "-a", "-P", str(proc.pid)], capture_output=True, text=True)
+        children = {name: int(line.split()[0]) for line in ps.stdout.splitlines()
+                    for name in ("netem", "leader_site", "follower_site") if f"-m {name}" in line}
+        time.sleep(0.2)
+    assert len(children) == 3, children
+    pids = list(children.values())
+    time.sleep(4.0)
+    follower = children["follower_site"]
+    os.kill(follower, signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert "follower exited with status -9" in err and "stopped the others" in err
+    for pid in pids:
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_launch_refuses_bad_input_before_starting(tmp_path, capsys):
+    rc = main(["launch", str(SCENARIOS / "test_b.toml"), "--netem", "constant:5", "--out", str(tmp_path / "x")])
+    assert rc == 2 and "exceeds the bound" in capsys.readouterr().err
