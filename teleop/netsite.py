@@ -151,6 +151,7 @@ def run(cfg: SiteConfig) -> int:
     link_setup = system.link(rs)
     site = _Leader(rs) if cfg.site == "leader" else _Follower(rs)
     prof = (link_setup.d1 if site.inbound == "d1" else link_setup.d2).compiled()
+    _warm_up(site, rs, prof)
     keys = transport.keys(cfg.run_id)
     router = cfg.direct and cfg.site == "leader"
     conf = transport.make_config("router" if router else "client", () if router else cfg.connect,
@@ -261,6 +262,18 @@ def run(cfg: SiteConfig) -> int:
                 "drift_ns": locals().get("drift_ns")}
         (cfg.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return 0
+
+
+def _warm_up(site, rs, prof) -> None:
+    """Load (or compile) the kernels before joining, on copies: a cold first tick must not look
+    like a dead peer to the other site."""
+    state, W = site.state.copy(), site.W.copy()
+    row = np.empty(site.width)
+    site.tick(np.zeros(4), 0.0, 1e-4, 1, row)
+    site.outgoing(np.empty(4))
+    delay_at(prof[0], prof[1], prof[2], prof[3], 0.0)
+    tick_time(0, rs.period_ns)
+    site.state[:], site.W[:] = state, W
 
 
 def _release(m: wire.StateMessage) -> int:
