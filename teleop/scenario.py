@@ -235,11 +235,9 @@ def load(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> Scena
     name = data.pop("name", path.stem)
     for item in overrides:
         table, key, value = _parse_override(item)
-        if table == "cases":
-            pass
-        elif table not in _TABLES:
+        if table != "cases" and table not in _TABLES:
             raise ScenarioError(f"--set {item!r}: unknown table '{table}' (known: {', '.join(_TABLES)}, cases)")
-        elif key not in _field_types(_TABLES[table]):
+        if table != "cases" and key not in _field_types(_TABLES[table]):
             raise ScenarioError(f"--set {item!r}: unknown key '{key}' in [{table}]")
         data.setdefault(table, {})[key] = value
     built: dict[str, Any] = {}
