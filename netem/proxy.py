@@ -112,15 +112,13 @@ class Proxy:
             rel = d.schedule(msg.t_ns)
             epoch = d.epoch
         self.counts[direction]["sent"] += 1
-        dropped = False
         release_wall = msg.wall_ns + (rel - msg.t_ns)
         if self.clock == "lockstep":
-            out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns,
-                                    (0.0, 0.0) if dropped else msg.pos, (0.0, 0.0) if dropped else msg.vel,
-                                    release_ns=rel, epoch=epoch, dropped=dropped)
+            out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, msg.pos, msg.vel,
+                                    release_ns=rel, epoch=epoch)
             outlets[direction].put(wire.encode(out))
             self.counts[direction]["delivered"] += 1
-            self._log(direction, msg, item.recv_wall_ns, rel, release_wall, time.time_ns(), dropped, epoch)
+            self._log(direction, msg, item.recv_wall_ns, rel, release_wall, time.time_ns(), False, epoch)
         else:
             self.queues[direction].append((release_wall, msg, item.recv_wall_ns, rel, epoch))
 

@@ -70,7 +70,8 @@ class _Leader:
         lsite.outgoing(self.state, out)
 
     def initial_remote(self, rs, out):
-        fsite.outgoing(system.follower(rs).s0, system.follower(rs).control, out)
+        other = system.follower(rs)
+        fsite.outgoing(other.s0, other.control, out)
 
     def tick(self, remote, t0, h, n_sub, row):
         n = len(self.state)
@@ -165,6 +166,7 @@ def run(cfg: SiteConfig) -> int:
     arrivals = _Recorder(cfg.out / "arrivals.i64", 4, np.int64)  # seq, send wall, receive wall, imposed delay [ns]
     timing = open(cfg.out / "timing.f64", "wb")
     outcome = "completed"
+    drift_ns = None
     try:
         with transport.Link(conf) as link:
             inbox = link.subscribe(_inbound_key(cfg, keys, site.other), maxlen=INBOX_LEN)
@@ -244,8 +246,6 @@ def run(cfg: SiteConfig) -> int:
                     status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0}))
             if cfg.clock == "realtime":
                 drift_ns = (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns
-            else:
-                drift_ns = 0
             status.put(wire.encode_obj({"kind": "done", "site": cfg.site}))
     except SystemExit:
         outcome = "terminated"
@@ -259,7 +259,7 @@ def run(cfg: SiteConfig) -> int:
                 "rows": recorder.total, "width": site.width, "sent": counters.sent,
                 "delivered": counters.delivered, "drop_notices": counters.drop_notices,
                 "stale": counters.stale, "rejected": rejects.rejected, "rejected_by_reason": rejects.counts(),
-                "drift_ns": locals().get("drift_ns")}
+                "drift_ns": drift_ns}
         (cfg.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return 0
 
