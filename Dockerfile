@@ -3,6 +3,7 @@
 #
 #   docker build -t teleop:latest .     # with internet: FROM python:3.11-slim-bookworm
 #   docker/build-image.sh               # no registry: local Debian base from docker/base/
+#                                       # (make image); docker-compose.yml runs it (README)
 #
 # Build args:
 #   BASE_IMAGE   any Debian-like image with python3.11 and the venv module
@@ -44,13 +45,15 @@ ENV VIRTUAL_ENV=/opt/venv \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    MPLBACKEND=Agg
+    MPLBACKEND=Agg \
+    XDG_CACHE_HOME=/opt/teleop-cache \
+    MPLCONFIGDIR=/opt/teleop-cache/matplotlib
 WORKDIR /app
 CMD ["teleop", "--help"]
 
 RUN useradd --create-home --uid 1000 --shell /bin/bash teleop \
-    && mkdir -p /opt/venv /app/runs \
-    && chown teleop:teleop /opt/venv /app /app/runs
+    && mkdir -p /opt/venv /app/runs /opt/teleop-cache \
+    && chown teleop:teleop /opt/venv /app /app/runs /opt/teleop-cache
 USER teleop
 RUN python3 -m venv /opt/venv
 
@@ -63,9 +66,21 @@ RUN cat /tmp/teleop-requirements.txt \
     && rm /tmp/teleop-requirements.txt
 
 # The project itself: no deps, no network (the build backend is already in the
-# venv), non-editable; the source copy is removed, the scenarios are kept.
+# venv), non-editable; the source copy is removed, the scenarios are kept, and
+# docker/service.sh becomes teleop-service (the Compose services' entry point).
+# Then the Numba kernels (and matplotlib's font cache) are compiled once, here,
+# by a short lockstep launch (proxy, both sites, assembly) and, beside it, a
+# short in-process run, into /opt/teleop-cache (XDG_CACHE_HOME): a container
+# loads them instead of compiling at every start. Open to every uid, since
+# Compose may run the services as the host's user (TELEOP_UID).
 COPY --chown=teleop:teleop . /tmp/teleop-src
 RUN pip install --no-deps --no-build-isolation /tmp/teleop-src \
     && if [ -d /tmp/teleop-src/scenarios ]; then mv /tmp/teleop-src/scenarios /app/scenarios; \
        else mkdir /app/scenarios; fi \
-    && rm -rf /tmp/teleop-src
+    && install -m 0755 /tmp/teleop-src/docker/service.sh /opt/venv/bin/teleop-service \
+    && rm -rf /tmp/teleop-src \
+    && { teleop simulate scenarios/test_b.toml --duration 0.05 --out /tmp/teleop-warm/simulate & } \
+    && teleop launch scenarios/test_b.toml --clock lockstep --duration 0.05 --out /tmp/teleop-warm/launch \
+    && wait $! \
+    && rm -rf /tmp/teleop-warm \
+    && chmod -R a+rwX /opt/teleop-cache

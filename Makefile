@@ -6,7 +6,9 @@ STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 OUT ?= runs
 
-.PHONY: demo test bench venv clean
+COMPOSE_DIR ?= $(abspath $(OUT)/compose)
+
+.PHONY: demo test bench venv clean image compose
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,6 +30,20 @@ test: $(STAMP_TEST)
 
 bench: $(STAMP)
 	$(PY) -m teleop.bench
+
+# teleop:latest without a registry: a debootstrap base (needs root or sudo once), then the project.
+image:
+	bash docker/build-image.sh
+
+# The default scenario (Test B s2, real time) on Docker Compose, as you (your uid writes
+# COMPOSE_DIR); exits with the run's status, then takes the project down. TELEOP_* variables
+# (see docker-compose.yml) pass through, e.g. make compose TELEOP_DURATION=20.
+compose: image
+	mkdir -p $(COMPOSE_DIR)
+	TELEOP_RUN_DIR=$(COMPOSE_DIR) TELEOP_UID=$$(id -u) TELEOP_GID=$$(id -g) \
+		docker-compose up --exit-code-from report report; rc=$$?; \
+		[ $$rc -eq 0 ] || docker-compose logs --no-color --tail 20 netem leader follower; \
+		docker-compose down --remove-orphans; exit $$rc
 
 clean:
 	rm -rf $(VENV) $(OUT)

@@ -29,11 +29,15 @@ LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 
 @njit(cache=True)
-def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, log):
+def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, brake, log):
     """Advance the follower by n_sub fine steps of h seconds from time t0.
 
     s (8,) and W_s (L, 2) are updated in place; remote (4,) = [q_m, q̇_m](t − d2);
     adapt: False freezes (30); log (LOG_WIDTH,) receives the signals at t0.
+    brake [1/s]: 0 normally; during a safe stop (teleop/supervision.py) the gain of the braking
+    law that replaces (15): the body velocities track the stop ramp k_g·remote,
+        u = M (k_g q̇_ref + brake (k_g q_ref − v_s)),   M = diag(m, J),
+    so the robot decelerates as the ramp does, whatever the teleoperation gains.
     """
     n_hidden = W_s.shape[0]
     zd = np.empty(2)
@@ -57,6 +61,11 @@ def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, log)
         ctl.nn_input(remote[2:4], zd, z, r_s, s[plant.V_Y], pp.slope_rad, xbar)
         hidden_layer(pc.V_s, xbar, sigma)                  # σ(V_sᵀ x̄_s), (7)
         ctl.control_law(pc, W_s, sigma, r_s, zd, parts)    # (15)
+        if brake > 0.0:
+            for i in range(2):
+                mass = pp.m if i == 0 else pp.J
+                parts[0, i] = mass * (pc.k_g * remote[2 + i] + brake * (pc.k_g * remote[i] - v_s[i]))
+                parts[1, i] = parts[2, i] = parts[3, i] = 0.0
         for i in range(2):
             u[i] = parts[0, i] + parts[1, i] + parts[2, i] + parts[3, i]
         window_value(f_e_windows, t, f_e)
@@ -64,7 +73,10 @@ def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, log)
         plant.body_rhs(pp, s, u, f_e, mu_c, mu_v, acc, dg)  # (4)-(6)
         if step == 0:
             _log(log, u, parts, f_e, e_s, r_s, zd, mu_c, mu_v, W_s)
-        ctl.damping_diagonal(pc, r_s, dc)
+        if brake > 0.0:
+            dc[0], dc[1] = brake * pp.m, brake * pp.J
+        else:
+            ctl.damping_diagonal(pc, r_s, dc)
         dv = h * acc[0] / (pp.m + h * (dc[0] + dg[0]))
         dw = h * acc[1] / (pp.J + h * (dc[1] + dg[1]))
         dvy = h * acc[2] / (pp.m + h * dg[2])
@@ -100,3 +112,10 @@ def outgoing(s, pc, out):
     """The follower's state message body: [z_s, ż_s] (4,), ż_s by (12)."""
     out[0:2] = s[6:8]
     ctl.observer_rate(pc, s[3:5], s[6:8], out[2:4])
+
+
+@njit(cache=True)
+def own_motion(s, pc):
+    """What the robot does, in the units of its remote signal q_m: v_s / k_g. A safe stop ramps
+    the reference down from here (teleop/supervision.py)."""
+    return s[3:5] / pc.k_g

@@ -29,12 +29,13 @@ LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 
 @njit(cache=True)
-def leader_tick(x, W_m, remote, t0, h, n_sub, pp, pc, tau_h_windows, adapt, log):
+def leader_tick(x, W_m, remote, t0, h, n_sub, pp, pc, tau_h_windows, adapt, hold_damping, log):
     """Advance the leader by n_sub fine steps of h seconds from time t0.
 
     x (4,) and W_m (L, 2) are updated in place; remote (4,) = [z_s, ż_s](t − d1);
-    adapt: False freezes (29) (no learning from predicted data); log (LOG_WIDTH,) receives the
-    signals at t0.
+    adapt: False freezes (29) (no learning from predicted data); hold_damping [N m s/rad]: extra
+    damping −b q̇_m on the device while the link is down (0 otherwise; teleop/supervision.py);
+    log (LOG_WIDTH,) receives the signals at t0.
     """
     n_hidden = W_m.shape[0]
     M = np.empty((2, 2))
@@ -60,6 +61,8 @@ def leader_tick(x, W_m, remote, t0, h, n_sub, pp, pc, tau_h_windows, adapt, log)
         ctl.nn_input(remote[2:4], qd, q, r_m, xbar)
         hidden_layer(pc.V_m, xbar, sigma)                  # σ(V_mᵀ x̄_m), (7)
         ctl.control_law(pc, W_m, sigma, r_m, qd, parts)    # (14)
+        parts[3, 0] -= hold_damping * qd[0]
+        parts[3, 1] -= hold_damping * qd[1]
         window_value(tau_h_windows, t, tau_h)
         plant.inertia(pp, q, M)                            # (36)
         plant.coriolis(pp, q, qd, C)                       # (37)
@@ -71,8 +74,8 @@ def leader_tick(x, W_m, remote, t0, h, n_sub, pp, pc, tau_h_windows, adapt, log)
         if step == 0:
             _log(log, parts, tau_h, e_m, r_m, W_m)
         ctl.damping_diagonal(pc, r_m, qd, dc)
-        a00 = M[0, 0] + h * (dc[0] + df[0])
-        a11 = M[1, 1] + h * (dc[1] + df[1])
+        a00 = M[0, 0] + h * (dc[0] + df[0] + hold_damping)
+        a11 = M[1, 1] + h * (dc[1] + df[1] + hold_damping)
         a01 = M[0, 1]
         det = a00 * a11 - a01 * a01
         dq0 = h * (a11 * rhs[0] - a01 * rhs[1]) / det
@@ -104,3 +107,10 @@ def _log(log, parts, tau_h, e_m, r_m, W_m):
 def outgoing(x, out):
     """The leader's state message body: [q_m, q̇_m] (4,)."""
     out[0:4] = x[0:4]
+
+
+@njit(cache=True)
+def own_motion(x):
+    """The leader's motion in the units of its remote signal z_s, for the link supervisor (whose
+    leader-side stop holds the device where it is, so this only fills the slot): k_g-free q̇_m."""
+    return x[2:4].copy()

@@ -24,9 +24,12 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from netem.channel import release_ns
-from netem.profiles import DelayProfile, ProfileError, parse
-from teleop import scenario, system, transport, wire
+from netem.loss import STREAMS, LossModel, is_lost, parse_link
+from netem.profiles import DelayProfile, ProfileError
+from teleop import recording, scenario, system, transport, wire
 
 # Raw key of the sender -> (direction, receiving site).
 ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
@@ -36,14 +39,35 @@ ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
 class Direction:
     name: str
     profile: DelayProfile
+    loss: LossModel
+    seed: int
     bound_s: float
     epoch: int = 0
     prev_release_ns: int = -1
 
-    def schedule(self, send_ns: int) -> int:
-        code, params, kt, kd = self.profile.compiled()
+    def __post_init__(self):
+        self.chain = np.zeros(1, np.int64)   # the Gilbert–Elliott state: continuous across changes
+        self.set(self.profile, self.loss)
+
+    def set(self, profile: DelayProfile, loss: LossModel) -> None:
+        self.profile, self.loss = profile, loss
+        self._delay, self._loss = profile.compiled(), loss.compiled()
+
+    def warm_up(self) -> None:
+        """Load (or compile) the kernels before the sites can reach us: a first message must not
+        wait for a compiler (that held real-time messages ~0.3 s once)."""
+        code, params, kt, kd = self._delay
+        release_ns(0, code, params, kt, kd, -1)
+        lcode, lparams, windows = self._loss
+        is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
+
+    def schedule(self, seq: int, send_ns: int) -> tuple[int, bool]:
+        """(release time, lost) of message seq sent at send_ns; called in sequence order."""
+        code, params, kt, kd = self._delay
         self.prev_release_ns = int(release_ns(send_ns, code, params, kt, kd, self.prev_release_ns))
-        return self.prev_release_ns
+        lcode, lparams, windows = self._loss
+        lost = bool(is_lost(lcode, lparams, self.seed, STREAMS[self.name], seq, send_ns * 1e-9, windows, self.chain))
+        return self.prev_release_ns, lost
 
 
 class Proxy:
@@ -52,7 +76,10 @@ class Proxy:
         T1, T2 = rs.bounds
         self.rs, self.run_id, self.clock = rs, run_id, clock
         self.mu = rs.scenario.delay.mu
-        self.dirs = {"d1": Direction("d1", link.d1, T1), "d2": Direction("d2", link.d2, T2)}
+        self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T)
+                     for d, T in (("d1", T1), ("d2", T2))}
+        for d in self.dirs.values():
+            d.warm_up()
         self.lock = threading.Lock()
         self.rejects = {s: wire.RejectCounter(run_id=run_id, sender=s) for s in ROUTES}
         self.counts = {d: {"sent": 0, "delivered": 0, "dropped": 0} for d in self.dirs}
@@ -63,6 +90,7 @@ class Proxy:
         self.log.writerow(["direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns",
                            "release_wall_ns", "forward_wall_ns", "dropped", "epoch"])
         self.last_sim_t = 0.0
+        self.rerun: recording.NetemLog | None = None
 
     # Control plane (runs on a Zenoh thread).
     def control(self, request: bytes) -> bytes:
@@ -84,21 +112,25 @@ class Proxy:
         try:
             new = {}
             for name in names:
-                prof = parse(spec, name, self.rs.duration_s)
-                prof.validate(name, self.dirs[name].bound_s, self.mu, self.rs.duration_s)
-                new[name] = prof
+                prof, loss = parse_link(spec, name, self.rs.duration_s)
+                if prof is not None:
+                    prof.validate(name, self.dirs[name].bound_s, self.mu, self.rs.duration_s)
+                new[name] = (prof, loss)
         except ProfileError as exc:
             return wire.encode_obj({"ok": False, "error": str(exc)})
         with self.lock:
-            for name, prof in new.items():
-                self.dirs[name].profile = prof
-                self.dirs[name].epoch += 1
+            for name, (prof, loss) in new.items():
+                d = self.dirs[name]
+                d.set(prof or d.profile, loss or d.loss)
+                d.epoch += 1
+                if self.rerun is not None:
+                    self.rerun.event(f"{name}: profile {d.profile.spec}, loss {d.loss.describe()} (epoch {d.epoch})")
         return wire.encode_obj({"ok": True, **self.describe()})
 
     def describe(self) -> dict:
         with self.lock:
             return {"run_id": self.run_id, "clock": self.clock,
-                    "directions": {d.name: {"profile": d.profile.spec, "epoch": d.epoch, "bound_s": d.bound_s,
+                    "directions": {d.name: {"profile": d.profile.spec, "loss": d.loss.describe(), "epoch": d.epoch, "bound_s": d.bound_s,
                                             **self.counts[d.name]} for d in self.dirs.values()},
                     "rejected": {s: r.rejected for s, r in self.rejects.items()}}
 
@@ -109,11 +141,18 @@ class Proxy:
         direction, _ = ROUTES[sender]
         with self.lock:
             d = self.dirs[direction]
-            rel = d.schedule(msg.t_ns)
+            rel, lost = d.schedule(msg.seq, msg.t_ns)
             epoch = d.epoch
         self.counts[direction]["sent"] += 1
         release_wall = msg.wall_ns + (rel - msg.t_ns)
-        if self.clock == "lockstep":
+        if lost:
+            self.counts[direction]["dropped"] += 1
+            if self.clock == "lockstep":  # an empty notice, so the receiver's virtual time advances
+                out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, (0.0, 0.0),
+                                        (0.0, 0.0), release_ns=rel, epoch=epoch, dropped=True)
+                outlets[direction].put(wire.encode(out))
+            self._log(direction, msg, item.recv_wall_ns, rel, release_wall, None, True, epoch)
+        elif self.clock == "lockstep":
             out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, msg.pos, msg.vel,
                                     release_ns=rel, epoch=epoch)
             outlets[direction].put(wire.encode(out))
@@ -139,16 +178,22 @@ class Proxy:
 
     def _log(self, direction, msg, recv_wall, rel, release_wall, forward_wall, dropped, epoch):
         self.log.writerow([direction, msg.seq, msg.t_ns, msg.wall_ns, recv_wall, rel, release_wall,
-                           forward_wall, int(dropped), epoch])
+                           "" if forward_wall is None else forward_wall, int(dropped), epoch])
+        if self.rerun is not None:
+            self.rerun.message(direction, msg.t_ns, msg.wall_ns, rel, forward_wall, dropped)
 
     def close(self):
         self.log_fh.close()
 
 
-def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path) -> int:
+def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path,
+        secure: Path | None = None, rerun: recording.RerunSink = recording.RerunSink()) -> int:
     proxy = Proxy(rs, run_id, clock, out)
+    rec = recording.open_recording(rerun, run_id, out, "netem")
+    proxy.rerun = recording.NetemLog(rec, clock == "realtime") if rec else None
     keys = transport.keys(run_id)
-    conf = transport.make_config("router", (), listen)
+    tls = transport.secured(secure, "netem")  # the router: TLS, and the run's access rules
+    conf = transport.make_config("router", (), listen, tls=tls, access=transport.access_control(keys) if tls else None)
     seen: set[str] = set()
     try:
         with transport.Link(conf) as link:
@@ -173,6 +218,8 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
                     return 0
     finally:
         proxy.close()
+        if proxy.rerun is not None:
+            proxy.rerun.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -188,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect", action="append", default=[], help="unused: the proxy is the hub")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--secure", type=Path, metavar="CERTDIR",
+                   help="TLS with the netem certificate from CERTDIR (teleop certs), and the run's access rules")
+    recording.add_rerun_args(p, default="off")
     a = p.parse_args(argv)
     from teleop.cli import USER_ERRORS
 
@@ -195,12 +245,16 @@ def main(argv: list[str] | None = None) -> int:
         transport.keys(a.run_id)
         sc = scenario.load(a.scenario, a.overrides)
         rs = system.spec(sc, a.case, a.setting, a.seed, a.duration)
+        transport.secured(a.secure, "netem")
     except (ValueError, *USER_ERRORS) as exc:
         print(f"netem: error: {exc}", file=sys.stderr)
         return 2
+    if a.secure is not None:
+        transport.log_to_stderr()  # TLS handshakes and access-control denials
     transport.install_sigterm_handler()
     try:
-        return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out)
+        return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
+                   a.rerun)
     except transport.TransportError as exc:
         print(f"netem: {exc}", file=sys.stderr)
         return 1

@@ -25,6 +25,9 @@ from follower_site import site as fsite
 from leader_site import site as lsite
 from netem.profiles import delay_at
 from teleop import scenario, system, trajectory, transport, wire
+from teleop import supervision as sv
+from teleop import recording
+from teleop.recording import RerunSink, add_rerun_args
 from teleop.runner import tick_time
 
 CLOCKS = ("realtime", "lockstep")
@@ -32,6 +35,7 @@ START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far
 SPIN_NS = 300_000             # realtime: sleep until this close to a deadline, then spin
 WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before giving up
 FLUSH_ROWS = 1000
+GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
 INBOX_LEN = 8192              # > the longest lookahead (T/period = 1150 ticks at s6)
 
 
@@ -54,54 +58,77 @@ class SiteConfig:
     clock: str
     direct: bool
     out: Path
+    secure: Path | None = None     # certificate directory: TLS, own certificate, access rules (teleop certs)
+    rerun: RerunSink = RerunSink()  # where the Rerun recording goes (teleop/recording.py)
 
 
-class _Leader:
+class _Site:
+    """What differs between the two sites: their plant, controller and message body. The rest of
+    a tick (receive, supervise, record) is common and below."""
+
+    name: str
+    other: str
+    inbound: str
+
+    def __init__(self, rs, setup, W, log_width, width):
+        self.rs, self.setup, self.W = rs, setup, W
+        self.supervision = system.supervision(rs, self.name)
+        self.sup, self.kf = sv.new_state(self.supervision)
+        self.log = np.empty(log_width)
+        self.width = width
+        self.link_at = width - trajectory.LINK_WIDTH
+
+    def record_state(self, row):
+        row[:len(self.state)] = self.state
+        return len(self.state)
+
+
+class _Leader(_Site):
     name, other, inbound = "leader", "follower", "d1"
 
     def __init__(self, rs):
-        self.setup = system.leader(rs)
+        super().__init__(rs, system.leader(rs), system.weights(rs)[0], lsite.LOG_WIDTH, trajectory.LEADER_WIDTH)
         self.state = self.setup.x0.copy()
-        self.W = system.weights(rs)[0]
-        self.log = np.empty(lsite.LOG_WIDTH)
-        self.width = trajectory.LEADER_WIDTH
 
     def outgoing(self, out):
         lsite.outgoing(self.state, out)
 
-    def initial_remote(self, rs, out):
-        other = system.follower(rs)
+    def own_motion(self):
+        return lsite.own_motion(self.state)
+
+    def initial_remote(self, out):
+        other = system.follower(self.rs)
         fsite.outgoing(other.s0, other.control, out)
 
-    def tick(self, remote, t0, h, n_sub, row):
-        n = len(self.state)
-        row[:n] = self.state
+    def tick(self, remote, adapt, t0, h, n_sub, row):
+        n = self.record_state(row)
         S = self.setup
-        lsite.leader_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.tau_h_windows, True, self.log)
+        lsite.leader_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.tau_h_windows, adapt,
+                          sv.device_damping(self.sup, self.supervision), self.log)
         row[n:n + len(self.log)] = self.log
 
 
-class _Follower:
+class _Follower(_Site):
     name, other, inbound = "follower", "leader", "d2"
 
     def __init__(self, rs):
-        self.setup = system.follower(rs)
+        super().__init__(rs, system.follower(rs), system.weights(rs)[1], fsite.LOG_WIDTH, trajectory.FOLLOWER_WIDTH)
         self.state = self.setup.s0.copy()
-        self.W = system.weights(rs)[1]
-        self.log = np.empty(fsite.LOG_WIDTH)
-        self.width = trajectory.FOLLOWER_WIDTH
 
     def outgoing(self, out):
         fsite.outgoing(self.state, self.setup.control, out)
 
-    def initial_remote(self, rs, out):
-        lsite.outgoing(system.leader(rs).x0, out)
+    def own_motion(self):
+        return fsite.own_motion(self.state, self.setup.control)
 
-    def tick(self, remote, t0, h, n_sub, row):
-        n = len(self.state)
-        row[:n] = self.state
+    def initial_remote(self, out):
+        lsite.outgoing(system.leader(self.rs).x0, out)
+
+    def tick(self, remote, adapt, t0, h, n_sub, row):
+        n = self.record_state(row)
         S = self.setup
-        fsite.follower_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.f_e_windows, True, self.log)
+        fsite.follower_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.f_e_windows, adapt,
+                            sv.brake_gain(self.sup, self.supervision), self.log)
         row[n:n + len(self.log)] = self.log
 
 
@@ -115,27 +142,39 @@ class _Counters:
 
 
 class _Recorder:
-    """Rows appended to DIR/rows.f64 in blocks: a bounded buffer, a file that grows."""
+    """Rows appended to DIR/rows.f64 in blocks: a bounded buffer, a file that grows.
 
-    def __init__(self, path: Path, width: int, dtype=np.float64):
+    sink(first, block, wall_ns), if given, also receives each flushed block (n, width), the index
+    of its first row and the wall clock [ns] at which each row was committed (n,); step(), if
+    given, runs once per row (the sink's share of work in each tick)."""
+
+    def __init__(self, path: Path, width: int, dtype=np.float64, sink=None, step=None):
         self.fh = open(path, "wb")
         self.buf = np.empty((FLUSH_ROWS, width), dtype=dtype)
         self.n = 0
         self.total = 0
+        self.sink, self.step = sink, step
+        self.wall_ns = np.empty(FLUSH_ROWS, dtype=np.int64) if sink is not None else None
 
     def row(self) -> np.ndarray:
         return self.buf[self.n]
 
     def commit(self):
+        if self.sink is not None:
+            self.wall_ns[self.n] = time.time_ns()
+            if self.step is not None:
+                self.step()
         self.n += 1
         self.total += 1
         if self.n == FLUSH_ROWS:
             self.flush()
 
     def flush(self):
-        self.fh.write(self.buf[:self.n].tobytes())
+        n, self.n = self.n, 0
+        self.fh.write(self.buf[:n].tobytes())
         self.fh.flush()
-        self.n = 0
+        if self.sink is not None and n:
+            self.sink(self.total - n, self.buf[:n], self.wall_ns[:n])
 
     def close(self):
         self.flush()
@@ -151,45 +190,60 @@ def run(cfg: SiteConfig) -> int:
     rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
     link_setup = system.link(rs)
     site = _Leader(rs) if cfg.site == "leader" else _Follower(rs)
-    prof = (link_setup.d1 if site.inbound == "d1" else link_setup.d2).compiled()
+    prof = link_setup.delay(site.inbound).compiled()
     _warm_up(site, rs, prof)
     keys = transport.keys(cfg.run_id)
     router = cfg.direct and cfg.site == "leader"
+    tls = transport.secured(cfg.secure, cfg.site)
     conf = transport.make_config("router" if router else "client", () if router else cfg.connect,
-                                 cfg.listen if router else (), connect_timeout_ms=10_000)
+                                 cfg.listen if router else (), connect_timeout_ms=10_000, tls=tls,
+                                 access=transport.access_control(keys, hub="leader") if tls and router else None)
     cfg.out.mkdir(parents=True, exist_ok=True)
     period_ns, n_sub = rs.period_ns, sc.run.substeps
     h = period_ns * 1e-9 / n_sub
     counters = _Counters()
     rejects = wire.RejectCounter(run_id=cfg.run_id, sender=site.other)
-    recorder = _Recorder(cfg.out / "rows.f64", site.width)
+    rec = recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site, blueprint=cfg.site == "leader")
+    columns = trajectory.LEADER_COLUMNS if cfg.site == "leader" else trajectory.FOLLOWER_COLUMNS
+    sitelog = recording.SiteLog(rec, cfg.site, columns, recording.Geometry.of(rs), period_ns) if rec else None
+    recorder = _Recorder(cfg.out / "rows.f64", site.width, sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
     arrivals = _Recorder(cfg.out / "arrivals.i64", 4, np.int64)  # seq, send wall, receive wall, imposed delay [ns]
     timing = open(cfg.out / "timing.f64", "wb")
+    events = _Events(cfg.out / "events.jsonl", cfg.site)
+    events.rerun = rec
     outcome = "completed"
     drift_ns = None
+    loop_cpu0 = None  # process CPU time at the first tick: meta.json's loop_cpu_s (make bench)
     try:
         with transport.Link(conf) as link:
             inbox = link.subscribe(_inbound_key(cfg, keys, site.other), maxlen=INBOX_LEN)
-            starts = link.subscribe(keys.status("leader"), maxlen=64) if cfg.site == "follower" else None
+            peer_status = link.subscribe(keys.status(site.other), maxlen=64)
             presence = link.watch_alive(keys.alive_any)
             outlet = link.publisher(keys.raw(cfg.site))
             status = link.publisher(keys.status(cfg.site))
+            events.status = status
             link.declare_alive(keys.alive(cfg.site))
             needed = {site.other} | (set() if cfg.direct else {"netem"})
             if not presence.wait_for(lambda names: needed <= names, 30.0):
                 raise SiteFailure(f"{cfg.site}: {', '.join(sorted(needed - presence.names()))} never came up")
             if not outlet.wait_matched(10.0):
                 raise SiteFailure(f"{cfg.site}: nobody subscribes to {keys.raw(cfg.site)}")
-            epoch_ns = _agree_start(cfg, status, starts)
-            remote = np.zeros(4)
+            epoch_ns = _agree_start(cfg, status, peer_status)
+            held = np.zeros(4)      # the newest delayed sample (what the paper's controller uses)
             if link_setup.hold_initial:
-                site.initial_remote(rs, remote)
+                site.initial_remote(held)
+            used = np.empty(4)      # what the controller uses (teleop/supervision.py)
+            ev = np.zeros(4)
             body = np.empty(4)
             pending: deque = deque()
             last_seq = -1
             last_release = -1  # FIFO: every later message is released at or after this [ns]
             held_t_ns = -1
+            due = -1 if cfg.clock == "lockstep" else np.nan  # real time: lost messages leave no notice
+            peer_done = False
+            present_ns = 0
             mono0 = time.perf_counter_ns() + (epoch_ns - time.time_ns())
+            loop_cpu0 = time.process_time()
             for j in range(rs.n_ticks):
                 t_ns = j * period_ns
                 t0 = tick_time(j, period_ns)
@@ -221,7 +275,7 @@ def run(cfg: SiteConfig) -> int:
                             a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
                             arrivals.commit()
                     # Everything due by t_j is in hand once the remote's tick j is, or once a message
-                        # released after t_j is (FIFO: later ones come no earlier): lookahead.
+                    # released after t_j is (FIFO: later ones come no earlier): lookahead.
                     if cfg.clock == "realtime" or last_seq >= j or last_release > t_ns:
                         break
                     if not inbox.wait_for(lambda: len(inbox) > 0, WAIT_REMOTE_S):
@@ -230,47 +284,125 @@ def run(cfg: SiteConfig) -> int:
                                           + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
                 while pending and (cfg.clock == "realtime" or _release(pending[0]) <= t_ns):
                     m = pending.popleft()
+                    if cfg.clock == "lockstep":
+                        due = m.seq
                     if m.dropped:
                         counters.drop_notices += 1
                         continue
                     counters.delivered += 1
-                    remote[0], remote[1] = m.pos
-                    remote[2], remote[3] = m.vel
+                    held[0], held[1] = m.pos
+                    held[2], held[3] = m.vel
                     held_t_ns = m.t_ns
+                    sv.note_sample(site.sup, site.kf, site.supervision, m.seq, m.t_ns * 1e-9, t0, held)
+                # Supervise: in lockstep the peers' liveliness does not drive virtual time (a dead
+                # peer stops the run above); in real time a peer gone before saying done is lost.
+                if cfg.clock == "realtime":
+                    peer_done = peer_done or _said_done(peer_status)
+                    if peer_done or needed <= presence.names():
+                        present_ns = t_ns
+                    # Gone = absent for GONE_AFTER_NS and without a goodbye: the goodbye and the
+                    # token's end travel on different threads, so allow them a moment to agree.
+                    alive = t_ns - present_ns < GONE_AFTER_NS
+                else:
+                    alive = True
+                adapt = sv.supervise(site.sup, site.kf, site.supervision, t0, held, site.own_motion(), alive, used, ev)
+                if ev[0]:
+                    events.add(t0, ev)
                 row = recorder.row()
-                site.tick(remote, t0, h, n_sub, row)
-                row[-2] = delay_at(prof[0], prof[1], prof[2], prof[3], t0)
-                row[-1] = (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan
+                site.tick(used, adapt, t0, h, n_sub, row)
+                sv.record_link(row, site.link_at, delay_at(prof[0], prof[1], prof[2], prof[3], t0),
+                               (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, site.sup, used, due)
                 recorder.commit()
                 if j % 1000 == 0:
                     status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0}))
             if cfg.clock == "realtime":
                 drift_ns = (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns
             status.put(wire.encode_obj({"kind": "done", "site": cfg.site}))
+            if cfg.clock == "lockstep":
+                # Close only once the peer is done too (or gone): a site may finish up to a delay
+                # ahead, and closing drops what it still has in flight, which the peer needs (seen
+                # on a loaded host: a finished follower's last ~300 states never left it).
+                deadline = time.monotonic() + WAIT_REMOTE_S
+                while (not _said_done(peer_status) and site.other in presence.names()
+                       and time.monotonic() < deadline):
+                    peer_status.wait_for(lambda: len(peer_status) > 0, 0.1)
     except SystemExit:
         outcome = "terminated"
         raise
     finally:
         recorder.close()
+        if rec is not None:
+            rec.event(recorder.total * period_ns * 1e-9, time.time_ns(), cfg.site, f"{cfg.site}: {outcome}")
+            rec.close()
         arrivals.close()
+        events.close()
         timing.write(np.asarray(counters.lateness_ns, dtype=np.float64).tobytes())
         timing.close()
         meta = {"site": cfg.site, "run_id": cfg.run_id, "clock": cfg.clock, "outcome": outcome,
                 "rows": recorder.total, "width": site.width, "sent": counters.sent,
                 "delivered": counters.delivered, "drop_notices": counters.drop_notices,
                 "stale": counters.stale, "rejected": rejects.rejected, "rejected_by_reason": rejects.counts(),
-                "drift_ns": drift_ns}
+                "lost_by_gap": int(sv.lost_count(site.sup)), "link_state": sv.STATES[int(sv.link_state(site.sup))],
+                "drift_ns": drift_ns,
+                "loop_cpu_s": None if loop_cpu0 is None else time.process_time() - loop_cpu0,
+                # What the run was, so that `teleop assemble DIR` can rebuild it from the outputs alone.
+                "spec": {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides), "case": rs.case,
+                         "setting": rs.setting, "seed": rs.seed, "duration_s": rs.duration_s, "direct": cfg.direct}}
         (cfg.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return 0
+
+
+class _Events:
+    """Link-state transitions: appended to DIR/events.jsonl as they happen (flushed, so the
+    launcher can print them live), published on the site's status key, alerts on stderr."""
+
+    def __init__(self, path: Path, site: str):
+        self.fh = open(path, "w")
+        self.site = site
+        self.status = None
+        self.rerun = None
+
+    def add(self, t: float, ev: np.ndarray) -> None:
+        e = {**sv.event(t, self.site, ev), "wall_ns": time.time_ns()}
+        self.fh.write(json.dumps(e) + "\n")
+        self.fh.flush()
+        if self.rerun is not None:
+            self.rerun.link_event(e)
+        if self.status is not None:
+            self.status.put(wire.encode_obj({"kind": "link", **e}))
+        if e["to"] == "safe_stop":
+            what = "robot stopping" if self.site == "follower" else "ALERT operator: follower out of reach, device held"
+            print(f"{self.site}: link down at t = {t:.3f} s ({e['reason']}): {what}", file=sys.stderr, flush=True)
+        elif e["to"] == "ok" and e["from"] == "recovering":
+            print(f"{self.site}: link recovered at t = {t:.3f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+def _said_done(peer_status) -> bool:
+    for item in peer_status.drain():
+        try:
+            if wire.decode_obj(item.payload).get("kind") == "done":
+                return True
+        except wire.WireError:
+            continue
+    return False
 
 
 def _warm_up(site, rs, prof) -> None:
     """Load (or compile) the kernels before joining, on copies: a cold first tick must not look
     like a dead peer to the other site."""
     state, W = site.state.copy(), site.W.copy()
+    sup, kf = site.sup.copy(), site.kf.copy()
     row = np.empty(site.width)
-    site.tick(np.zeros(4), 0.0, 1e-4, 1, row)
+    sv.note_sample(site.sup, site.kf, site.supervision, 0, 0.0, 0.0, np.zeros(4))
+    used, ev = np.empty(4), np.zeros(4)
+    sv.supervise(site.sup, site.kf, site.supervision, 0.0, np.zeros(4), site.own_motion(), True, used, ev)
+    site.tick(used, True, 0.0, 1e-4, 1, row)
+    sv.record_link(row, site.link_at, 0.0, 0.0, site.sup, used, 0.0)
     site.outgoing(np.empty(4))
+    site.sup[:], site.kf[:] = sup, kf
     delay_at(prof[0], prof[1], prof[2], prof[3], 0.0)
     tick_time(0, rs.period_ns)
     site.state[:], site.W[:] = state, W
@@ -327,6 +459,9 @@ def add_site_args(p) -> None:
     p.add_argument("--clock", choices=CLOCKS, default="realtime")
     p.add_argument("--direct", action="store_true", help="no proxy: the leader listens, the follower connects")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--secure", type=Path, metavar="CERTDIR",
+                   help="TLS with this site's certificate from CERTDIR (teleop certs); endpoints become tls/")
+    add_rerun_args(p, default="off")
 
 
 def site_main(site: str, argv: list[str] | None = None) -> int:
@@ -340,11 +475,15 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
     try:
         cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.setting, a.seed, a.duration,
                          a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
-                         tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out)
+                         tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out, a.secure,
+                         a.rerun)
         transport.keys(cfg.run_id)
+        transport.secured(cfg.secure, site)
     except ValueError as exc:
         print(f"{site}: error: {exc}", file=sys.stderr)
         return 2
+    if cfg.secure is not None:
+        transport.log_to_stderr()
     transport.install_sigterm_handler()
     try:
         return run(cfg)

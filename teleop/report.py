@@ -19,9 +19,12 @@ def run_metadata(rs: RunSpec) -> dict:
 
 
 def write_run(out: Path, rs: RunSpec, traj: dict[str, np.ndarray], metrics: dict, force: bool,
-              extra: dict | None = None) -> None:
+              extra: dict | None = None, also=None) -> None:
+    """also(stage), if given, writes more into the run directory before it is complete."""
     with staged(out, force) as stage:
         write_json(stage / "metrics.json", {**run_metadata(rs), **metrics, **(extra or {})})
         write_npz(stage / "trajectory.npz", traj)
         figures.run_figures(traj, stage, f"{rs.scenario.name} {rs.case} setting {rs.setting}",
                             rs.scenario.coupling.k_g)
+        if also is not None:
+            also(stage)

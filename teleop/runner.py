@@ -16,8 +16,10 @@ from follower_site import site as fsite
 from leader_site import site as lsite
 from netem.channel import release_ns
 from netem.profiles import delay_at
+from netem.loss import loss_mask
+from teleop import supervision as sv
 from teleop import system, trajectory
-from teleop.metrics import figure8
+from teleop.metrics import figure8, supervision_metrics
 
 
 @njit(cache=True)
@@ -26,12 +28,39 @@ def tick_time(j, period_ns):
     return (j * period_ns) * 1e-9
 
 
+MAX_EVENTS = 4096
+
+
+@njit(cache=True)
+def _receive(j, t0, period_ns, rel, drop, msgs, nxt, held, sup, kf, par):
+    """Take every message released by t_j in order: the newest due (lost or not) and the newest
+    delivered; each delivered one goes to the supervisor. Returns (next, held, due)."""
+    t_ns = j * period_ns
+    due = nxt - 1
+    while nxt <= j and rel[nxt] <= t_ns:
+        due = nxt
+        if not drop[nxt]:
+            held = nxt
+            sv.note_sample(sup, kf, par, nxt, tick_time(nxt, period_ns), t0, msgs[nxt])
+        nxt += 1
+    return nxt, held, due
+
+
+@njit(cache=True)
+def _event(events, n_events, t, site, ev):
+    if ev[0] != 0.0:
+        k = n_events[0]
+        if k < events.shape[0]:
+            events[k, 0], events[k, 1], events[k, 2], events[k, 3], events[k, 4] = t, site, ev[1], ev[2], ev[3]
+        n_events[0] = k + 1
+
+
 @njit(cache=True)
 def run_kernel(n_ticks, period_ns, n_sub,
-               x_m, W_m, pp_m, pc_m, tau_h_w,
-               s_f, W_s, pp_f, pc_f, f_e_w,
+               x_m, W_m, pp_m, pc_m, tau_h_w, sv_m,
+               s_f, W_s, pp_f, pc_f, f_e_w, sv_f,
                p1, p2, drop1, drop2, hold_initial,
-               rec_m, rec_f):
+               rec_m, rec_f, events, n_events):
     h = period_ns * 1e-9 / n_sub
     lw = lsite.LOG_WIDTH
     fw = fsite.LOG_WIDTH
@@ -44,6 +73,11 @@ def run_kernel(n_ticks, period_ns, n_sub,
     if hold_initial:
         lsite.outgoing(x_m, remote_at_f)
         fsite.outgoing(s_f, pc_f, remote_at_l)
+    sup_m, kf_m = sv.new_state(sv_m)
+    sup_f, kf_f = sv.new_state(sv_f)
+    used_m = np.empty(4)
+    used_f = np.empty(4)
+    ev = np.zeros(4)
     held_m = -1
     held_f = -1
     next_m = 0
@@ -61,28 +95,28 @@ def run_kernel(n_ticks, period_ns, n_sub,
         prev_f = release_ns(t_ns, p1[0], p1[1], p1[2], p1[3], prev_f)
         rel_m[j] = prev_m
         rel_f[j] = prev_f
-        while next_m <= j and rel_m[next_m] <= t_ns:
-            if not drop2[next_m]:
-                held_m = next_m
-            next_m += 1
-        while next_f <= j and rel_f[next_f] <= t_ns:
-            if not drop1[next_f]:
-                held_f = next_f
-            next_f += 1
+        next_m, held_m, due_m = _receive(j, t0, period_ns, rel_m, drop2, msg_m, next_m, held_m, sup_f, kf_f, sv_f)
+        next_f, held_f, due_f = _receive(j, t0, period_ns, rel_f, drop1, msg_f, next_f, held_f, sup_m, kf_m, sv_m)
         if held_m >= 0:
             remote_at_f[:] = msg_m[held_m]
         if held_f >= 0:
             remote_at_l[:] = msg_f[held_f]
+        adapt_m = sv.supervise(sup_m, kf_m, sv_m, t0, remote_at_l, lsite.own_motion(x_m), True, used_m, ev)
+        _event(events, n_events, t0, 0, ev)
+        adapt_f = sv.supervise(sup_f, kf_f, sv_f, t0, remote_at_f, fsite.own_motion(s_f, pc_f), True, used_f, ev)
+        _event(events, n_events, t0, 1, ev)
         rec_m[j, 0:4] = x_m
         rec_f[j, 0:8] = s_f
-        lsite.leader_tick(x_m, W_m, remote_at_l, t0, h, n_sub, pp_m, pc_m, tau_h_w, True, log_m)
-        fsite.follower_tick(s_f, W_s, remote_at_f, t0, h, n_sub, pp_f, pc_f, f_e_w, True, log_f)
+        lsite.leader_tick(x_m, W_m, used_m, t0, h, n_sub, pp_m, pc_m, tau_h_w, adapt_m,
+                          sv.device_damping(sup_m, sv_m), log_m)
+        fsite.follower_tick(s_f, W_s, used_f, t0, h, n_sub, pp_f, pc_f, f_e_w, adapt_f,
+                            sv.brake_gain(sup_f, sv_f), log_f)
         rec_m[j, 4:4 + lw] = log_m
         rec_f[j, 8:8 + fw] = log_f
-        rec_m[j, 4 + lw] = delay_at(p1[0], p1[1], p1[2], p1[3], t0)
-        rec_f[j, 8 + fw] = delay_at(p2[0], p2[1], p2[2], p2[3], t0)
-        rec_m[j, 5 + lw] = (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan
-        rec_f[j, 9 + fw] = (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan
+        sv.record_link(rec_m[j], 4 + lw, delay_at(p1[0], p1[1], p1[2], p1[3], t0),
+                       (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan, sup_m, used_m, due_f)
+        sv.record_link(rec_f[j], 8 + fw, delay_at(p2[0], p2[1], p2[2], p2[3], t0),
+                       (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan, sup_f, used_f, due_m)
 
 
 @dataclass(frozen=True)
@@ -100,12 +134,20 @@ def simulate(rs: system.RunSpec) -> Result:
     x_m, s_f = L.x0.copy(), F.s0.copy()
     rec_m = np.empty((n, trajectory.LEADER_WIDTH))
     rec_f = np.empty((n, trajectory.FOLLOWER_WIDTH))
-    no_drop = np.zeros(n, dtype=np.bool_)
+    drops = {d: loss_mask(*link.loss(d).compiled()[:2], link.seed, system.loss_stream(d),
+                          link.loss(d).compiled()[2], n, rs.period_ns) for d in ("d1", "d2")}
+    events = np.zeros((MAX_EVENTS, 5))
+    n_events = np.zeros(1, np.int64)
     run_kernel(n, rs.period_ns, rs.scenario.run.substeps,
-               x_m, W_m, L.plant, L.control, L.tau_h_windows,
-               s_f, W_s, F.plant, F.control, F.f_e_windows,
-               link.d1.compiled(), link.d2.compiled(), no_drop, no_drop, link.hold_initial,
-               rec_m, rec_f)
+               x_m, W_m, L.plant, L.control, L.tau_h_windows, system.supervision(rs, "leader"),
+               s_f, W_s, F.plant, F.control, F.f_e_windows, system.supervision(rs, "follower"),
+               link.d1.compiled(), link.d2.compiled(), drops["d1"], drops["d2"], link.hold_initial,
+               rec_m, rec_f, events, n_events)
+    if n_events[0] > MAX_EVENTS:
+        raise RuntimeError(f"the link changed state {n_events[0]} times, more than the {MAX_EVENTS} recorded")
     t = np.arange(n) * (rs.period_ns * 1e-9)
     traj = trajectory.assemble(t, rec_m, rec_f)
-    return Result(rs, traj, figure8(traj, rs.scenario.coupling.k_g))
+    evs = [sv.event(e[0], sv.SITES[int(e[1])], np.array([1.0, e[2], e[3], e[4]])) for e in events[:n_events[0]]]
+    metrics = {**figure8(traj, rs.scenario.coupling.k_g), "events": evs,
+               "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)}
+    return Result(rs, traj, metrics)

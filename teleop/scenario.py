@@ -85,6 +85,28 @@ class DelayConfig:
 
 
 @dataclass(frozen=True)
+class LinkConfig:
+    loss_d1: str         # none | bernoulli:p=P | ge:p=P,r=R[,good=G,bad=B] (netem/loss.py)
+    loss_d2: str
+    dropouts: tuple[tuple[str, float, float], ...]  # [direction d1|d2|both, start_s, duration_s]
+
+
+@dataclass(frozen=True)
+class SupervisionConfig:
+    bridge_after_s: float    # s   no fresh sample for this long: bridge with the estimator
+    stop_after_s: float      # s   ... for this long (or the remote process gone): safe stop
+    resume_after_s: float    # s   healthy this long after a safe stop: back to ok
+    decel_v_mps2: float      # m/s²    bound on the follower's commanded deceleration (safe stop, recovery)
+    decel_w_radps2: float    # rad/s²
+    hold_damping_Nms: float  # N m s/rad  extra leader damping while the link is down
+    brake_gain_per_s: float  # 1/s   the follower's braking law: its velocity follows the stop ramp within 1/gain
+    kf_jerk_leader: float    # white-jerk PSD of the Kalman model of q_m [rad²/s⁵] (follower's estimator)
+    kf_jerk_follower: float  # ... of z_s [(m/s)²/s⁵] (leader's estimator)
+    kf_sigma_pos: float      # measurement noise std of the position part
+    kf_sigma_vel: float      # ... of the rate part
+
+
+@dataclass(frozen=True)
 class InputsConfig:
     windows: tuple[tuple[float, float, float, float], ...]  # [t_start, t_end, v1, v2]
 
@@ -126,6 +148,8 @@ class Scenario:
     coupling: CouplingConfig
     damping: DampingConfig
     delay: DelayConfig
+    link: LinkConfig
+    supervision: SupervisionConfig
     operator: InputsConfig
     environment: InputsConfig
     initial: InitialConfig
@@ -147,7 +171,7 @@ _TABLES = {
     "run": RunConfig, "leader": ManipulatorParams, "follower": SkidSteerParams,
     "leader_control": LeaderControlConfig, "follower_control": FollowerControlConfig,
     "coupling": CouplingConfig, "damping": DampingConfig, "delay": DelayConfig,
-    "operator": InputsConfig, "environment": InputsConfig, "initial": InitialConfig,
+    "link": LinkConfig, "supervision": SupervisionConfig, "operator": InputsConfig, "environment": InputsConfig, "initial": InitialConfig,
     "sweep": SweepConfig, "certificate": CertificateConfig,
 }
 SETTINGS = ("A", "B", "pd")
@@ -282,6 +306,19 @@ def _check(sc: Scenario) -> None:
         raise ScenarioError(f"{sc.source}: [delay] history must be 'empty' or 'initial', got '{sc.delay.history}'")
     if sc.delay.shape not in ("sine", "constant"):
         raise ScenarioError(f"{sc.source}: [delay] shape must be 'sine' or 'constant', got '{sc.delay.shape}'")
+    for i, (which, start, duration) in enumerate(sc.link.dropouts):
+        if which not in ("d1", "d2", "both") or start < 0 or duration <= 0:
+            raise ScenarioError(f"{sc.source}: [link] dropouts[{i}] = {[which, start, duration]}: needs "
+                                f"[\"d1\"|\"d2\"|\"both\", start_s ≥ 0, duration_s > 0]")
+    sv = sc.supervision
+    if not 0 < sv.bridge_after_s < sv.stop_after_s or sv.resume_after_s < 0:
+        raise ScenarioError(f"{sc.source}: [supervision] needs 0 < bridge_after_s < stop_after_s and resume_after_s ≥ 0")
+    positive = ("brake_gain_per_s", "decel_v_mps2", "decel_w_radps2", "kf_jerk_leader", "kf_jerk_follower", "kf_sigma_pos", "kf_sigma_vel")
+    for key in positive:
+        if not getattr(sv, key) > 0:
+            raise ScenarioError(f"{sc.source}: [supervision] {key} must be positive, got {getattr(sv, key)}")
+    if sv.hold_damping_Nms < 0:
+        raise ScenarioError(f"{sc.source}: [supervision] hold_damping_Nms must be ≥ 0")
     if sc.leader_control.hidden < 1:
         raise ScenarioError(f"{sc.source}: [leader_control] hidden must be ≥ 1")
     for case in sc.sweep.cases:

@@ -12,8 +12,10 @@ from follower_site.skid_steer import SkidSteerParams
 from leader_site.controller import LeaderControlParams
 from leader_site.manipulator import ManipulatorParams
 from netem import profiles
-from netem.profiles import DelayProfile
+from netem.loss import STREAMS, LossModel, parse_loss
+from netem.profiles import DelayProfile, ProfileError
 from teleop import flnn, stability
+from teleop.supervision import SupervisionParams
 from teleop.scenario import SETTINGS, Scenario, ScenarioError
 
 
@@ -76,6 +78,15 @@ class LinkSetup:
     d1: DelayProfile      # follower → leader
     d2: DelayProfile      # leader → follower
     hold_initial: bool    # receivers output the other site's initial state before the first sample
+    loss1: LossModel      # d1's losses and dropouts
+    loss2: LossModel
+    seed: int             # of the loss draws
+
+    def loss(self, direction: str) -> LossModel:
+        return self.loss1 if direction == "d1" else self.loss2
+
+    def delay(self, direction: str) -> DelayProfile:
+        return self.d1 if direction == "d1" else self.d2
 
 
 def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,5 +159,39 @@ def delay_profile(rs: RunSpec, direction: str) -> DelayProfile:
     return prof
 
 
+def loss_model(rs: RunSpec, direction: str) -> LossModel:
+    """The scenario's loss model for 'd1' or 'd2' with its dropout windows."""
+    lk = rs.scenario.link
+    spec = lk.loss_d1 if direction == "d1" else lk.loss_d2
+    try:
+        model = parse_loss(spec)
+    except ProfileError as exc:
+        raise ScenarioError(f"{rs.scenario.source}: [link] loss_{direction}: {exc}") from None
+    return model.with_dropouts((s, d) for which, s, d in lk.dropouts if which in (direction, "both"))
+
+
 def link(rs: RunSpec) -> LinkSetup:
-    return LinkSetup(delay_profile(rs, "d1"), delay_profile(rs, "d2"), rs.scenario.delay.history == "initial")
+    return LinkSetup(delay_profile(rs, "d1"), delay_profile(rs, "d2"), rs.scenario.delay.history == "initial",
+                     loss_model(rs, "d1"), loss_model(rs, "d2"), rs.seed)
+
+
+def loss_stream(direction: str) -> int:
+    return STREAMS[direction]
+
+
+def supervision(rs: RunSpec, site: str) -> SupervisionParams:
+    """The link supervisor of 'leader' (watching d1) or 'follower' (watching d2)."""
+    sv, k_g = rs.scenario.supervision, rs.scenario.coupling.k_g
+    T1, T2 = rs.bounds
+    decel = np.array([sv.decel_v_mps2, sv.decel_w_radps2])
+    leader_site = site == "leader"
+    return SupervisionParams(
+        bridge_after=sv.bridge_after_s, stop_after=sv.stop_after_s, resume_after=sv.resume_after_s,
+        # The leader's remote is z_s (velocity units); the follower's is q_m, scaled by k_g.
+        rate=decel if leader_site else decel / k_g,
+        stop_to_zero=0.0 if leader_site else 1.0,
+        hold_damping=sv.hold_damping_Nms if leader_site else 0.0,
+        brake_gain=0.0 if leader_site else sv.brake_gain_per_s,
+        jerk=sv.kf_jerk_follower if leader_site else sv.kf_jerk_leader,
+        sigma_pos=sv.kf_sigma_pos, sigma_vel=sv.kf_sigma_vel,
+        period=rs.period_ns * 1e-9, first_due=T1 if leader_site else T2)

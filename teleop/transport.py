@@ -5,6 +5,11 @@ Topology: the netem proxy is the hub. It opens a ROUTER-mode session listening o
 the proxy process. In direct mode (no proxy) the leader is the router and the follower its
 client. Scouting is off everywhere: a process talks only to the endpoints it is given.
 
+Secured (`make_config(..., tls=TlsFiles, access=access_control(...))`, the `--secure CERTDIR`
+option): TLS only, each process presenting its own certificate, the router admitting only the
+run's authority and filtering every message by the sender's certificate name (see
+`access_control`). `log_to_stderr` puts Zenoh's record of handshakes and denials on stderr.
+
 Payloads are opaque bytes here (teleop.wire encodes them). Zenoh runs subscriber, liveliness and
 queryable callbacks on its own threads; they only copy bytes into thread-safe structures
 (`Inbox`, `Presence`) that the owning thread reads, and never call Zenoh.
@@ -19,6 +24,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import os
 import re
 import signal
 import sys
@@ -26,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Literal, get_args
 
@@ -97,6 +104,128 @@ def keys(run_id: str) -> Keys:
     return Keys(run_id)
 
 
+# Security (`--secure CERTDIR`): TLS on every link, each process presenting its own certificate
+# (mutual TLS) issued by the run's local authority (teleop/certs.py), the subject common name
+# being the identity; the router admits only that authority's certificates and applies
+# `access_control(keys, hub)` by common name. The ACL cannot be changed while a router runs.
+SITES = ("leader", "follower")
+OPERATOR = "operator"
+IDENTITIES = (*SITES, "netem", OPERATOR)  # what `teleop certs` issues by default
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """The TLS files of one identity in a certificate directory (the layout `teleop certs` writes):
+    `ca` the authority every process trusts, `cert` and `key` the identity's own (PEM)."""
+
+    CA = "ca.pem"
+    CA_KEY = "ca-key.pem"  # read by `teleop certs` only; never mounted into a process
+
+    identity: str
+    ca: Path
+    cert: Path
+    key: Path
+
+    @classmethod
+    def in_dir(cls, certdir: Path | str, identity: str) -> TlsFiles:
+        """The files of `identity` in `certdir`: ca.pem, IDENTITY.pem, IDENTITY-key.pem."""
+        d = Path(certdir)
+        _check_name("identity", identity)
+        return cls(identity, d / cls.CA, d / f"{identity}.pem", d / f"{identity}-key.pem")
+
+    def check(self) -> TlsFiles:
+        """Self, or ValueError naming the files that are missing."""
+        missing = [str(p) for p in (self.ca, self.cert, self.key) if not p.is_file()]
+        if missing:
+            raise ValueError(f"--secure: missing {', '.join(missing)} (create them with `teleop certs "
+                             f"{self.ca.parent}`)")
+        return self
+
+
+def secured(certdir: Path | str | None, identity: str) -> TlsFiles | None:
+    """The checked TLS files of `identity` in `certdir` (ValueError naming what is missing), or
+    None if `certdir` is None (not secured)."""
+    return None if certdir is None else TlsFiles.in_dir(certdir, identity).check()
+
+
+# What a secured process logs of Zenoh (RUST_LOG, if set, replaces it): warnings and errors;
+# every TLS handshake accepted (with the peer's certificate name) or refused (with the reason);
+# "Msg intercepted!" for every message the access rules drop (Zenoh gives no
+# detail at that level, and its detailed decisions are logged only alongside every *allowed*
+# message, thousands a second); and "did not match any configured ACL subject" for an identity
+# that has no rights at all.
+SECURE_LOG = ("warn,zenoh_link_tls=debug,zenoh::net::routing::interceptor=trace,"
+              "zenoh::net::routing::interceptor::access_control=info")
+
+
+def log_to_stderr(directives: str = SECURE_LOG) -> None:
+    """Turn Zenoh's own log on, uncoloured, on this process's stderr (once per process).
+
+    The binding writes it to file descriptor 1, so fd 1 is pointed at stderr: call this only in
+    a process that prints nothing of its own on stdout (the proxy, the sites).
+    """
+    os.environ.setdefault("NO_COLOR", "1")
+    sys.stdout.flush()
+    os.dup2(sys.stderr.fileno(), 1)
+    zenoh.init_log_from_env_or(directives)
+
+
+def secure_endpoint(endpoint: str) -> str:
+    """`endpoint` on TLS: tcp/HOST:PORT becomes tls/HOST:PORT, tls/ stays; anything else is a
+    ValueError (one option secures a process, so its tcp endpoints follow it)."""
+    proto, sep, address = endpoint.partition("/")
+    if not sep or proto not in ("tcp", "tls"):
+        raise ValueError(f"endpoint {endpoint!r}: a secured link is tls/HOST:PORT (or tcp/HOST:PORT, made tls)")
+    return f"tls/{address}"
+
+
+def access_control(keys: Keys, hub: str = "netem") -> dict:
+    """The router's access rules for one run, by certificate common name (default: deny).
+
+    hub: the identity that runs the router ("netem", or "leader" in direct mode). The router's own
+    session is local and not filtered; these rules apply to what its clients send (ingress) and
+    receive (egress):
+    - a site publishes only its own raw state and status keys, and receives only its inbound
+      states (the proxy's delivered key; the other site's raw key in direct mode) and the other
+      site's status (the start announcement); it sees every run process's liveliness;
+    - only the hub publishes on the delivered keys (nobody else is allowed to put there);
+    - only the operator queries the proxy's control key (get and set alike: a rule cannot see
+      inside a query, and no site needs the control plane), and receives its replies;
+    - anyone else (a certificate of the authority with another name) is denied everything.
+    """
+    if hub not in ("netem", *SITES):
+        raise ValueError(f"hub {hub!r} is not netem, leader or follower")
+    rules: list[dict] = []
+    policies: list[dict] = []
+
+    def allow(identity: str, flow: str, messages: list[str], key_exprs: list[str]) -> None:
+        rule_id = f"{identity}-{flow}-{len(rules)}"
+        rules.append({"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages,
+                      "key_exprs": key_exprs})
+        policies[-1]["rules"].append(rule_id)
+
+    for site in SITES:
+        if site == hub:
+            continue
+        other = SITES[1 - SITES.index(site)]
+        inbound = keys.delivered(site) if hub == "netem" else keys.raw(other)
+        policies.append({"id": f"{site}-policy", "subjects": [site], "rules": []})
+        allow(site, "ingress", ["put"], [keys.raw(site), keys.status(site)])
+        allow(site, "ingress", ["declare_subscriber"], [inbound, keys.status(other)])
+        allow(site, "egress", ["put"], [inbound, keys.status(other)])
+        # Declarations of the subscribers to what the site publishes (its publishers' matching status).
+        allow(site, "egress", ["declare_subscriber"], [keys.raw(site), keys.status(site)])
+        allow(site, "ingress", ["liveliness_token"], [keys.alive(site)])
+        allow(site, "ingress", ["declare_liveliness_subscriber", "liveliness_query"], [keys.alive_any])
+        allow(site, "egress", ["liveliness_token"], [keys.alive_any])
+    policies.append({"id": f"{OPERATOR}-policy", "subjects": [OPERATOR], "rules": []})
+    allow(OPERATOR, "ingress", ["query"], [keys.control])
+    allow(OPERATOR, "egress", ["reply", "declare_queryable"], [keys.control])
+    subjects = [{"id": name, "cert_common_names": [name]} for name in (*SITES, OPERATOR) if name != hub]
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
 def make_config(
     mode: Mode,
     connect: Sequence[str] = (),
@@ -104,6 +233,8 @@ def make_config(
     *,
     lease_ms: int = DEFAULT_LEASE_MS,
     connect_timeout_ms: int = 0,
+    tls: TlsFiles | None = None,
+    access: dict | None = None,
 ) -> zenoh.Config:
     """A Zenoh configuration with explicit endpoints only.
 
@@ -113,6 +244,11 @@ def make_config(
     its socket closes), so every process of a run uses the same short lease. connect_timeout_ms: how long the first connection is retried before `Link` raises
     (0: one attempt; -1: forever). After a loss a client reconnects by itself (the
     router restarting, measured: back within 0.3 s, subscriptions and tokens re-declared).
+    tls: secure the session as the identity of these files: TLS only (tcp endpoints become tls,
+    see secure_endpoint), this identity's certificate presented on every link, peers verified
+    against the authority and, on connect, against the endpoint's host name; a link closes when
+    a certificate expires. access: the router's access rules (access_control); required for a
+    secured router, and only for one.
     """
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} is not one of {MODES}")
@@ -122,6 +258,13 @@ def make_config(
         raise ValueError("a router needs listen endpoints")
     if lease_ms <= 0:
         raise ValueError(f"lease_ms={lease_ms} must be > 0")
+    if access is not None and (tls is None or mode != "router"):
+        raise ValueError("access rules are for a secured router (authenticated by certificate) only")
+    if tls is not None and mode == "router" and access is None:
+        raise ValueError("a secured router needs access rules (transport.access_control)")
+    if tls is not None:
+        connect = [secure_endpoint(e) for e in connect]
+        listen = [secure_endpoint(e) for e in listen]
     settings = {
         "mode": mode,
         "connect/endpoints": list(connect),
@@ -142,6 +285,21 @@ def make_config(
         # Payloads are far below the shared-memory threshold, and the sites may not share /dev/shm.
         "transport/shared_memory/enabled": False,
     }
+    if tls is not None:
+        tls.check()
+        settings |= {
+            "transport/link/protocols": ["tls"],  # refuse plain tcp (and every other protocol)
+            "transport/link/tls/root_ca_certificate": str(tls.ca),
+            "transport/link/tls/enable_mtls": True,
+            "transport/link/tls/listen_certificate": str(tls.cert),
+            "transport/link/tls/listen_private_key": str(tls.key),
+            "transport/link/tls/connect_certificate": str(tls.cert),
+            "transport/link/tls/connect_private_key": str(tls.key),
+            "transport/link/tls/verify_name_on_connect": True,
+            "transport/link/tls/close_link_on_expiration": True,
+        }
+    if access is not None:
+        settings["access_control"] = access
     config = zenoh.Config()
     for key, value in settings.items():
         try:

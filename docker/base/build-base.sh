@@ -12,6 +12,9 @@
 # image with that tag exists it is reused (no rebuild). Either way it is also
 # tagged teleop-base:latest.
 #
+# Root is needed only to build (debootstrap): reusing the image works as any user who can
+# talk to Docker. Not root, a build re-runs this script under passwordless sudo, or stops.
+#
 # Environment overrides (all optional):
 #   TELEOP_BASE_REPO        image repository name        (default teleop-base)
 #   TELEOP_CA_BUNDLE        CA bundle to copy in         (default /etc/ssl/certs/ca-certificates.crt)
@@ -34,7 +37,6 @@ CA_BUNDLE="${TELEOP_CA_BUNDLE:-/etc/ssl/certs/ca-certificates.crt}"
 EXTRA_CA_DIR=/usr/local/share/ca-certificates
 KEYRING=/usr/share/keyrings/debian-archive-keyring.gpg
 
-[ "$(id -u)" -eq 0 ] || die "must run as root (debootstrap needs it)"
 [ -r "$CA_BUNDLE" ] || die "CA bundle $CA_BUNDLE not readable"
 docker info >/dev/null 2>&1 || die "docker daemon not reachable (is dockerd running? try 'docker info')"
 
@@ -112,6 +114,22 @@ if [ "${TELEOP_BASE_REBUILD:-0}" != 1 ] && docker image inspect "$IMAGE" >/dev/n
     log "reused existing image $IMAGE (tagged $REPO:latest) in $(elapsed "$t_start") s"
     printf '%s\n' "$IMAGE"
     exit 0
+fi
+
+# Only debootstrap needs root: reusing the image above does not. Not root: the same recipe
+# again under passwordless sudo (its settings passed on explicitly: sudo resets the
+# environment), or stop.
+if [ "$(id -u)" -ne 0 ]; then
+    if command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+        log "not root: running the build under sudo"
+        pass=()
+        for v in TELEOP_BASE_REPO TELEOP_CA_BUNDLE DEBIAN_MIRROR DEBIAN_SECURITY_MIRROR TELEOP_BASE_REBUILD \
+                 TMPDIR http_proxy https_proxy no_proxy HTTP_PROXY HTTPS_PROXY NO_PROXY DOCKER_HOST; do
+            if [ -n "${!v:-}" ]; then pass+=("$v=${!v}"); fi
+        done
+        exec sudo -n env "${pass[@]}" bash "$SELF"
+    fi
+    die "must run as root, or with passwordless sudo, to build $IMAGE (debootstrap needs it); once built, it is reused without"
 fi
 
 log "building $IMAGE: $SUITE from $MIRROR (security: $SECURITY_MIRROR)"

@@ -89,3 +89,42 @@ def test_realtime_holds_until_release(tmp_path):
     time.sleep(0.06)
     proxy.release_due({"d2": sink, "d1": sink})
     assert len(sink.msgs) == 1 and sink.msgs[0].release_ns == 50_000_000
+
+
+def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_changes(tmp_path):
+    from netem.loss import loss_mask
+
+    ov = ['link.loss_d2="ge:p=0.05,r=0.3"']
+    runs = []
+    for k in range(2):
+        proxy, sink = _proxy(tmp_path / f"p{k}", overrides=ov), _Sink()
+        for seq in range(3000):
+            if seq == 1500:  # a delay change keeps the loss stream and the chain's state
+                assert wire.decode_obj(proxy.control(wire.encode_obj(
+                    {"op": "set", "direction": "d2", "profile": "constant:0.2"})))["ok"]
+            _send(proxy, sink, seq)
+        proxy.close()
+        runs.append(np.array([m.dropped for m in sink.msgs]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    rs = system.spec(scenario.load(SCENARIOS / "test_b.toml", ov), "s2", "B", 1, 10.0)
+    code, params, windows = system.link(rs).loss("d2").compiled()
+    expected = loss_mask(code, params, 1, system.loss_stream("d2"), windows, 3000, rs.period_ns)
+    np.testing.assert_array_equal(runs[0], expected)
+    assert 0.05 < runs[0].mean() < 0.3
+    with open(tmp_path / "p0" / "messages.csv") as fh:
+        logged = [int(r["dropped"]) for r in csv.DictReader(fh)]
+    np.testing.assert_array_equal(np.array(logged, bool), runs[0])
+
+
+def test_runtime_loss_and_dropout_change(tmp_path):
+    proxy, sink = _proxy(tmp_path), _Sink()
+    reply = wire.decode_obj(proxy.control(wire.encode_obj(
+        {"op": "set", "direction": "d2", "profile": "loss=bernoulli:p=1;dropout=0.5:0.1"})))
+    assert reply["ok"] and reply["directions"]["d2"]["loss"] == "bernoulli:p=1;dropout=0.5:0.1"
+    assert reply["directions"]["d2"]["profile"].startswith("sine:")  # the delay stays as it was
+    for seq in range(10):
+        _send(proxy, sink, seq)
+    assert all(m.dropped for m in sink.msgs)
+    bad = wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "loss=ge:p=0.1"})))
+    assert not bad["ok"] and "ge needs r" in bad["error"]
+    assert wire.decode_obj(proxy.control(wire.encode_obj({"op": "get"})))["directions"]["d2"]["loss"].startswith("bernoulli")

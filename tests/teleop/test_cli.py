@@ -90,3 +90,28 @@ def test_check_prints_every_condition(capsys):
     out = capsys.readouterr().out
     assert out.count("s6 ") == 3 * 6
     assert "P+d" in out and "beta_m > gamma_C / alpha_m" in out
+
+
+def test_netem_profile_files_become_inline_specs_and_bad_ones_are_named(tmp_path, capsys):
+    from teleop.cli import _link_profile
+
+    spec = _link_profile(str(Path(__file__).resolve().parents[2] / "scenarios" / "profiles" / "bad_link.toml"))
+    assert spec == "sine:mean=0.3,amp=0.1,period=4;loss=ge:p=0.01,r=0.3;dropout=40.0:0.6;dropout=70.0:0.1"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('delay = "constant:0.1"\njitter = 3\n')
+    rc = main(["netem", "set", str(bad), "--run-id", "x"])
+    assert rc == 2 and "unknown key 'jitter'" in capsys.readouterr().err
+    rc = main(["simulate", str(Path(__file__).resolve().parents[2] / "scenarios" / "test_b.toml"),
+               "--dropout", "d2:5", "--out", str(tmp_path / "o")])
+    assert rc == 2 and "--dropout" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["netem", "set", "--run-id", "x", "--direction", "d2", "constant:0.2", "--connect", "tcp/netem:7447"],
+    ["netem", "set", "constant:0.2", "--run-id", "x", "--direction", "d2", "--connect", "tcp/netem:7447"],
+])
+def test_netem_set_takes_the_profile_before_or_after_the_options(argv):
+    from teleop.cli import build_parser
+
+    a = build_parser().parse_args(argv)
+    assert (a.action, a.profile, a.direction, a.run_id, a.connect) == ("set", "constant:0.2", "d2", "x", ["tcp/netem:7447"])

@@ -62,7 +62,8 @@ def test_realtime_run_meets_loose_timing_and_agrees_with_in_process(tmp_path):
 
 
 def test_launcher_stops_everything_when_a_child_dies(tmp_path):
-    """Kill the follower mid-run: the launcher stops the others, exits non-zero naming it, leaves no process."""
+    """Kill the follower mid-run: the launcher lets the leader stop safely, stops it, exits non-zero
+    naming the follower, leaves no process."""
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "teleop.cli", "launch", str(SCENARIOS / "test_b.toml"),
                              "--clock", "realtime", "--duration", "60", "--out", str(out)],
@@ -84,7 +85,9 @@ def test_launcher_stops_everything_when_a_child_dies(tmp_path):
     assert "follower exited with status -9" in err and "stopped the others" in err
     for pid in pids:
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
-    assert not out.exists() and list(tmp_path.iterdir()) == []
+    # The run directory is never half-written; the processes' outputs are kept beside it, named.
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["run.failed"]
+    assert f"outputs are in {out.with_name('run.failed')}" in err
 
 
 def test_launch_refuses_bad_input_before_starting(tmp_path, capsys):

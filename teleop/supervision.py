@@ -1,0 +1,293 @@
+"""Link supervision at each site: the monitor, the Kalman bridge and the safe stop.
+
+The paper's conclusion (§5): "for brief communication dropouts, a local estimator such as a
+Kalman filter can be employed to temporarily reconstruct the missing information. However, if
+the communication loss exceeds a predefined safety threshold, the robot is programmed to stop
+its motion and alert the human operator." Both sites run this module, in the in-process runner
+and in the networked processes alike, so a lockstep run and `teleop simulate` agree to the bit.
+
+Monitor (one state machine for both sites), driven by the silence s = t − (arrival of the newest
+valid remote sample), by the remote's liveliness, and counting sequence gaps:
+    ok         → bridging    s > bridge_after                      (silence)
+    ok|bridging → safe_stop  s > stop_after (timeout) or remote process gone (remote_gone)
+    bridging   → ok          a fresh sample                        (fresh)
+    safe_stop  → recovering  fresh samples, remote alive, and the stop completed (fresh)
+    recovering → safe_stop   s > stop_after or remote gone         (timeout | remote_gone)
+    recovering → ok          resume_after after recovering began, the reference caught up and
+                             the newest sample fresh                (healthy)
+Before the first sample the silence counts from the inbound bound T (Assumption 3: the first
+sample is due by then), and there is nothing to bridge: ok goes straight to safe_stop.
+
+What the controller gets as the remote signal y = [position(2), rate(2)]:
+- ok: the newest delayed sample, exactly as in the paper (so a clean link changes nothing);
+- bridging: the Kalman prediction of the sample this tick would have held, i.e. at the newest
+  sample's time plus the silence (the delay is taken as it last was); adaptation (29)/(30) frozen;
+- safe_stop: a reference that moves toward its stop target at a bounded rate: the follower's
+  starts from the robot's own velocity v_s (not from the stale command) and ramps to zero, and a
+  braking law tracks it (follower_site/site.py: the teleoperation gains are far too soft to
+  decelerate 31 kg at a stated rate), so the robot decelerates at decel_v, decel_w; the leader's is held where it was, with extra damping on
+  the device. A stop, once begun, is completed before recovery. Adaptation frozen;
+- recovering: the same bounded-rate reference, now moving toward the live delayed sample, so the
+  commanded velocity k_g q_m never jumps; back to ok once it has caught up and the link has been
+  healthy for resume_after. Adaptation stays frozen until ok.
+
+Kalman estimator: per component of the remote position, a constant-acceleration model
+[p, ṗ, p̈] with white jerk of spectral density q, measured in p and ṗ (the remote sends both),
+updated with each sample at the sample's own timestamp and predicted to the time wanted.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+OK, BRIDGING, SAFE_STOP, RECOVERING = 0, 1, 2, 3
+STATES = ("ok", "bridging", "safe_stop", "recovering")
+SILENCE, TIMEOUT, REMOTE_GONE, FRESH, HEALTHY = 0, 1, 2, 3, 4
+REASONS = ("silence", "timeout", "remote_gone", "fresh", "healthy")
+
+# Fields of the supervisor's state vector.
+SITES = ("leader", "follower")
+_STATE, _ENTERED, _ARRIVAL, _HELD_T, _REF, _LOST, _LAST_SEQ, _STOPS, _STOPPED = 0, 1, 2, 3, 4, 8, 9, 10, 11
+SUP_WIDTH = 12
+KF_WIDTH = 2 * 3 + 2 * 9 + 2   # x (2, 3), P (2, 3, 3), [t, initialised]
+
+
+class SupervisionParams(NamedTuple):
+    bridge_after: float   # s
+    stop_after: float     # s
+    resume_after: float   # s
+    rate: np.ndarray      # (2,) bound on the reference's rate, in the remote position's units per s
+    stop_to_zero: float   # 1: the stop target is zero (follower); 0: hold where it is (leader)
+    hold_damping: float   # N m s/rad extra damping at the leader while the link is down
+    brake_gain: float     # 1/s the follower's braking law during a safe stop (0 at the leader)
+    jerk: float           # white-jerk spectral density of the Kalman model
+    sigma_pos: float      # measurement noise std of the position part
+    sigma_vel: float      # ... of the rate part
+    period: float         # s exchange period
+    first_due: float      # s before the first sample, silence counts from here (the bound T)
+
+
+@njit(cache=True)
+def new_state(par):
+    """(sup, kf): the supervisor's and the estimator's state vectors, at the start of a run."""
+    sup = np.zeros(SUP_WIDTH)
+    sup[_ARRIVAL] = par.first_due
+    sup[_HELD_T] = np.nan
+    sup[_LAST_SEQ] = -1.0
+    return sup, np.zeros(KF_WIDTH)
+
+
+@njit(cache=True)
+def _kf_views(kf):
+    return kf[0:6].reshape(2, 3), kf[6:24].reshape(2, 3, 3)
+
+
+@njit(cache=True)
+def _mul(A, B):
+    """3×3 product (numba's @ needs a BLAS this project does not ship)."""
+    C = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@njit(cache=True)
+def _kf_predict(x, P, dt, q):
+    """x ← F x, P ← F P Fᵀ + Q for one axis over dt (constant acceleration, white jerk q)."""
+    x0 = x[0] + dt * x[1] + 0.5 * dt * dt * x[2]
+    x1 = x[1] + dt * x[2]
+    x[0], x[1] = x0, x1
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    d2, d3 = dt * dt, dt * dt * dt
+    Q = q * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
+                      [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
+                      [d3 / 6.0, d2 / 2.0, dt]])
+    P[:, :] = _mul(_mul(F, P), F.T) + Q
+
+
+@njit(cache=True)
+def kalman_update(kf, par, t_sample, sample):
+    """Fold one remote sample [p(2), ṗ(2)] taken at t_sample into the estimate."""
+    x, P = _kf_views(kf)
+    rp, rv = par.sigma_pos * par.sigma_pos, par.sigma_vel * par.sigma_vel
+    if kf[24] == 0.0:
+        for i in range(2):
+            x[i, 0], x[i, 1], x[i, 2] = sample[i], sample[2 + i], 0.0
+            P[i, :, :] = 0.0
+            P[i, 0, 0], P[i, 1, 1], P[i, 2, 2] = rp, rv, 1e3
+        kf[24], kf[25] = t_sample, 1.0
+        return
+    dt = t_sample - kf[24]
+    for i in range(2):
+        xi, Pi = x[i], P[i]
+        _kf_predict(xi, Pi, dt, par.jerk)
+        # Innovation of z = [p, ṗ] = H x, H = [[1, 0, 0], [0, 1, 0]].
+        y0, y1 = sample[i] - xi[0], sample[2 + i] - xi[1]
+        s00, s01, s11 = Pi[0, 0] + rp, Pi[0, 1], Pi[1, 1] + rv
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+        K = np.empty((3, 2))
+        for r in range(3):
+            K[r, 0] = Pi[r, 0] * i00 + Pi[r, 1] * i01
+            K[r, 1] = Pi[r, 0] * i01 + Pi[r, 1] * i11
+        for r in range(3):
+            xi[r] += K[r, 0] * y0 + K[r, 1] * y1
+        KH = np.zeros((3, 3))
+        for r in range(3):
+            KH[r, 0], KH[r, 1] = K[r, 0], K[r, 1]
+        Pi[:, :] = _mul(np.eye(3) - KH, Pi)
+    kf[24] = t_sample
+
+
+@njit(cache=True)
+def kalman_predict(kf, t, out):
+    """The estimate of the remote sample [p(2), ṗ(2)] at time t (the state is left as it is)."""
+    x, _ = _kf_views(kf)
+    dt = t - kf[24]
+    for i in range(2):
+        out[i] = x[i, 0] + dt * x[i, 1] + 0.5 * dt * dt * x[i, 2]
+        out[2 + i] = x[i, 1] + dt * x[i, 2]
+
+
+@njit(cache=True)
+def note_sample(sup, kf, par, seq, t_sample, t_now, sample):
+    """A valid remote sample (sequence seq, taken at t_sample) became available at t_now."""
+    if sup[_LAST_SEQ] >= 0 and seq > sup[_LAST_SEQ] + 1:
+        sup[_LOST] += seq - sup[_LAST_SEQ] - 1
+    sup[_LAST_SEQ] = seq
+    sup[_ARRIVAL] = t_now
+    sup[_HELD_T] = t_sample
+    kalman_update(kf, par, t_sample, sample)
+
+
+@njit(cache=True)
+def _enter(sup, t, new, reason, ev):
+    ev[0], ev[1], ev[2], ev[3] = 1.0, sup[_STATE], new, reason
+    sup[_STATE] = new
+    sup[_ENTERED] = t
+    if new == SAFE_STOP:
+        sup[_STOPS] += 1
+        sup[_STOPPED] = 0.0
+
+
+@njit(cache=True)
+def _limit_toward(sup, par, target, out):
+    """Move the reference toward target (positions) at most rate·period; out gets [ref, ref rate]."""
+    reached = True
+    for i in range(2):
+        step = par.rate[i] * par.period
+        ref = sup[_REF + i]
+        d = target[i] - ref
+        if d > step:
+            d, reached = step, False
+        elif d < -step:
+            d, reached = -step, False
+        sup[_REF + i] = ref + d
+        out[i] = ref + d
+        out[2 + i] = d / par.period
+    return reached
+
+
+@njit(cache=True)
+def supervise(sup, kf, par, t, held, own, alive, out, ev):
+    """One tick of the monitor at time t. held (4,): the newest delayed sample (what the paper's
+    controller would use); own (2,): the site's own motion in the remote position's units (the
+    follower's z_s / k_g: a stop starts from what the robot does, not from the stale command).
+    Writes the remote signal the controller uses to out (4,), and to ev
+    (4,) [changed, from, to, reason] the transition if there was one. Returns True when the
+    adaptation laws may learn (state ok)."""
+    ev[0] = 0.0
+    state = int(sup[_STATE])
+    silence = t - sup[_ARRIVAL]
+    fresh = silence <= par.bridge_after
+    # Transitions.
+    if state == OK or state == BRIDGING:
+        if not alive:
+            _enter(sup, t, SAFE_STOP, REMOTE_GONE, ev)
+        elif silence > par.stop_after:
+            _enter(sup, t, SAFE_STOP, TIMEOUT, ev)
+        elif state == OK and not fresh and kf[25] != 0.0:   # nothing to bridge before a first sample
+            _enter(sup, t, BRIDGING, SILENCE, ev)
+        elif state == BRIDGING and fresh:
+            _enter(sup, t, OK, FRESH, ev)
+    elif state == SAFE_STOP:
+        if alive and fresh and sup[_STOPPED] != 0.0:   # a safe stop, once begun, is completed
+            _enter(sup, t, RECOVERING, FRESH, ev)
+    elif state == RECOVERING:
+        if not alive:
+            _enter(sup, t, SAFE_STOP, REMOTE_GONE, ev)
+        elif silence > par.stop_after:
+            _enter(sup, t, SAFE_STOP, TIMEOUT, ev)
+    state = int(sup[_STATE])
+    if ev[0] != 0.0 and state == SAFE_STOP and par.stop_to_zero != 0.0:
+        sup[_REF], sup[_REF + 1] = own[0], own[1]
+    # The controller's remote signal. The reference of safe_stop and recovering starts where the
+    # signal last was (stored below at every ok or bridging tick), or, for the follower's stop,
+    # at the robot's own velocity.
+    if state == OK:
+        out[:] = held
+    elif state == BRIDGING:
+        if kf[25] == 0.0:
+            out[:] = held
+        else:
+            kalman_predict(kf, sup[_HELD_T] + silence, out)
+    elif state == SAFE_STOP:
+        target = np.empty(2)
+        for i in range(2):
+            target[i] = 0.0 if par.stop_to_zero != 0.0 else sup[_REF + i]
+        sup[_STOPPED] = 1.0 if _limit_toward(sup, par, target, out) else 0.0
+    else:
+        reached = _limit_toward(sup, par, held[0:2], out)
+        out[2], out[3] = held[2], held[3]
+        if reached and fresh and t - sup[_ENTERED] >= par.resume_after:
+            _enter(sup, t, OK, HEALTHY, ev)
+            out[:] = held
+    if state == OK or state == BRIDGING:
+        sup[_REF], sup[_REF + 1] = out[0], out[1]   # where a safe stop would start from
+    return int(sup[_STATE]) == OK
+
+
+@njit(cache=True)
+def link_state(sup):
+    return sup[_STATE]
+
+
+@njit(cache=True)
+def lost_count(sup):
+    return sup[_LOST]
+
+
+@njit(cache=True)
+def device_damping(sup, par):
+    """The leader's extra damping now: on while the link is down or recovering."""
+    s = int(sup[_STATE])
+    return par.hold_damping if s == SAFE_STOP or s == RECOVERING else 0.0
+
+
+@njit(cache=True)
+def brake_gain(sup, par):
+    """The follower's braking gain now: on during a safe stop only."""
+    return par.brake_gain if int(sup[_STATE]) == SAFE_STOP else 0.0
+
+
+@njit(cache=True)
+def record_link(row, at, delay, age, sup, used, due):
+    """A site's link columns (teleop/trajectory.py LINK_FIELDS) into row[at:at + 8]."""
+    row[at] = delay
+    row[at + 1] = age
+    row[at + 2] = sup[_STATE]
+    row[at + 3:at + 7] = used
+    row[at + 7] = due
+
+
+def event(t: float, site: str, ev: np.ndarray) -> dict:
+    """A transition as metrics.json lists it."""
+    return {"t": float(t), "site": site, "from": STATES[int(ev[1])], "to": STATES[int(ev[2])],
+            "reason": REASONS[int(ev[3])]}
+
+
+def ordered(events: list[dict]) -> list[dict]:
+    """Events by time, the leader's before the follower's within a tick (as the runner steps them)."""
+    return sorted(events, key=lambda e: (e["t"], SITES.index(e["site"])))
