@@ -1,9 +1,10 @@
 """Shared core of the teleoperation co-simulation.
 
 Importing it first (every site package does) points Numba's on-disk kernel cache at a directory
-keyed by a hash of all the project's sources. Numba checks only the source file of the cached
-function itself, so a kernel that inlines a plant from another module would otherwise keep
-running the old plant after that module changed.
+keyed by a hash of the project's kernel sources (every module that defines a Numba function).
+Numba checks only the source file of the cached function itself, so a kernel that inlines a
+plant from another module would otherwise keep running the old plant after that module changed.
+Modules without kernels cannot change compiled code, so editing them recompiles nothing.
 """
 
 import hashlib
@@ -16,8 +17,10 @@ def _kernel_cache_dir() -> Path:
     digest = hashlib.sha256()
     for pkg in ("teleop", "leader_site", "follower_site", "netem"):
         for path in sorted((root / pkg).glob("*.py")):
-            digest.update(path.name.encode())
-            digest.update(path.read_bytes())
+            source = path.read_bytes()
+            if b"@njit" in source:
+                digest.update(path.name.encode())
+                digest.update(source)
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "teleop"
     return base / f"numba-{digest.hexdigest()[:16]}"
 
