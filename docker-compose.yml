@@ -1,0 +1,84 @@
+# The networked co-simulation on Docker Compose (docker-compose 1.29 and later): the netem proxy,
+# which is the Zenoh router and the only container on both networks, the leader and the follower,
+# each in its own container; then `report` assembles the run (metrics.json, trajectory.npz, the
+# figures) once all three have finished.
+#
+#   make image                                   # teleop:latest, built offline (docker/build-image.sh)
+#   make compose                                 # = the two lines below, as you
+#   mkdir -p runs/compose
+#   TELEOP_UID=$(id -u) TELEOP_GID=$(id -g) docker-compose up --exit-code-from report
+#
+# Every setting is an environment variable (or a line of a .env file next to this one); the
+# defaults follow ":-". Empty TELEOP_DURATION, TELEOP_SEED, TELEOP_PROFILE mean the scenario's.
+# Outputs: TELEOP_RUN_DIR/{netem,leader,follower}/ and the assembled run in TELEOP_RUN_DIR; each
+# `up` replaces the previous run there. The processes run as TELEOP_UID:TELEOP_GID (default
+# 1000:1000, the image's user), who must be able to write TELEOP_RUN_DIR: create it first (if
+# Docker creates it, it is root's).
+
+x-teleop: &teleop
+  image: ${TELEOP_IMAGE:-teleop:latest}
+  init: true                     # tini as PID 1: SIGTERM reaches the process, zombies are reaped
+  user: "${TELEOP_UID:-1000}:${TELEOP_GID:-1000}"
+  environment:
+    TELEOP_SCENARIO: ${TELEOP_SCENARIO:-scenarios/test_b.toml}
+    TELEOP_CASE: ${TELEOP_CASE:-s2}
+    TELEOP_SETTING: ${TELEOP_SETTING:-B}
+    TELEOP_CLOCK: ${TELEOP_CLOCK:-realtime}
+    TELEOP_RUN_ID: ${TELEOP_RUN_ID:-compose}
+    TELEOP_DURATION: ${TELEOP_DURATION:-}
+    TELEOP_SEED: ${TELEOP_SEED:-}
+    TELEOP_PROFILE: ${TELEOP_PROFILE:-}
+    TELEOP_LISTEN: ${TELEOP_LISTEN:-tcp/0.0.0.0:7447}
+    TELEOP_CONNECT: ${TELEOP_CONNECT:-tcp/netem:7447}
+  volumes:
+    - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
+
+x-health: &health
+  interval: 2s
+  timeout: 5s
+  retries: 3
+  start_period: 120s             # kernels loading, peers joining: not yet a failure
+
+services:
+  netem:
+    <<: *teleop
+    command: ["teleop-service", "netem"]
+    networks: [leader_net, follower_net]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "teleop-service", "health", "netem"]
+
+  leader:
+    <<: *teleop
+    command: ["teleop-service", "leader"]
+    depends_on: [netem]
+    networks: [leader_net]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "teleop-service", "health", "leader"]
+
+  follower:
+    <<: *teleop
+    command: ["teleop-service", "follower"]
+    depends_on: [netem]
+    networks: [follower_net]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "teleop-service", "health", "follower"]
+
+  report:
+    <<: *teleop
+    command: ["teleop-service", "report"]
+    network_mode: none           # it only reads the outputs
+    depends_on:
+      netem: {condition: service_completed_successfully}
+      leader: {condition: service_completed_successfully}
+      follower: {condition: service_completed_successfully}
+
+# Two networks, one per site; only netem joins both, so no state can bypass the impairment.
+# Internal: no route out of this machine (docker/compose.split.yml opens them for two hosts).
+networks:
+  leader_net:
+    internal: true
+  follower_net:
+    internal: true

@@ -1,0 +1,107 @@
+"""The Docker Compose deployment end to end: the run agrees with the in-process runner, a profile
+set at runtime reaches the follower through the proxy, and everything exits and goes away cleanly."""
+
+import csv
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from teleop import runner, scenario, system
+
+pytestmark = pytest.mark.e2e
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = "scenarios/test_b.toml"
+CASE, SETTING = "s2", "B"            # the compose file's defaults: Test B s2, real time
+DURATION_S = 10.0
+RT_TOLERANCE = 0.10                  # relative: tests/teleop/test_networked.py's real-time tolerance
+FIGURE8 = ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w")
+SERVICES = ("netem", "leader", "follower", "report")
+PROFILE_RUN_S = 30.0                 # room for two one-shot containers (a few seconds each) mid-run
+
+
+@pytest.fixture(scope="module")
+def compose_run(new_deployment, tmp_path_factory, timings):
+    """One `docker-compose up --exit-code-from report report` of Test B s2, shortened, with the
+    containers' final states read before `down` and the project's leftovers after it."""
+    d = new_deployment(tmp_path_factory.mktemp("compose"), duration=DURATION_S)
+    try:
+        t0 = time.monotonic()
+        up = d.run_through()
+        elapsed = time.monotonic() - t0
+        timings(f"compose up of Test B {CASE}, {DURATION_S:g} s, through its report", elapsed)
+        containers = d.containers()
+        logs = d.logs()
+        d.down()
+        yield SimpleNamespace(deployment=d, up=up, elapsed_s=elapsed, containers=containers, logs=logs,
+                              left_containers=d.containers(), left_networks=d.networks())
+    finally:
+        d.down()
+
+
+def test_compose_run_agrees_with_in_process(compose_run):
+    up = compose_run.up
+    assert up.returncode == 0, f"up exited {up.returncode}:\n{up.stderr[-3000:]}\n{compose_run.logs}"
+    run_dir = compose_run.deployment.run_dir
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert (m["case"], m["setting"], m["clock"], m["duration"]) == (CASE, SETTING, "realtime", DURATION_S)
+    traj = np.load(run_dir / "trajectory.npz")
+    assert traj["t"].shape == (int(DURATION_S * 1000),)
+    for site in ("leader", "follower"):
+        assert m["processes"][site]["outcome"] == "completed"
+    for direction in ("d1", "d2"):
+        assert m["link"][direction]["sent"] == DURATION_S * 1000
+        assert m["link"][direction]["delivered"] > 0.8 * m["link"][direction]["sent"], m["link"][direction]
+    rs = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, DURATION_S)
+    ref = runner.simulate(rs).metrics
+    # A starved host (ticks hundreds of ms late) trips the link supervision and the run departs
+    # from the reference: say so in the message.
+    load = {s: (m["timing"][s]["tick_lateness_ms"]["p99"], m.get("supervision", {}).get(s, {}).get("safe_stops"))
+            for s in ("leader", "follower")}
+    for key in FIGURE8:
+        assert m[key] == pytest.approx(ref[key], rel=RT_TOLERANCE), f"{key}; (tick lateness p99 [ms], safe stops): {load}"
+
+
+def test_every_container_exits_cleanly_and_down_leaves_nothing(compose_run):
+    states = {c["service"]: (c["status"], c["exit"]) for c in compose_run.containers}
+    assert states == {s: ("exited", 0) for s in SERVICES}, states
+    assert not any(c["oneoff"] for c in compose_run.containers)
+    assert compose_run.left_containers == [] and compose_run.left_networks == [], \
+        (compose_run.left_containers, compose_run.left_networks)
+
+
+def test_runtime_profile_change_reaches_the_follower(started):
+    _, T2 = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, None).bounds
+    d = started(duration=PROFILE_RUN_S)
+    t_healthy_ns = time.time_ns()
+    connect = ("--run-id", d.run_id, "--connect", "tcp/netem:7447")
+    # A one-shot container on the follower's network, whose only reachable host is the proxy.
+    # Both directions above d2's bound T2 (0.45 s > 0.4 s at Test B s2): refused, nothing changes.
+    refused = d.teleop("follower", "netem", "set", *connect, f"constant:{T2 + 0.05:g}")
+    assert refused.returncode == 1 and "refused" in refused.stderr and "bound" in refused.stderr, refused.stderr
+    changed = d.teleop("follower", "netem", "set", *connect, "--direction", "d2", "constant:0.05")
+    t_set_ns = time.time_ns()
+    assert changed.returncode == 0, changed.stderr
+    assert "d2: constant:0.05 (epoch 1" in changed.stdout and "(epoch 0" in changed.stdout.split("d1: ")[1], changed.stdout
+    assert d.wait_exited() == {"netem": 0, "leader": 0, "follower": 0}
+    assert d.report().returncode == 0
+
+    # Arrivals at the follower: seq, send wall, receive wall, imposed delay [ns].
+    arr = np.fromfile(d.run_dir / "follower" / "arrivals.i64", dtype=np.int64).reshape(-1, 4)
+    sent, achieved_ms, imposed_ms = arr[:, 1], (arr[:, 2] - arr[:, 1]) * 1e-6, arr[:, 3] * 1e-6
+    before = sent < t_healthy_ns
+    after = sent > t_set_ns + int((T2 + 0.1) * 1e9)  # past the bound T2: the FIFO transition is over
+    assert before.sum() > 500 and after.sum() > 1000, (before.sum(), after.sum(), "the set came too late in the run")
+    assert np.median(imposed_ms[before]) > 100 and np.median(achieved_ms[before]) > 100
+    assert np.allclose(imposed_ms[after], 50.0, rtol=0, atol=1e-3)
+    assert 50.0 <= np.median(achieved_ms[after]) < 55.0, np.median(achieved_ms[after])
+
+    # The proxy's log: every d2 message of the new epoch held exactly 50 ms once FIFO allows.
+    with open(d.run_dir / "netem" / "messages.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["direction"] == "d2" and r["epoch"] == "1"]
+    held_ms = np.array([int(r["release_ns"]) - int(r["send_t_ns"]) for r in rows]) * 1e-6
+    assert len(rows) > 1000 and np.median(held_ms) == pytest.approx(50.0, abs=1e-3)
