@@ -39,7 +39,10 @@ fresh() {  # a clean output directory for this process; the leader also drops th
 
 case $role in
 netem)
-    fresh
+    # `docker start` of a killed proxy reuses its container, whose /tmp survives: a restart
+    # within the run keeps the outputs so far (the proxy logs to messages.1.csv, ...).
+    if [ ! -e /tmp/teleop-netem-started ]; then fresh; fi
+    touch /tmp/teleop-netem-started
     # shellcheck disable=SC2046  # the flags are words without spaces (names, paths, profiles)
     exec python -m netem $(run_flags) --listen "${TELEOP_LISTEN:?}"
     ;;

@@ -8,7 +8,7 @@ and republishes each message on the other site's inbound key:
   message is not forwarded.
 Release times come from netem.channel.release_ns (FIFO: never earlier than the previous release
 of that direction), so a profile change applies to later messages only and never releases queued
-ones early. Every message is logged to DIR/messages.csv.
+ones early. Every message is logged to DIR/messages.csv (a restarted proxy: messages.1.csv, ...).
 
 Runtime control: a queryable on the run's control key answers {"op": "get"} and
 {"op": "set", "direction": "d1"|"d2"|"both", "profile": SPEC}; an invalid profile is refused with
@@ -85,7 +85,10 @@ class Proxy:
         self.counts = {d: {"sent": 0, "delivered": 0, "dropped": 0} for d in self.dirs}
         self.queues: dict[str, deque] = {d: deque() for d in self.dirs}
         out.mkdir(parents=True, exist_ok=True)
-        self.log_fh = open(out / "messages.csv", "w", newline="")
+        # A proxy restarted into the same directory (the launcher's or Compose's restart) keeps
+        # its predecessor's log: messages.csv, then messages.1.csv, ...
+        log_path = next(p for k in range(1000) if not (p := out / ("messages.csv" if k == 0 else f"messages.{k}.csv")).exists())
+        self.log_fh = open(log_path, "x", newline="")
         self.log = csv.writer(self.log_fh)
         self.log.writerow(["direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns",
                            "release_wall_ns", "forward_wall_ns", "dropped", "epoch"])
@@ -199,7 +202,10 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
         with transport.Link(conf) as link:
             inbox = link.subscribe(keys.raw("leader"), maxlen=65536)
             link.subscribe(keys.raw("follower"), inbox=inbox)
-            outlets = {"d2": link.publisher(keys.delivered("follower")), "d1": link.publisher(keys.delivered("leader"))}
+            # Real time: a site cut off must not stall the proxy (and so the other site): drop.
+            block = clock == "lockstep"
+            outlets = {"d2": link.publisher(keys.delivered("follower"), block),
+                       "d1": link.publisher(keys.delivered("leader"), block)}
             link.serve(keys.control, proxy.control)
             presence = link.watch_alive(keys.alive_any)
             link.declare_alive(keys.alive("netem"))

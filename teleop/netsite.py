@@ -219,8 +219,9 @@ def run(cfg: SiteConfig) -> int:
             inbox = link.subscribe(_inbound_key(cfg, keys, site.other), maxlen=INBOX_LEN)
             peer_status = link.subscribe(keys.status(site.other), maxlen=64)
             presence = link.watch_alive(keys.alive_any)
-            outlet = link.publisher(keys.raw(cfg.site))
-            status = link.publisher(keys.status(cfg.site))
+            lockstep = cfg.clock == "lockstep"   # real time: a stalled link drops, never blocks the loop
+            outlet = link.publisher(keys.raw(cfg.site), block=lockstep)
+            status = link.publisher(keys.status(cfg.site), block=lockstep)
             events.status = status
             link.declare_alive(keys.alive(cfg.site))
             needed = {site.other} | (set() if cfg.direct else {"netem"})

@@ -413,13 +413,16 @@ class Presence:
 
 
 class Outlet:
-    """Publisher of payloads on one key: reliable, blocking under back-pressure (never drops
-    silently), real-time priority, express (sent at once, not batched)."""
+    """Publisher of payloads on one key: reliable, real-time priority, express (sent at once, not
+    batched). block=True: a put waits under back-pressure (never drops; what lockstep needs);
+    block=False: a full queue drops the sample instead (what a real-time loop needs: a peer cut
+    off the network must not stall it, measured: a blocking proxy froze for 10 s when one site's
+    link went dark, and took the other site down with it)."""
 
-    def __init__(self, session: zenoh.Session, key: str) -> None:
+    def __init__(self, session: zenoh.Session, key: str, block: bool = True) -> None:
         self._publisher = session.declare_publisher(
             key,
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
             reliability=zenoh.Reliability.RELIABLE,
@@ -479,9 +482,9 @@ class Link:
         self._entities.clear()
         self._session.close()
 
-    def publisher(self, key: str) -> Outlet:
+    def publisher(self, key: str, block: bool = True) -> Outlet:
         """A publisher on `key` (see Outlet)."""
-        outlet = Outlet(self._session, key)
+        outlet = Outlet(self._session, key, block)
         self._entities.append(outlet)
         return outlet
 

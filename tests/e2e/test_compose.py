@@ -105,3 +105,71 @@ def test_runtime_profile_change_reaches_the_follower(started):
         rows = [r for r in csv.DictReader(fh) if r["direction"] == "d2" and r["epoch"] == "1"]
     held_ms = np.array([int(r["release_ns"]) - int(r["send_t_ns"]) for r in rows]) * 1e-6
     assert len(rows) > 1000 and np.median(held_ms) == pytest.approx(50.0, abs=1e-3)
+
+
+FAULT_RUN_S = 30.0
+
+
+def _wait_sim_time(d, t_s: float, timeout_s: float = 120.0) -> None:
+    """Until the follower has recorded t_s seconds of the run (its rows.f64 on the host)."""
+    from teleop import trajectory
+
+    rows, width = d.run_dir / "follower" / "rows.f64", trajectory.FOLLOWER_WIDTH * 8
+    deadline = time.monotonic() + timeout_s
+    while not (rows.exists() and rows.stat().st_size / width * 1e-3 >= t_s):
+        assert time.monotonic() < deadline, f"the run never reached t = {t_s} s"
+        time.sleep(0.1)
+
+
+def _transitions(m, site):
+    """A site's link transitions after t = 1 s (start-up aside), brief bridges left out."""
+    return [e for e in m["events"] if e["site"] == site and e["t"] > 1.0
+            and e["to"] != "bridging" and (e["from"], e["to"]) != ("bridging", "ok")]
+
+
+def _finish(d) -> dict:
+    codes = d.wait_exited()
+    rep = d.report()
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    return codes, json.loads((d.run_dir / "metrics.json").read_text())
+
+
+def test_follower_cut_off_the_network_stops_safely_and_recovers(started):
+    d = started(duration=FAULT_RUN_S)
+    _wait_sim_time(d, 8.0)
+    net = f"{d.name}_follower_net"
+    follower = d.container("follower")
+    t_cut = time.time_ns()
+    d.docker("network", "disconnect", net, follower)
+    time.sleep(2.0)
+    d.docker("network", "connect", net, follower)
+    codes, m = _finish(d)
+    assert codes == {"netem": 0, "leader": 0, "follower": 0}, codes
+    sv = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, None).scenario.supervision
+    events = {site: _transitions(m, site) for site in ("leader", "follower")}
+    for site, ev in events.items():
+        stops = [e for e in ev if e["to"] == "safe_stop"]
+        assert stops, (site, ev)
+        assert "ok" in [e["to"] for e in ev[ev.index(stops[0]):]], (site, ev)   # recovered
+    # The follower stopped within stop_after of its last sample (plus the 10 ms grace of the
+    # liveliness check and one period), measured on its own wall clock.
+    lines = [json.loads(x) for x in (d.run_dir / "follower" / "events.jsonl").read_text().splitlines()]
+    stop = next(e for e in lines if e["to"] == "safe_stop" and e["wall_ns"] > t_cut)
+    assert (stop["wall_ns"] - t_cut) * 1e-9 <= sv.stop_after_s + 0.05, (stop, t_cut)
+
+
+def test_proxy_killed_both_sites_stop_safely_and_recover_when_it_is_started_again(started):
+    d = started(duration=FAULT_RUN_S)
+    _wait_sim_time(d, 8.0)
+    netem = d.container("netem")
+    d.docker("kill", netem)
+    time.sleep(1.5)
+    d.docker("start", netem)
+    codes, m = _finish(d)
+    assert codes == {"netem": 0, "leader": 0, "follower": 0}, codes
+    for site in ("leader", "follower"):
+        ev = _transitions(m, site)
+        stops = [e for e in ev if e["to"] == "safe_stop" and e["reason"] in ("remote_gone", "timeout")]
+        assert stops, (site, ev)
+        assert ("ok", "healthy") in [(e["to"], e["reason"]) for e in ev[ev.index(stops[0]):]], (site, ev)
+    assert (d.run_dir / "netem" / "messages.csv").exists() and (d.run_dir / "netem" / "messages.1.csv").exists()
