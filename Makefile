@@ -7,6 +7,7 @@ STAMP_TEST := $(VENV)/.installed-test
 OUT ?= runs
 
 COMPOSE_DIR ?= $(abspath $(OUT)/compose)
+COMPOSE_CERTS ?= $(abspath $(OUT)/certs)
 
 .PHONY: demo test bench venv clean image compose
 
@@ -38,9 +39,10 @@ image:
 # The default scenario (Test B s2, real time) on Docker Compose, as you (your uid writes
 # COMPOSE_DIR); exits with the run's status, then takes the project down. TELEOP_* variables
 # (see docker-compose.yml) pass through, e.g. make compose TELEOP_DURATION=20.
-compose: image
+compose: image $(STAMP)
 	mkdir -p $(COMPOSE_DIR)
-	TELEOP_RUN_DIR=$(COMPOSE_DIR) TELEOP_UID=$$(id -u) TELEOP_GID=$$(id -g) \
+	$(VENV)/bin/teleop certs $(COMPOSE_CERTS) --bundles >/dev/null
+	TELEOP_RUN_DIR=$(COMPOSE_DIR) TELEOP_CERTS=$(COMPOSE_CERTS) TELEOP_UID=$$(id -u) TELEOP_GID=$$(id -g) \
 		docker-compose up --exit-code-from report report; rc=$$?; \
 		[ $$rc -eq 0 ] || docker-compose logs --no-color --tail 20 netem leader follower; \
 		docker-compose down --remove-orphans; exit $$rc

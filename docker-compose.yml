@@ -30,8 +30,10 @@ x-teleop: &teleop
     TELEOP_PROFILE: ${TELEOP_PROFILE:-}
     TELEOP_LISTEN: ${TELEOP_LISTEN:-tcp/0.0.0.0:7447}
     TELEOP_CONNECT: ${TELEOP_CONNECT:-tcp/netem:7447}
-  volumes:
-    - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
+    # Secured by default: mutual TLS, one certificate per process, access rules in the proxy.
+    # The certificates come from `teleop certs TELEOP_CERTS --bundles` (make compose does it);
+    # each container gets its own bundle (ca.pem and its pair) and nothing else. Empty: plain tcp.
+    TELEOP_SECURE: ${TELEOP_SECURE-/certs}
 
 x-health: &health
   interval: 2s
@@ -43,6 +45,9 @@ services:
   netem:
     <<: *teleop
     command: ["teleop-service", "netem"]
+    volumes:
+      - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
+      - ${TELEOP_CERTS:-./runs/certs}/netem:/certs:ro
     networks: [leader_net, follower_net]
     healthcheck:
       <<: *health
@@ -51,6 +56,9 @@ services:
   leader:
     <<: *teleop
     command: ["teleop-service", "leader"]
+    volumes:
+      - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
+      - ${TELEOP_CERTS:-./runs/certs}/leader:/certs:ro
     depends_on: [netem]
     networks: [leader_net]
     healthcheck:
@@ -60,6 +68,9 @@ services:
   follower:
     <<: *teleop
     command: ["teleop-service", "follower"]
+    volumes:
+      - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
+      - ${TELEOP_CERTS:-./runs/certs}/follower:/certs:ro
     depends_on: [netem]
     networks: [follower_net]
     healthcheck:
@@ -69,11 +80,24 @@ services:
   report:
     <<: *teleop
     command: ["teleop-service", "report"]
+    volumes:
+      - ${TELEOP_RUN_DIR:-./runs/compose}:/runs
     network_mode: none           # it only reads the outputs
     depends_on:
       netem: {condition: service_completed_successfully}
       leader: {condition: service_completed_successfully}
       follower: {condition: service_completed_successfully}
+
+  # The operator's console (not started by `up`): change the running proxy's profile, e.g.
+  #   docker-compose run --rm operator teleop netem set --run-id compose --connect tcp/netem:7447 \
+  #       --secure /certs --direction d2 constant:0.2
+  operator:
+    <<: *teleop
+    profiles: ["tools"]
+    command: ["teleop", "--help"]
+    networks: [follower_net]
+    volumes:
+      - ${TELEOP_CERTS:-./runs/certs}/operator:/certs:ro
 
 # Two networks, one per site; only netem joins both, so no state can bypass the impairment.
 # Internal: no route out of this machine (docker/compose.split.yml opens them for two hosts).

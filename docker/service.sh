@@ -12,7 +12,9 @@
 # Required: TELEOP_SCENARIO, TELEOP_CASE, TELEOP_SETTING, TELEOP_CLOCK, TELEOP_RUN_ID,
 # TELEOP_LISTEN (netem), TELEOP_CONNECT (sites). Optional, empty = the scenario's value:
 # TELEOP_DURATION [s], TELEOP_SEED, TELEOP_PROFILE (an inline delay profile for both directions,
-# e.g. constant:0.2). TELEOP_OUT defaults to /runs, where the host directory is mounted.
+# e.g. constant:0.2), TELEOP_SECURE (a certificate directory in the container: mutual TLS and the
+# access rules; the compose file mounts each process's own bundle at /certs).
+# TELEOP_OUT defaults to /runs, where the host directory is mounted.
 set -eu
 
 role=${1:?usage: teleop-service netem|leader|follower|report|health PROCESS}
@@ -23,6 +25,7 @@ run_flags() {
     flags="$flags --clock ${TELEOP_CLOCK:?} --run-id ${TELEOP_RUN_ID:?} --out $out/$role"
     if [ -n "${TELEOP_DURATION:-}" ]; then flags="$flags --duration $TELEOP_DURATION"; fi
     if [ -n "${TELEOP_SEED:-}" ]; then flags="$flags --seed $TELEOP_SEED"; fi
+    if [ -n "${TELEOP_SECURE:-}" ]; then flags="$flags --secure $TELEOP_SECURE"; fi
     if [ -n "${TELEOP_PROFILE:-}" ]; then
         flags="$flags --set delay.d1=$TELEOP_PROFILE --set delay.d2=$TELEOP_PROFILE"
     fi

@@ -103,13 +103,15 @@ def _issue(name: str, sans: Sequence[str], ca: x509.Certificate, ca_key: ec.Elli
 
 
 def create(certdir: Path, names: Sequence[str] = IDENTITIES, *, days: int = DEFAULT_DAYS, new_ca: bool = False,
-           extra_sans: Sequence[str] = ()) -> list[Path]:
+           extra_sans: Sequence[str] = (), bundles: bool = False) -> list[Path]:
     """Create (or reuse) the authority in `certdir` and issue a fresh certificate and key for every
     name in `names`; returns the paths written. days: validity of what is issued [days] (the
     authority's own: CA_DAYS; an identity never outlives it).
 
     The authority is created if `certdir` has none or `new_ca`; otherwise ca.pem and ca-key.pem
     are reused (CertError if only one of them is there, or they do not belong together).
+    bundles: also write certdir/NAME/ holding just what that process reads (ca.pem, NAME.pem,
+    NAME-key.pem), so a container can be given its own directory and nothing else.
     """
     if days <= 0:
         raise CertError(f"days={days} must be > 0")
@@ -147,6 +149,13 @@ def create(certdir: Path, names: Sequence[str] = IDENTITIES, *, days: int = DEFA
         _write(files.key, _key_pem(key), private=True)
         _write(files.cert, cert.public_bytes(serialization.Encoding.PEM), private=False)
         written += [files.cert, files.key]
+        if bundles:
+            own = TlsFiles.in_dir(certdir / name, name)
+            own.ca.parent.mkdir(exist_ok=True)
+            _write(own.ca, ca.public_bytes(serialization.Encoding.PEM), private=False)
+            _write(own.cert, cert.public_bytes(serialization.Encoding.PEM), private=False)
+            _write(own.key, _key_pem(key), private=True)
+            written += [own.ca, own.cert, own.key]
     return written
 
 

@@ -167,9 +167,10 @@ class Deployment:
         would start the exited ones again: a second run over the first one's outputs)."""
         return self.compose("run", "--rm", "--no-deps", "-T", "report", timeout=timeout_s, check=False)
 
-    def teleop(self, network_of: str, *args: str) -> subprocess.CompletedProcess:
-        """`teleop ARGS` in a one-shot container of the service `network_of` (on its network only)."""
-        return self.compose("run", "--rm", "--no-deps", "-T", network_of, "teleop", *args, check=False)
+    def operator(self, *args: str) -> subprocess.CompletedProcess:
+        """`teleop ARGS` in the operator's one-shot container (the follower's network only, the
+        operator's certificate at /certs)."""
+        return self.compose("run", "--rm", "--no-deps", "-T", "operator", "teleop", *args, check=False)
 
     def logs(self) -> str:
         proc = subprocess.run(["docker-compose", "-p", self.name, "logs", "--no-color", "--tail", "15"],
@@ -190,9 +191,13 @@ def new_deployment(image):
     caller takes it down; `deploy` does that for you."""
 
     def make(run_dir: Path, **settings) -> Deployment:
+        from teleop import certs
+
         name = f"teleop-e2e-{uuid.uuid4().hex[:8]}-{next(_counter)}"
         run_dir.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, "TELEOP_IMAGE": image, "TELEOP_RUN_DIR": str(run_dir),
+        cert_dir = run_dir.parent / f"{run_dir.name}-certs"   # the deployment runs secured, as by default
+        certs.create(cert_dir, bundles=True)
+        env = {**os.environ, "TELEOP_IMAGE": image, "TELEOP_RUN_DIR": str(run_dir), "TELEOP_CERTS": str(cert_dir),
                "TELEOP_UID": str(os.getuid()), "TELEOP_GID": str(os.getgid())}
         env.update({f"TELEOP_{k.upper()}": str(v) for k, v in settings.items()})
         return Deployment(name, run_dir, env, run_id=env.get("TELEOP_RUN_ID", "compose"))

@@ -78,12 +78,13 @@ def test_runtime_profile_change_reaches_the_follower(started):
     _, T2 = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, None).bounds
     d = started(duration=PROFILE_RUN_S)
     t_healthy_ns = time.time_ns()
-    connect = ("--run-id", d.run_id, "--connect", "tcp/netem:7447")
-    # A one-shot container on the follower's network, whose only reachable host is the proxy.
+    connect = ("--run-id", d.run_id, "--connect", "tcp/netem:7447", "--secure", "/certs")
+    # The operator's one-shot container, on the follower's network (whose only host is the proxy),
+    # over mutual TLS as the operator identity (the only one the proxy answers).
     # Both directions above d2's bound T2 (0.45 s > 0.4 s at Test B s2): refused, nothing changes.
-    refused = d.teleop("follower", "netem", "set", *connect, f"constant:{T2 + 0.05:g}")
+    refused = d.operator("netem", "set", *connect, f"constant:{T2 + 0.05:g}")
     assert refused.returncode == 1 and "refused" in refused.stderr and "bound" in refused.stderr, refused.stderr
-    changed = d.teleop("follower", "netem", "set", *connect, "--direction", "d2", "constant:0.05")
+    changed = d.operator("netem", "set", *connect, "--direction", "d2", "constant:0.05")
     t_set_ns = time.time_ns()
     assert changed.returncode == 0, changed.stderr
     assert "d2: constant:0.05 (epoch 1" in changed.stdout and "(epoch 0" in changed.stdout.split("d1: ")[1], changed.stdout
