@@ -1,4 +1,4 @@
-"""The `teleop` command: simulate, sweep and check (launch and netem come with the networked system).
+"""The `teleop` command: simulate, sweep, check, launch, netem, assemble and certs.
 
 A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
 directory) exits with status 2 and one line naming the problem; nothing is written.

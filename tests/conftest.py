@@ -16,3 +16,21 @@ def test_b():
 @pytest.fixture(scope="session")
 def test_c():
     return scenario.load(SCENARIOS / "test_c.toml")
+
+
+def _same_trajectory(got: dict, ref: dict) -> None:
+    """Every array of ref equal in got, bit for bit (NaN equal to NaN); the first differing tick named."""
+    import numpy as np
+
+    for key in ref:
+        x, y = np.asarray(got[key]), np.asarray(ref[key])
+        assert x.shape == y.shape, key
+        eq = (x == y) | (np.isnan(x) & np.isnan(y))
+        bad = np.flatnonzero(~eq.reshape(len(x), -1).all(axis=1))
+        assert bad.size == 0, f"{key} differs first at tick {bad[0]}: {x[bad[0]]!r} vs {y[bad[0]]!r}"
+
+
+@pytest.fixture(scope="session")
+def same_trajectory():
+    """same_trajectory(got, ref): a networked run's arrays against the in-process twin's."""
+    return _same_trajectory

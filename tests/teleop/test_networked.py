@@ -18,32 +18,23 @@ from teleop.launch import LaunchFailure, launch
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 
-def _same(a: dict, b: dict) -> None:
-    for key in b:
-        x, y = np.asarray(a[key]), np.asarray(b[key])
-        assert x.shape == y.shape, key
-        eq = (x == y) | (np.isnan(x) & np.isnan(y))
-        bad = np.flatnonzero(~eq.reshape(len(x), -1).all(axis=1))
-        assert bad.size == 0, f"{key} differs first at tick {bad[0]}: {x[bad[0]]!r} vs {y[bad[0]]!r}"
-
-
 @pytest.mark.parametrize("case, setting", [("s0", "A"), ("s0", "B"), ("s2", "A"), ("s2", "B")])
-def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting):
+def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting, same_trajectory):
     path = SCENARIOS / "test_b.toml"
     rs = system.spec(scenario.load(path), case, setting, 1, 20.0)
     m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
     ref = runner.simulate(rs)
-    _same(dict(np.load(tmp_path / "run" / "trajectory.npz")), ref.trajectory)
+    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), ref.trajectory)
     for key, value in ref.metrics.items():
         assert m[key] == value, key
     assert m["link"]["d1"]["rejected"] == 0 and m["link"]["d2"]["sent"] == 20000
 
 
-def test_lockstep_direct_mode_equals_zero_delay(tmp_path):
+def test_lockstep_direct_mode_equals_zero_delay(tmp_path, same_trajectory):
     path = SCENARIOS / "test_b.toml"
     rs = system.spec(scenario.load(path), "s0", "B", 1, 5.0)
     launch(rs, path, [], "lockstep", tmp_path / "run", direct=True, force=False, progress=False)
-    _same(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
+    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
 
 
 def test_realtime_run_meets_loose_timing_and_agrees_with_in_process(tmp_path):

@@ -76,15 +76,6 @@ def no_certificate(certdir: Path, endpoint: str) -> zenoh.Config:
     return conf
 
 
-def _same(a: dict, b: dict) -> None:
-    for key in b:
-        x, y = np.asarray(a[key]), np.asarray(b[key])
-        assert x.shape == y.shape, key
-        eq = (x == y) | (np.isnan(x) & np.isnan(y))
-        bad = np.flatnonzero(~eq.reshape(len(x), -1).all(axis=1))
-        assert bad.size == 0, f"{key} differs first at tick {bad[0]}: {x[bad[0]]!r} vs {y[bad[0]]!r}"
-
-
 # Certificates.
 
 def test_certs_issue_one_identity_per_name_under_one_authority(tmp_path, capsys):
@@ -198,7 +189,7 @@ def _flood(conf: zenoh.Config, run_id: str, stop: threading.Event, report: dict,
             stop.wait(0.001)
 
 
-def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir):
+def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir, same_trajectory):
     """Three valid identities that are not the proxy flood the run with fresh forged states for its
     whole length; the run still equals the in-process one, bit for bit, and no site ever
     received one of them (none rejected, none stale). The proxy logs the denials."""
@@ -225,7 +216,7 @@ def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir
     for name in ("leader", "operator", "intruder"):
         flood = report.get(name, {"puts": 0, "first_put_ns": None})  # absent: it never opened a session
         assert flood["puts"] > 100 and flood["first_put_ns"] < last_arrival, (name, flood)
-    _same(dict(np.load(run / "trajectory.npz")), runner.simulate(rs).trajectory)
+    same_trajectory(dict(np.load(run / "trajectory.npz")), runner.simulate(rs).trajectory)
     for site in ("leader", "follower"):
         meta = json.loads((run / site / "meta.json").read_text())
         assert meta["rejected"] == 0 and meta["stale"] == 0, meta
@@ -279,7 +270,7 @@ def _stray(endpoint: str, run_id: str, other_run: str, stop: threading.Event, re
         report["puts"] = seq
 
 
-def test_two_lockstep_runs_side_by_side_equal_their_twins(tmp_path):
+def test_two_lockstep_runs_side_by_side_equal_their_twins(tmp_path, same_trajectory):
     """Two runs at once on one machine (each launch its own free port and run id) do not interfere,
     and a stray message of run a put into run b's follower key is rejected and counted."""
     path = SCENARIOS / "test_b.toml"
@@ -306,15 +297,15 @@ def test_two_lockstep_runs_side_by_side_equal_their_twins(tmp_path):
     stray.join(30)
     for name, rs in specs.items():
         assert isinstance(results.get(name), dict), results.get(name)
-        _same(dict(np.load(tmp_path / name / "trajectory.npz")), runner.simulate(rs).trajectory)
+        same_trajectory(dict(np.load(tmp_path / name / "trajectory.npz")), runner.simulate(rs).trajectory)
     meta = json.loads((tmp_path / "b" / "follower" / "meta.json").read_text())
     assert report["puts"] > 100 and meta["rejected_by_reason"]["run_id"] > 0, (report, meta)
     assert json.loads((tmp_path / "a" / "follower" / "meta.json").read_text())["rejected"] == 0
 
 
-def test_secured_direct_mode_equals_in_process(tmp_path, certdir):
+def test_secured_direct_mode_equals_in_process(tmp_path, certdir, same_trajectory):
     """--direct --secure: the leader is the router and holds the access rules."""
     path = SCENARIOS / "test_b.toml"
     rs = system.spec(scenario.load(path), "s0", "B", 1, 3.0)
     launch(rs, path, [], "lockstep", tmp_path / "run", direct=True, force=False, progress=False, secure=certdir)
-    _same(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
+    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
