@@ -108,13 +108,25 @@ class Child:
 
     def poll(self) -> int | None:
         if self.status is None:
+            self._read_peak_rss()
             pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
             if pid:
                 self.status = os.waitstatus_to_exitcode(status)
                 self.proc.returncode = self.status
                 self.cpu_s = usage.ru_utime + usage.ru_stime
-                self.max_rss_mb = usage.ru_maxrss / 1024.0
         return self.status
+
+    def _read_peak_rss(self) -> None:
+        """The child's own peak resident memory, VmHWM of /proc/PID/status (polled while it runs).
+        Not wait4's ru_maxrss: Linux carries that across fork and exec, so every child reported
+        the launcher's own size at the fork (333 MB for all three, whatever they did)."""
+        try:
+            for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    self.max_rss_mb = max(self.max_rss_mb, int(line.split()[1]) / 1024.0)
+                    return
+        except (OSError, ValueError):
+            pass
 
     def last_words(self) -> str:
         try:

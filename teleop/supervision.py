@@ -84,27 +84,23 @@ def _kf_views(kf):
 
 
 @njit(cache=True)
-def _mul(A, B):
-    """3×3 product (numba's @ needs a BLAS this project does not ship)."""
-    C = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return C
-
-
-@njit(cache=True)
 def _kf_predict(x, P, dt, q):
-    """x ← F x, P ← F P Fᵀ + Q for one axis over dt (constant acceleration, white jerk q)."""
-    x0 = x[0] + dt * x[1] + 0.5 * dt * dt * x[2]
-    x1 = x[1] + dt * x[2]
-    x[0], x[1] = x0, x1
-    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    """x ← F x, P ← F P Fᵀ + Q for one axis over dt (constant acceleration, white jerk q), with
+    F = [[1, dt, dt²/2], [0, 1, dt], [0, 0, 1]]. Written out: no temporaries (it runs per sample)."""
+    h = 0.5 * dt * dt
+    x[0] = x[0] + dt * x[1] + h * x[2]
+    x[1] = x[1] + dt * x[2]
+    p00, p01, p02, p11, p12, p22 = P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]
+    # Rows of F P.
+    a0, a1, a2 = p00 + dt * p01 + h * p02, p01 + dt * p11 + h * p12, p02 + dt * p12 + h * p22
+    b0, b1, b2 = p01 + dt * p02, p11 + dt * p12, p12 + dt * p22
     d2, d3 = dt * dt, dt * dt * dt
-    Q = q * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
-                      [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
-                      [d3 / 6.0, d2 / 2.0, dt]])
-    P[:, :] = _mul(_mul(F, P), F.T) + Q
+    P[0, 0] = a0 + dt * a1 + h * a2 + q * d3 * d2 / 20.0
+    P[0, 1] = P[1, 0] = a1 + dt * a2 + q * d2 * d2 / 8.0
+    P[0, 2] = P[2, 0] = a2 + q * d3 / 6.0
+    P[1, 1] = b1 + dt * b2 + q * d3 / 3.0
+    P[1, 2] = P[2, 1] = b2 + q * d2 / 2.0
+    P[2, 2] = p22 + q * dt
 
 
 @njit(cache=True)
@@ -123,21 +119,19 @@ def kalman_update(kf, par, t_sample, sample):
     for i in range(2):
         xi, Pi = x[i], P[i]
         _kf_predict(xi, Pi, dt, par.jerk)
-        # Innovation of z = [p, ṗ] = H x, H = [[1, 0, 0], [0, 1, 0]].
+        # Measurement z = [p, ṗ] = H x, H = [[1, 0, 0], [0, 1, 0]]: S = H P Hᵀ + R, K = P Hᵀ S⁻¹.
         y0, y1 = sample[i] - xi[0], sample[2 + i] - xi[1]
         s00, s01, s11 = Pi[0, 0] + rp, Pi[0, 1], Pi[1, 1] + rv
         det = s00 * s11 - s01 * s01
         i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-        K = np.empty((3, 2))
+        r0 = (Pi[0, 0], Pi[0, 1], Pi[0, 2])   # rows 0 and 1 of P before the update
+        r1 = (Pi[1, 0], Pi[1, 1], Pi[1, 2])
         for r in range(3):
-            K[r, 0] = Pi[r, 0] * i00 + Pi[r, 1] * i01
-            K[r, 1] = Pi[r, 0] * i01 + Pi[r, 1] * i11
-        for r in range(3):
-            xi[r] += K[r, 0] * y0 + K[r, 1] * y1
-        KH = np.zeros((3, 3))
-        for r in range(3):
-            KH[r, 0], KH[r, 1] = K[r, 0], K[r, 1]
-        Pi[:, :] = _mul(np.eye(3) - KH, Pi)
+            k0 = Pi[r, 0] * i00 + Pi[r, 1] * i01
+            k1 = Pi[r, 0] * i01 + Pi[r, 1] * i11
+            xi[r] += k0 * y0 + k1 * y1
+            for c in range(3):   # P ← (I − K H) P
+                Pi[r, c] -= k0 * r0[c] + k1 * r1[c]
     kf[24] = t_sample
 
 
