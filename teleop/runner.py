@@ -16,7 +16,7 @@ from follower_site import site as fsite
 from leader_site import site as lsite
 from netem.channel import release_ns
 from netem.profiles import delay_at
-from netem.loss import loss_mask
+from netem.loss import STREAMS, loss_mask
 from teleop import supervision as sv
 from teleop import system, trajectory
 from teleop.metrics import figure8, supervision_metrics
@@ -134,8 +134,10 @@ def simulate(rs: system.RunSpec) -> Result:
     x_m, s_f = L.x0.copy(), F.s0.copy()
     rec_m = np.empty((n, trajectory.LEADER_WIDTH))
     rec_f = np.empty((n, trajectory.FOLLOWER_WIDTH))
-    drops = {d: loss_mask(*link.loss(d).compiled()[:2], link.seed, system.loss_stream(d),
-                          link.loss(d).compiled()[2], n, rs.period_ns) for d in ("d1", "d2")}
+    drops = {}
+    for d in ("d1", "d2"):
+        code, params, windows = link.loss(d).compiled()
+        drops[d] = loss_mask(code, params, link.seed, STREAMS[d], windows, n, rs.period_ns)
     events = np.zeros((MAX_EVENTS, 5))
     n_events = np.zeros(1, np.int64)
     run_kernel(n, rs.period_ns, rs.scenario.run.substeps,
@@ -147,7 +149,8 @@ def simulate(rs: system.RunSpec) -> Result:
         raise RuntimeError(f"the link changed state {n_events[0]} times, more than the {MAX_EVENTS} recorded")
     t = np.arange(n) * (rs.period_ns * 1e-9)
     traj = trajectory.assemble(t, rec_m, rec_f)
-    evs = [sv.event(e[0], sv.SITES[int(e[1])], np.array([1.0, e[2], e[3], e[4]])) for e in events[:n_events[0]]]
+    # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to, reason].
+    evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in events[:n_events[0]]]
     metrics = {**figure8(traj, rs.scenario.coupling.k_g), "events": evs,
                "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)}
     return Result(rs, traj, metrics)

@@ -48,8 +48,9 @@ REASONS = ("silence", "timeout", "remote_gone", "fresh", "healthy")
 
 # Fields of the supervisor's state vector.
 SITES = ("leader", "follower")
-_STATE, _ENTERED, _ARRIVAL, _HELD_T, _REF, _LOST, _LAST_SEQ, _STOPS, _STOPPED = 0, 1, 2, 3, 4, 8, 9, 10, 11
-SUP_WIDTH = 12
+# [state, entered at, newest arrival, its sample time, reference (2), lost, last seq, stops, stopped]
+_STATE, _ENTERED, _ARRIVAL, _HELD_T, _REF, _LOST, _LAST_SEQ, _STOPS, _STOPPED = 0, 1, 2, 3, 4, 6, 7, 8, 9
+SUP_WIDTH = 10
 KF_WIDTH = 2 * 3 + 2 * 9 + 2   # x (2, 3), P (2, 3, 3), [t, initialised]
 
 

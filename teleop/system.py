@@ -12,7 +12,7 @@ from follower_site.skid_steer import SkidSteerParams
 from leader_site.controller import LeaderControlParams
 from leader_site.manipulator import ManipulatorParams
 from netem import profiles
-from netem.loss import STREAMS, LossModel, parse_loss
+from netem.loss import LossModel, parse_loss
 from netem.profiles import DelayProfile, ProfileError
 from teleop import flnn, stability
 from teleop.supervision import SupervisionParams
@@ -173,10 +173,6 @@ def loss_model(rs: RunSpec, direction: str) -> LossModel:
 def link(rs: RunSpec) -> LinkSetup:
     return LinkSetup(delay_profile(rs, "d1"), delay_profile(rs, "d2"), rs.scenario.delay.history == "initial",
                      loss_model(rs, "d1"), loss_model(rs, "d2"), rs.seed)
-
-
-def loss_stream(direction: str) -> int:
-    return STREAMS[direction]
 
 
 def supervision(rs: RunSpec, site: str) -> SupervisionParams:

@@ -92,7 +92,7 @@ def test_realtime_holds_until_release(tmp_path):
 
 
 def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_changes(tmp_path):
-    from netem.loss import loss_mask
+    from netem.loss import STREAMS, loss_mask
 
     ov = ['link.loss_d2="ge:p=0.05,r=0.3"']
     runs = []
@@ -108,7 +108,7 @@ def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_cha
     np.testing.assert_array_equal(runs[0], runs[1])
     rs = system.spec(scenario.load(SCENARIOS / "test_b.toml", ov), "s2", "B", 1, 10.0)
     code, params, windows = system.link(rs).loss("d2").compiled()
-    expected = loss_mask(code, params, 1, system.loss_stream("d2"), windows, 3000, rs.period_ns)
+    expected = loss_mask(code, params, 1, STREAMS["d2"], windows, 3000, rs.period_ns)
     np.testing.assert_array_equal(runs[0], expected)
     assert 0.05 < runs[0].mean() < 0.3
     with open(tmp_path / "p0" / "messages.csv") as fh:

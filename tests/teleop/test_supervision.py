@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netem.loss import GILBERT_ELLIOTT, loss_mask, parse_link, parse_loss
+from netem.loss import GILBERT_ELLIOTT, STREAMS, loss_mask, parse_link, parse_loss
 from netem.profiles import ProfileError
 from teleop import runner, scenario, supervision, system
 from teleop.launch import launch
@@ -85,8 +85,8 @@ def test_losses_are_seeded_reproducible_and_independent_per_direction():
     masks = {}
     for d in ("d1", "d2"):
         code, params, windows = link.loss(d).compiled()
-        m1 = loss_mask(code, params, link.seed, system.loss_stream(d), windows, rs.n_ticks, rs.period_ns)
-        m2 = loss_mask(code, params, link.seed, system.loss_stream(d), windows, rs.n_ticks, rs.period_ns)
+        m1 = loss_mask(code, params, link.seed, STREAMS[d], windows, rs.n_ticks, rs.period_ns)
+        m2 = loss_mask(code, params, link.seed, STREAMS[d], windows, rs.n_ticks, rs.period_ns)
         np.testing.assert_array_equal(m1, m2)
         masks[d] = m1
     assert abs(masks["d2"].mean() - 0.1) < 0.02
@@ -96,7 +96,7 @@ def test_losses_are_seeded_reproducible_and_independent_per_direction():
     assert 2.3 < runs.mean() < 4.5
     assert not np.array_equal(masks["d1"][:1000], masks["d2"][:1000])
     code, params, windows = link.loss("d2").compiled()
-    other = loss_mask(code, params, link.seed + 1, system.loss_stream("d2"), windows, rs.n_ticks, rs.period_ns)
+    other = loss_mask(code, params, link.seed + 1, STREAMS["d2"], windows, rs.n_ticks, rs.period_ns)
     assert not np.array_equal(other, masks["d2"])
 
 
