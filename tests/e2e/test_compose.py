@@ -152,11 +152,19 @@ def test_follower_cut_off_the_network_stops_safely_and_recovers(started):
         stops = [e for e in ev if e["to"] == "safe_stop"]
         assert stops, (site, ev)
         assert "ok" in [e["to"] for e in ev[ev.index(stops[0]):]], (site, ev)   # recovered
-    # The follower stopped within stop_after of its last sample (plus the 10 ms grace of the
-    # liveliness check and one period), measured on its own wall clock.
+    # The follower stopped within stop_after of the last sample it received, plus one exchange
+    # period (simulation time is wall time here; the cut's own moment depends on docker's latency).
+    from teleop import trajectory
+
     lines = [json.loads(x) for x in (d.run_dir / "follower" / "events.jsonl").read_text().splitlines()]
     stop = next(e for e in lines if e["to"] == "safe_stop" and e["wall_ns"] > t_cut)
-    assert (stop["wall_ns"] - t_cut) * 1e-9 <= sv.stop_after_s + 0.05, (stop, t_cut)
+    rows = np.fromfile(d.run_dir / "follower" / "rows.f64").reshape(-1, trajectory.FOLLOWER_WIDTH)
+    age = trajectory.split(rows, trajectory.FOLLOWER_COLUMNS)["age2"]
+    period = 1e-3
+    j_stop = int(round(stop["t"] / period))
+    held = np.arange(len(age)) - np.rint(age / period)
+    t_last = (np.flatnonzero(np.diff(held[:j_stop]) != 0)[-1] + 1) * period
+    assert stop["t"] - t_last <= sv.stop_after_s + period + 1e-9, (stop, t_last)
 
 
 def test_proxy_killed_both_sites_stop_safely_and_recover_when_it_is_started_again(started):
