@@ -93,7 +93,7 @@ def bench_networked() -> None:
 
 
 def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
-    """CPU seconds per tick of a site's loop body: its tick (leader_tick or follower_tick) and its
+    """CPU seconds per tick of a site's loop body: its exchange step (teleop/exchange.py) and its
     row recorder, with the Rerun sink attached if sink is not off. Process CPU time, so the
     recording's background threads count."""
     import numpy as np
@@ -106,12 +106,15 @@ def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
     columns = trajectory.LEADER_COLUMNS if site_name == "leader" else trajectory.FOLLOWER_COLUMNS
     log = recording.SiteLog(rec, site_name, columns, recording.Geometry.of(rs), rs.period_ns) if rec else None
     recorder = netsite._Recorder(out / "rows.f64", site.width, sink=log and log.rows, step=log and log.step)
-    remote = np.zeros(4)
+    arrived, held, used, ev, body = np.zeros((1, 6)), np.zeros(4), np.empty(4), np.zeros(4), np.empty(4)
+    prof = system.link(rs).delay(site.inbound).compiled()
     n_sub = rs.scenario.run.substeps
     h = rs.period_ns * 1e-9 / n_sub
     c0 = time.process_time()
     for j in range(ticks):
-        site.tick(remote, True, runner.tick_time(j, rs.period_ns), h, n_sub, recorder.row())
+        t0 = runner.tick_time(j, rs.period_ns)
+        arrived[0, 0], arrived[0, 1] = j, t0
+        site.step(arrived, 1, held, t0, h, n_sub, True, prof, 0.0, float(j), used, ev, recorder.row(), body)
         recorder.commit()
     recorder.close()
     if rec:

@@ -4,7 +4,8 @@ Per exchange tick j (time t_j = j·period), exactly as the networked sites do it
 1. each site sends its state at t_j; the message is released at t_j + d(t_j), FIFO (netem.channel);
 2. each site takes the latest message released by t_j (dropped ones never arrive); before the
    first, it holds zero (the empty delay line of SPEC §6) or the other's initial state;
-3. each site integrates its plant and controller to t_{j+1} (leader_tick, follower_tick).
+3. each site integrates its plant and controller to t_{j+1}: one call of teleop.exchange (supervise,
+   leader_tick or follower_tick, record), the same call a networked site makes.
 """
 
 from dataclasses import dataclass
@@ -15,10 +16,10 @@ from numba import njit
 from follower_site import site as fsite
 from leader_site import site as lsite
 from netem.channel import release_ns
-from netem.profiles import delay_at
 from netem.loss import STREAMS, loss_mask
 from teleop import supervision as sv
 from teleop import system, trajectory
+from teleop.exchange import ARRIVED_WIDTH, follower_exchange, leader_exchange
 from teleop.metrics import figure8, supervision_metrics
 
 
@@ -32,18 +33,27 @@ MAX_EVENTS = 4096
 
 
 @njit(cache=True)
-def _receive(j, t0, period_ns, rel, drop, msgs, nxt, held, sup, kf, par):
+def _receive(j, period_ns, rel, drop, msgs, nxt, held, arrived):
     """Take every message released by t_j in order: the newest due (lost or not) and the newest
-    delivered; each delivered one goes to the supervisor. Returns (next, held, due)."""
+    delivered; the delivered ones are copied into arrived ([seq, t, body], grown if need be).
+    Returns (next, held, due, number delivered, arrived)."""
     t_ns = j * period_ns
     due = nxt - 1
+    n = 0
     while nxt <= j and rel[nxt] <= t_ns:
         due = nxt
         if not drop[nxt]:
             held = nxt
-            sv.note_sample(sup, kf, par, nxt, tick_time(nxt, period_ns), t0, msgs[nxt])
+            if n == arrived.shape[0]:
+                grown = np.empty((2 * n, arrived.shape[1]))
+                grown[:n] = arrived
+                arrived = grown
+            arrived[n, 0] = nxt
+            arrived[n, 1] = tick_time(nxt, period_ns)
+            arrived[n, 2:6] = msgs[nxt]
+            n += 1
         nxt += 1
-    return nxt, held, due
+    return nxt, held, due, n, arrived
 
 
 @njit(cache=True)
@@ -62,10 +72,8 @@ def run_kernel(n_ticks, period_ns, n_sub,
                p1, p2, drop1, drop2, hold_initial,
                rec_m, rec_f, events, n_events):
     h = period_ns * 1e-9 / n_sub
-    lw = lsite.LOG_WIDTH
-    fw = fsite.LOG_WIDTH
-    msg_m = np.empty((n_ticks, 4))   # leader → follower, through d2
-    msg_f = np.empty((n_ticks, 4))   # follower → leader, through d1
+    msg_m = np.empty((n_ticks + 1, 4))   # leader → follower, through d2 (row j: the body sent at t_j)
+    msg_f = np.empty((n_ticks + 1, 4))   # follower → leader, through d1
     rel_m = np.empty(n_ticks, np.int64)
     rel_f = np.empty(n_ticks, np.int64)
     remote_at_f = np.zeros(4)
@@ -73,8 +81,12 @@ def run_kernel(n_ticks, period_ns, n_sub,
     if hold_initial:
         lsite.outgoing(x_m, remote_at_f)
         fsite.outgoing(s_f, pc_f, remote_at_l)
+    lsite.outgoing(x_m, msg_m[0])
+    fsite.outgoing(s_f, pc_f, msg_f[0])
     sup_m, kf_m = sv.new_state(sv_m)
     sup_f, kf_f = sv.new_state(sv_f)
+    arrived_m = np.empty((64, ARRIVED_WIDTH))   # what the follower receives
+    arrived_f = np.empty((64, ARRIVED_WIDTH))   # what the leader receives
     used_m = np.empty(4)
     used_f = np.empty(4)
     ev = np.zeros(4)
@@ -84,39 +96,23 @@ def run_kernel(n_ticks, period_ns, n_sub,
     next_f = 0
     prev_m = np.int64(-1)
     prev_f = np.int64(-1)
-    log_m = np.empty(lw)
-    log_f = np.empty(fw)
     for j in range(n_ticks):
         t_ns = j * period_ns
         t0 = tick_time(j, period_ns)
-        lsite.outgoing(x_m, msg_m[j])
-        fsite.outgoing(s_f, pc_f, msg_f[j])
         prev_m = release_ns(t_ns, p2[0], p2[1], p2[2], p2[3], prev_m)
         prev_f = release_ns(t_ns, p1[0], p1[1], p1[2], p1[3], prev_f)
         rel_m[j] = prev_m
         rel_f[j] = prev_f
-        next_m, held_m, due_m = _receive(j, t0, period_ns, rel_m, drop2, msg_m, next_m, held_m, sup_f, kf_f, sv_f)
-        next_f, held_f, due_f = _receive(j, t0, period_ns, rel_f, drop1, msg_f, next_f, held_f, sup_m, kf_m, sv_m)
-        if held_m >= 0:
-            remote_at_f[:] = msg_m[held_m]
-        if held_f >= 0:
-            remote_at_l[:] = msg_f[held_f]
-        adapt_m = sv.supervise(sup_m, kf_m, sv_m, t0, remote_at_l, lsite.own_motion(x_m), True, used_m, ev)
+        next_m, held_m, due_m, n_m, arrived_m = _receive(j, period_ns, rel_m, drop2, msg_m, next_m, held_m, arrived_m)
+        next_f, held_f, due_f, n_f, arrived_f = _receive(j, period_ns, rel_f, drop1, msg_f, next_f, held_f, arrived_f)
+        age_f = (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan
+        age_m = (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan
+        leader_exchange(arrived_f, n_f, remote_at_l, x_m, W_m, pp_m, pc_m, tau_h_w, sv_m, sup_m, kf_m, t0, h, n_sub,
+                        True, p1[0], p1[1], p1[2], p1[3], age_f, float(due_f), used_m, ev, rec_m[j], msg_m[j + 1])
         _event(events, n_events, t0, 0, ev)
-        adapt_f = sv.supervise(sup_f, kf_f, sv_f, t0, remote_at_f, fsite.own_motion(s_f, pc_f), True, used_f, ev)
+        follower_exchange(arrived_m, n_m, remote_at_f, s_f, W_s, pp_f, pc_f, f_e_w, sv_f, sup_f, kf_f, t0, h, n_sub,
+                          True, p2[0], p2[1], p2[2], p2[3], age_m, float(due_m), used_f, ev, rec_f[j], msg_f[j + 1])
         _event(events, n_events, t0, 1, ev)
-        rec_m[j, 0:4] = x_m
-        rec_f[j, 0:8] = s_f
-        lsite.leader_tick(x_m, W_m, used_m, t0, h, n_sub, pp_m, pc_m, tau_h_w, adapt_m,
-                          sv.device_damping(sup_m, sv_m), log_m)
-        fsite.follower_tick(s_f, W_s, used_f, t0, h, n_sub, pp_f, pc_f, f_e_w, adapt_f,
-                            sv.brake_gain(sup_f, sv_f), log_f)
-        rec_m[j, 4:4 + lw] = log_m
-        rec_f[j, 8:8 + fw] = log_f
-        sv.record_link(rec_m[j], 4 + lw, delay_at(p1[0], p1[1], p1[2], p1[3], t0),
-                       (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan, sup_m, used_m, due_f)
-        sv.record_link(rec_f[j], 8 + fw, delay_at(p2[0], p2[1], p2[2], p2[3], t0),
-                       (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan, sup_f, used_f, due_m)
 
 
 @dataclass(frozen=True)
