@@ -63,6 +63,10 @@ REASONS = (
 _N_FIELDS = 11
 _INT_LIMIT = 2**63  # integers are int64 on the wire, non-negative
 _UNPACK_ERRORS = (ValueError, TypeError)  # msgpack's Format/Extra/Stack errors are ValueErrors
+# One packer, reused: the same bytes as packb without building a Packer per call (its pack runs
+# under the GIL, so threads cannot interleave in its buffer).
+_packb = msgpack.Packer(use_bin_type=True, autoreset=True).pack
+_isfinite = math.isfinite
 
 
 class WireError(ValueError):
@@ -144,7 +148,7 @@ class StateMessage:
 
 def encode(msg: StateMessage) -> bytes:
     """The msgpack bytes of `msg` (at most MAX_PAYLOAD_BYTES, else WireError "oversize")."""
-    data = msgpack.packb(
+    data = _packb(
         [
             PROTOCOL_VERSION,
             msg.run_id,
@@ -158,7 +162,6 @@ def encode(msg: StateMessage) -> bytes:
             msg.epoch,
             msg.dropped,
         ],
-        use_bin_type=True,
     )
     if len(data) > MAX_PAYLOAD_BYTES:
         raise WireError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
@@ -194,43 +197,94 @@ def _wire_pair(value: Any, name: str) -> list[float]:
     return value
 
 
+def encode_state(run_id: str, sender: str, seq: int, t_ns: int, wall_ns: int, pos0: float, pos1: float,
+                 vel0: float, vel1: float, release_ns: int | None = None, epoch: int = 0,
+                 dropped: bool = False) -> bytes:
+    """encode(StateMessage(...)) of these fields without building the message: the per-tick path
+    of the sites and the proxy. Python ints and finite floats of our own take the fast path;
+    anything else goes through StateMessage, which normalizes or raises exactly as it does."""
+    if (type(seq) is int and type(t_ns) is int and type(wall_ns) is int and type(epoch) is int
+            and 0 <= seq < _INT_LIMIT and 0 <= t_ns < _INT_LIMIT and 0 <= wall_ns < _INT_LIMIT
+            and 0 <= epoch < _INT_LIMIT and (release_ns is None or (type(release_ns) is int and 0 <= release_ns < _INT_LIMIT))
+            and type(pos0) is float and type(pos1) is float and type(vel0) is float and type(vel1) is float
+            and _isfinite(pos0) and _isfinite(pos1) and _isfinite(vel0) and _isfinite(vel1)
+            and sender in SENDERS and type(run_id) is str and dropped is False):
+        data = _packb([PROTOCOL_VERSION, run_id, sender, seq, t_ns, wall_ns, (pos0, pos1), (vel0, vel1),
+                       release_ns, epoch, False])
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise WireError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
+        return data
+    return encode(StateMessage(run_id, sender, seq, t_ns, wall_ns, (pos0, pos1), (vel0, vel1), release_ns, epoch,
+                               dropped))
+
+
 def decode(data: bytes, *, run_id: str, sender: str) -> StateMessage:
     """The state message in `data`, which must belong to `run_id` and come from `sender`.
 
     Raises WireError on any defect; checks run from the cheapest and most structural (size,
-    msgpack, version, layout, types) to the contextual (run id, sender).
+    msgpack, version, layout, types) to the contextual (run id, sender). A valid message of the
+    expected run and sender passes one combined test; anything else is examined field by field
+    for the reason.
     """
     items = _unpack(data, MAX_PAYLOAD_BYTES)
+    if type(items) is list and len(items) == _N_FIELDS:
+        version, msg_run, msg_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped = items
+        if (type(version) is int and version == PROTOCOL_VERSION and type(msg_run) is str and msg_run == run_id
+                and type(msg_sender) is str and msg_sender == sender and sender in SENDERS
+                and type(seq) is int and type(t_ns) is int and type(wall_ns) is int and type(epoch) is int
+                and 0 <= seq < _INT_LIMIT and 0 <= t_ns < _INT_LIMIT and 0 <= wall_ns < _INT_LIMIT
+                and 0 <= epoch < _INT_LIMIT
+                and (release_ns is None or (type(release_ns) is int and 0 <= release_ns < _INT_LIMIT))
+                and type(pos) is list and len(pos) == 2 and type(vel) is list and len(vel) == 2
+                and type(pos[0]) is float and type(pos[1]) is float and type(vel[0]) is float and type(vel[1]) is float
+                and _isfinite(pos[0]) and _isfinite(pos[1]) and _isfinite(vel[0]) and _isfinite(vel[1])
+                and (dropped is False or (dropped is True and release_ns is not None and not (any(pos) or any(vel))))):
+            return _message(msg_run, msg_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped)
+    return _decode_slowly(items, run_id, sender)
+
+
+def _message(run_id, sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped) -> StateMessage:
+    """A StateMessage of fields decode has checked (without StateMessage's checks a second time)."""
+    msg = object.__new__(StateMessage)
+    msg.__dict__.update(run_id=run_id, sender=sender, seq=seq, t_ns=t_ns, wall_ns=wall_ns, pos=(pos[0], pos[1]),
+                        vel=(vel[0], vel[1]), release_ns=release_ns, epoch=epoch, dropped=dropped)
+    return msg
+
+
+def _decode_slowly(items, run_id: str, sender: str) -> StateMessage:
+    """decode's checks one by one, in order: the first defect found is the reason raised."""
     _check_version(items)
     if len(items) != _N_FIELDS:
         raise WireError("schema", f"{len(items)} fields, expected {_N_FIELDS}")
     _, msg_run, msg_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped = items
     if type(msg_run) is not str or type(msg_sender) is not str:
         raise WireError("type", "run_id and sender must be str")
-    for name, value in (("seq", seq), ("t_ns", t_ns), ("wall_ns", wall_ns), ("epoch", epoch)):
+    ints = (("seq", seq), ("t_ns", t_ns), ("wall_ns", wall_ns), ("epoch", epoch))
+    for name, value in ints:
         if type(value) is not int:
             raise WireError("type", f"{name} must be an int")
     if release_ns is not None and type(release_ns) is not int:
         raise WireError("type", "release_ns must be an int or nil")
     if type(dropped) is not bool:
         raise WireError("type", "dropped must be a bool")
-    msg = StateMessage(
-        run_id=msg_run,
-        sender=msg_sender,
-        seq=seq,
-        t_ns=t_ns,
-        wall_ns=wall_ns,
-        pos=tuple(_wire_pair(pos, "pos")),
-        vel=tuple(_wire_pair(vel, "vel")),
-        release_ns=release_ns,
-        epoch=epoch,
-        dropped=dropped,
-    )
-    if msg.run_id != run_id:
-        raise WireError("run_id", f"message of run {msg.run_id!r}")
-    if msg.sender != sender:
-        raise WireError("sender", f"from {msg.sender!r}, expected {sender!r}")
-    return msg
+    # The checks StateMessage makes, in its order.
+    if msg_sender not in SENDERS:
+        raise WireError("sender", f"unknown sender {msg_sender!r}")
+    for name, value in ints if release_ns is None else (*ints, ("release_ns", release_ns)):
+        if not 0 <= value < _INT_LIMIT:
+            raise WireError("range", f"{name}={value} outside [0, 2**63)")
+    pos, vel = _wire_pair(pos, "pos"), _wire_pair(vel, "vel")
+    if not (_isfinite(pos[0]) and _isfinite(pos[1])):
+        raise WireError("nonfinite", f"pos=({pos[0]}, {pos[1]})")
+    if not (_isfinite(vel[0]) and _isfinite(vel[1])):
+        raise WireError("nonfinite", f"vel=({vel[0]}, {vel[1]})")
+    if dropped and (release_ns is None or any(pos) or any(vel)):
+        raise WireError("dropped", "a drop notice has zero pos/vel and a release time")
+    if msg_run != run_id:
+        raise WireError("run_id", f"message of run {msg_run!r}")
+    if msg_sender != sender:
+        raise WireError("sender", f"from {msg_sender!r}, expected {sender!r}")
+    return _message(msg_run, msg_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped)
 
 
 class RejectCounter:
