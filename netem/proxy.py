@@ -16,7 +16,6 @@ its validation error and the running one stays in force.
 """
 
 import argparse
-import csv
 import sys
 import threading
 import time
@@ -29,7 +28,10 @@ import numpy as np
 from netem.channel import release_ns
 from netem.loss import STREAMS, LossModel, is_lost, parse_link
 from netem.profiles import DelayProfile, ProfileError
-from teleop import recording, scenario, system, transport, wire
+from teleop import pacing, recording, scenario, system, transport, wire
+
+LOG_COLUMNS = ("direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns", "release_wall_ns",
+               "forward_wall_ns", "dropped", "epoch")
 
 # Raw key of the sender -> (direction, receiving site).
 ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
@@ -47,27 +49,34 @@ class Direction:
 
     def __post_init__(self):
         self.chain = np.zeros(1, np.int64)   # the Gilbert–Elliott state: continuous across changes
-        self.set(self.profile, self.loss)
+        self._versions: deque = deque()       # (in force from [wall ns], epoch, delay kernel, loss kernel)
+        self.set(self.profile, self.loss, since_wall_ns=0)
 
-    def set(self, profile: DelayProfile, loss: LossModel) -> None:
+    def set(self, profile: DelayProfile, loss: LossModel, since_wall_ns: int) -> None:
+        """Apply profile and loss to the messages that arrive from since_wall_ns on (time.time_ns());
+        the first set is epoch 0, each later one the next epoch."""
+        if self._versions:
+            self.epoch += 1
         self.profile, self.loss = profile, loss
-        self._delay, self._loss = profile.compiled(), loss.compiled()
+        self._versions.append((since_wall_ns, self.epoch, profile.compiled(), loss.compiled()))
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels before the sites can reach us: a first message must not
         wait for a compiler (that held real-time messages ~0.3 s once)."""
-        code, params, kt, kd = self._delay
+        _, _, (code, params, kt, kd), (lcode, lparams, windows) = self._versions[-1]
         release_ns(0, code, params, kt, kd, -1)
-        lcode, lparams, windows = self._loss
         is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
 
-    def schedule(self, seq: int, send_ns: int) -> tuple[int, bool]:
-        """(release time, lost) of message seq sent at send_ns; called in sequence order."""
-        code, params, kt, kd = self._delay
+    def schedule(self, seq: int, send_ns: int, arrived_wall_ns: int) -> tuple[int, bool, int]:
+        """(release time, lost, epoch) of message seq sent at send_ns, under the profile in force
+        when it arrived; called in arrival order (which the proxy may process later, in batches)."""
+        versions = self._versions
+        while len(versions) > 1 and versions[1][0] <= arrived_wall_ns:
+            versions.popleft()   # arrivals come in order: no later one needs it
+        _, epoch, (code, params, kt, kd), (lcode, lparams, windows) = versions[0]
         self.prev_release_ns = int(release_ns(send_ns, code, params, kt, kd, self.prev_release_ns))
-        lcode, lparams, windows = self._loss
         lost = bool(is_lost(lcode, lparams, self.seed, STREAMS[self.name], seq, send_ns * 1e-9, windows, self.chain))
-        return self.prev_release_ns, lost
+        return self.prev_release_ns, lost, epoch
 
 
 class Proxy:
@@ -88,10 +97,8 @@ class Proxy:
         # A proxy restarted into the same directory (the launcher's or Compose's restart) keeps
         # its predecessor's log: messages.csv, then messages.1.csv, ...
         log_path = next(p for k in range(1000) if not (p := out / ("messages.csv" if k == 0 else f"messages.{k}.csv")).exists())
-        self.log_fh = open(log_path, "x", newline="")
-        self.log = csv.writer(self.log_fh)
-        self.log.writerow(["direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns",
-                           "release_wall_ns", "forward_wall_ns", "dropped", "epoch"])
+        self.log_fh = open(log_path, "x", newline="", buffering=1 << 16)
+        self.log_fh.write(",".join(LOG_COLUMNS) + "\n")  # CSV: numbers and direction names, nothing to quote
         self.last_sim_t = 0.0
         self.rerun: recording.NetemLog | None = None
 
@@ -124,8 +131,7 @@ class Proxy:
         with self.lock:
             for name, (prof, loss) in new.items():
                 d = self.dirs[name]
-                d.set(prof or d.profile, loss or d.loss)
-                d.epoch += 1
+                d.set(prof or d.profile, loss or d.loss, time.time_ns())
                 if self.rerun is not None:
                     self.rerun.event(f"{name}: profile {d.profile.spec}, loss {d.loss.describe()} (epoch {d.epoch})")
         return wire.encode_obj({"ok": True, **self.describe()})
@@ -144,44 +150,47 @@ class Proxy:
         direction, _ = ROUTES[sender]
         with self.lock:
             d = self.dirs[direction]
-            rel, lost = d.schedule(msg.seq, msg.t_ns)
-            epoch = d.epoch
-        self.counts[direction]["sent"] += 1
+            rel, lost, epoch = d.schedule(msg.seq, msg.t_ns, item.recv_wall_ns)
+        counts = self.counts[direction]
+        counts["sent"] += 1
         release_wall = msg.wall_ns + (rel - msg.t_ns)
         if lost:
-            self.counts[direction]["dropped"] += 1
+            counts["dropped"] += 1
             if self.clock == "lockstep":  # an empty notice, so the receiver's virtual time advances
-                out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, (0.0, 0.0),
-                                        (0.0, 0.0), release_ns=rel, epoch=epoch, dropped=True)
-                outlets[direction].put(wire.encode(out))
+                outlets[direction].put(wire.encode(wire.StateMessage(
+                    msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, (0.0, 0.0), (0.0, 0.0), release_ns=rel,
+                    epoch=epoch, dropped=True)))
             self._log(direction, msg, item.recv_wall_ns, rel, release_wall, None, True, epoch)
         elif self.clock == "lockstep":
-            out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, msg.pos, msg.vel,
-                                    release_ns=rel, epoch=epoch)
-            outlets[direction].put(wire.encode(out))
-            self.counts[direction]["delivered"] += 1
+            self._forward(outlets[direction], msg, rel, epoch)
+            counts["delivered"] += 1
             self._log(direction, msg, item.recv_wall_ns, rel, release_wall, time.time_ns(), False, epoch)
         else:
             self.queues[direction].append((release_wall, msg, item.recv_wall_ns, rel, epoch))
+
+    @staticmethod
+    def _forward(outlet, msg: wire.StateMessage, rel: int, epoch: int) -> None:
+        (p0, p1), (v0, v1) = msg.pos, msg.vel
+        outlet.put(wire.encode_state(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, p0, p1, v0, v1, rel, epoch))
 
     def release_due(self, outlets) -> int | None:
         """Forward every held message whose release wall time has come; the next one's time, if any."""
         nxt = None
         for direction, q in self.queues.items():
-            while q and q[0][0] <= time.time_ns():
-                release_wall, msg, recv_wall, rel, epoch = q.popleft()
-                out = wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, msg.pos, msg.vel,
-                                        release_ns=rel, epoch=epoch)
-                outlets[direction].put(wire.encode(out))
-                self.counts[direction]["delivered"] += 1
-                self._log(direction, msg, recv_wall, rel, release_wall, time.time_ns(), False, epoch)
+            if q and q[0][0] <= time.time_ns():
+                outlet, counts = outlets[direction], self.counts[direction]
+                while q and q[0][0] <= time.time_ns():
+                    release_wall, msg, recv_wall, rel, epoch = q.popleft()
+                    self._forward(outlet, msg, rel, epoch)
+                    counts["delivered"] += 1
+                    self._log(direction, msg, recv_wall, rel, release_wall, time.time_ns(), False, epoch)
             if q and (nxt is None or q[0][0] < nxt):
                 nxt = q[0][0]
         return nxt
 
     def _log(self, direction, msg, recv_wall, rel, release_wall, forward_wall, dropped, epoch):
-        self.log.writerow([direction, msg.seq, msg.t_ns, msg.wall_ns, recv_wall, rel, release_wall,
-                           "" if forward_wall is None else forward_wall, int(dropped), epoch])
+        self.log_fh.write(f"{direction},{msg.seq},{msg.t_ns},{msg.wall_ns},{recv_wall},{rel},{release_wall},"
+                          f"{'' if forward_wall is None else forward_wall},{int(dropped)},{epoch}\n")
         if self.rerun is not None:
             self.rerun.message(direction, msg.t_ns, msg.wall_ns, rel, forward_wall, dropped)
 
@@ -211,13 +220,24 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
             link.declare_alive(keys.alive("netem"))
             sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
             while True:
-                nxt = proxy.release_due(outlets) if clock == "realtime" else None
-                timeout = 0.05 if nxt is None else max(0.0, min(0.05, (nxt - time.time_ns()) * 1e-9))
-                item = inbox.get(timeout_s=timeout)
-                if item is not None:
+                if clock == "realtime":
+                    nxt = proxy.release_due(outlets)
+                    wait_s = 0.05 if nxt is None else min(0.05, (nxt - time.time_ns()) * 1e-9)
+                    if all(proxy.queues.values()):
+                        # Both directions hold a message: an arrival now is released after those
+                        # (FIFO), so it can wait for the next release. One wake-up per release,
+                        # not one per arrival too.
+                        if wait_s > 0:
+                            time.sleep(wait_s)
+                        items = inbox.drain()
+                    else:
+                        item = inbox.get(timeout_s=max(0.0, wait_s))
+                        items = [] if item is None else [item, *inbox.drain()]
+                else:
+                    item = inbox.get(timeout_s=0.05)
+                    items = [] if item is None else [item, *inbox.drain()]
+                for item in items:
                     proxy.on_message(sender_of[item.key], item, outlets)
-                    for extra in inbox.drain():
-                        proxy.on_message(sender_of[extra.key], extra, outlets)
                 names = presence.names()
                 seen |= names & {"leader", "follower"}
                 if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
@@ -258,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.secure is not None:
         transport.log_to_stderr()  # TLS handshakes and access-control denials
     transport.install_sigterm_handler()
+    pacing.tighten_timer_slack()  # before Zenoh starts its threads: they inherit it
     try:
         return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
                    a.rerun)

@@ -23,16 +23,14 @@ import numpy as np
 
 from follower_site import site as fsite
 from leader_site import site as lsite
-from netem.profiles import delay_at
-from teleop import scenario, system, trajectory, transport, wire
+from teleop import exchange, scenario, system, trajectory, transport, wire
 from teleop import supervision as sv
-from teleop import recording
+from teleop import pacing, recording
 from teleop.recording import RerunSink, add_rerun_args
 from teleop.runner import tick_time
 
 CLOCKS = ("realtime", "lockstep")
 START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far ahead
-SPIN_NS = 300_000             # realtime: sleep until this close to a deadline, then spin
 WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before giving up
 FLUSH_ROWS = 1000
 GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
@@ -63,73 +61,59 @@ class SiteConfig:
 
 
 class _Site:
-    """What differs between the two sites: their plant, controller and message body. The rest of
-    a tick (receive, supervise, record) is common and below."""
+    """What differs between the two sites: their plant, controller, message body and exchange
+    function (teleop/exchange.py). The rest of a tick (receive, supervise, record) is common and
+    below."""
 
     name: str
     other: str
     inbound: str
 
-    def __init__(self, rs, setup, W, log_width, width):
-        self.rs, self.setup, self.W = rs, setup, W
+    def __init__(self, rs, setup, state, W, width, exchange, static):
+        self.rs, self.setup, self.state, self.W = rs, setup, state, W
         self.supervision = system.supervision(rs, self.name)
         self.sup, self.kf = sv.new_state(self.supervision)
-        self.log = np.empty(log_width)
         self.width = width
         self.link_at = width - trajectory.LINK_WIDTH
+        self._exchange = exchange
+        self._static = (*static, self.supervision)   # the exchange arguments fixed over a run
 
-    def record_state(self, row):
-        row[:len(self.state)] = self.state
-        return len(self.state)
+    def step(self, arrived, n_arrived, held, t0, h, n_sub, alive, prof, age, due, used, ev, row, out):
+        """One exchange tick after the receive: teleop.exchange, one compiled call."""
+        return self._exchange(arrived, n_arrived, held, self.state, self.W, *self._static, self.sup, self.kf,
+                              t0, h, n_sub, alive, prof[0], prof[1], prof[2], prof[3], age, due, used, ev, row, out)
 
 
 class _Leader(_Site):
     name, other, inbound = "leader", "follower", "d1"
 
     def __init__(self, rs):
-        super().__init__(rs, system.leader(rs), system.weights(rs)[0], lsite.LOG_WIDTH, trajectory.LEADER_WIDTH)
-        self.state = self.setup.x0.copy()
+        S = system.leader(rs)
+        super().__init__(rs, S, S.x0.copy(), system.weights(rs)[0], trajectory.LEADER_WIDTH, exchange.leader_exchange,
+                         (S.plant, S.control, S.tau_h_windows))
 
     def outgoing(self, out):
         lsite.outgoing(self.state, out)
 
-    def own_motion(self):
-        return lsite.own_motion(self.state)
-
     def initial_remote(self, out):
         other = system.follower(self.rs)
         fsite.outgoing(other.s0, other.control, out)
-
-    def tick(self, remote, adapt, t0, h, n_sub, row):
-        n = self.record_state(row)
-        S = self.setup
-        lsite.leader_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.tau_h_windows, adapt,
-                          sv.device_damping(self.sup, self.supervision), self.log)
-        row[n:n + len(self.log)] = self.log
 
 
 class _Follower(_Site):
     name, other, inbound = "follower", "leader", "d2"
 
     def __init__(self, rs):
-        super().__init__(rs, system.follower(rs), system.weights(rs)[1], fsite.LOG_WIDTH, trajectory.FOLLOWER_WIDTH)
-        self.state = self.setup.s0.copy()
+        S = system.follower(rs)
+        super().__init__(rs, S, S.s0.copy(), system.weights(rs)[1], trajectory.FOLLOWER_WIDTH,
+                         exchange.follower_exchange,
+                         (S.plant, S.control, S.f_e_windows))
 
     def outgoing(self, out):
         fsite.outgoing(self.state, self.setup.control, out)
 
-    def own_motion(self):
-        return fsite.own_motion(self.state, self.setup.control)
-
     def initial_remote(self, out):
         lsite.outgoing(system.leader(self.rs).x0, out)
-
-    def tick(self, remote, adapt, t0, h, n_sub, row):
-        n = self.record_state(row)
-        S = self.setup
-        fsite.follower_tick(self.state, self.W, remote, t0, h, n_sub, S.plant, S.control, S.f_e_windows, adapt,
-                            sv.brake_gain(self.sup, self.supervision), self.log)
-        row[n:n + len(self.log)] = self.log
 
 
 @dataclass
@@ -236,32 +220,34 @@ def run(cfg: SiteConfig) -> int:
             used = np.empty(4)      # what the controller uses (teleop/supervision.py)
             ev = np.zeros(4)
             body = np.empty(4)
+            site.outgoing(body)     # the state at t_0; each exchange writes the next one
+            arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
             pending: deque = deque()
             last_seq = -1
             last_release = -1  # FIFO: every later message is released at or after this [ns]
             held_t_ns = -1
-            due = -1 if cfg.clock == "lockstep" else np.nan  # real time: lost messages leave no notice
+            due = -1.0 if cfg.clock == "lockstep" else np.nan  # real time: lost messages leave no notice
+            realtime = cfg.clock == "realtime"
             peer_done = False
             present_ns = 0
+            name, run_id = cfg.site, cfg.run_id
+            put, drain, try_decode = outlet.put, inbox.drain, rejects.try_decode
             mono0 = time.perf_counter_ns() + (epoch_ns - time.time_ns())
             loop_cpu0 = time.process_time()
             for j in range(rs.n_ticks):
                 t_ns = j * period_ns
                 t0 = tick_time(j, period_ns)
-                if cfg.clock == "realtime":
-                    late = _pace(mono0 + t_ns)
-                    counters.lateness_ns.append(late)
-                site.outgoing(body)
-                msg = wire.StateMessage(cfg.run_id, cfg.site, j, t_ns, time.time_ns(),
-                                        (float(body[0]), float(body[1])), (float(body[2]), float(body[3])))
-                outlet.put(wire.encode(msg))
+                if realtime:
+                    counters.lateness_ns.append(pacing.pace(mono0 + t_ns))
+                put(wire.encode_state(run_id, name, j, t_ns, time.time_ns(), float(body[0]), float(body[1]),
+                                      float(body[2]), float(body[3])))
                 counters.sent += 1
                 # Receive: everything that arrived; in lockstep, wait for the remote's tick j.
                 while True:
-                    if inbox.overflows and cfg.clock == "lockstep":
+                    if not realtime and inbox.overflows:
                         raise SiteFailure(f"{cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
-                    for item in inbox.drain():
-                        m = rejects.try_decode(item.payload)
+                    for item in drain():
+                        m = try_decode(item.payload)
                         if m is None:
                             continue
                         if m.seq <= last_seq:
@@ -277,27 +263,30 @@ def run(cfg: SiteConfig) -> int:
                             arrivals.commit()
                     # Everything due by t_j is in hand once the remote's tick j is, or once a message
                     # released after t_j is (FIFO: later ones come no earlier): lookahead.
-                    if cfg.clock == "realtime" or last_seq >= j or last_release > t_ns:
+                    if realtime or last_seq >= j or last_release > t_ns:
                         break
                     if not inbox.wait_for(lambda: len(inbox) > 0, WAIT_REMOTE_S):
                         gone = needed - presence.names()
                         raise SiteFailure(f"{cfg.site}: no message of tick {j} from {site.other} in {WAIT_REMOTE_S:g} s"
                                           + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
-                while pending and (cfg.clock == "realtime" or _release(pending[0]) <= t_ns):
+                n_arrived = 0
+                while pending and (realtime or _release(pending[0]) <= t_ns):
                     m = pending.popleft()
-                    if cfg.clock == "lockstep":
-                        due = m.seq
+                    if not realtime:
+                        due = float(m.seq)
                     if m.dropped:
                         counters.drop_notices += 1
                         continue
                     counters.delivered += 1
-                    held[0], held[1] = m.pos
-                    held[2], held[3] = m.vel
+                    r = arrived[n_arrived]
+                    r[0], r[1] = m.seq, m.t_ns * 1e-9
+                    r[2], r[3] = m.pos
+                    r[4], r[5] = m.vel
+                    n_arrived += 1
                     held_t_ns = m.t_ns
-                    sv.note_sample(site.sup, site.kf, site.supervision, m.seq, m.t_ns * 1e-9, t0, held)
                 # Supervise: in lockstep the peers' liveliness does not drive virtual time (a dead
                 # peer stops the run above); in real time a peer gone before saying done is lost.
-                if cfg.clock == "realtime":
+                if realtime:
                     peer_done = peer_done or _said_done(peer_status)
                     if peer_done or needed <= presence.names():
                         present_ns = t_ns
@@ -306,13 +295,11 @@ def run(cfg: SiteConfig) -> int:
                     alive = t_ns - present_ns < GONE_AFTER_NS
                 else:
                     alive = True
-                adapt = sv.supervise(site.sup, site.kf, site.supervision, t0, held, site.own_motion(), alive, used, ev)
+                row = recorder.row()
+                site.step(arrived, n_arrived, held, t0, h, n_sub, alive, prof,
+                          (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, due, used, ev, row, body)
                 if ev[0]:
                     events.add(t0, ev)
-                row = recorder.row()
-                site.tick(used, adapt, t0, h, n_sub, row)
-                sv.record_link(row, site.link_at, delay_at(prof[0], prof[1], prof[2], prof[3], t0),
-                               (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, site.sup, used, due)
                 recorder.commit()
                 if j % 1000 == 0:
                     status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0}))
@@ -396,15 +383,12 @@ def _warm_up(site, rs, prof) -> None:
     like a dead peer to the other site."""
     state, W = site.state.copy(), site.W.copy()
     sup, kf = site.sup.copy(), site.kf.copy()
-    row = np.empty(site.width)
-    sv.note_sample(site.sup, site.kf, site.supervision, 0, 0.0, 0.0, np.zeros(4))
-    used, ev = np.empty(4), np.zeros(4)
-    sv.supervise(site.sup, site.kf, site.supervision, 0.0, np.zeros(4), site.own_motion(), True, used, ev)
-    site.tick(used, True, 0.0, 1e-4, 1, row)
-    sv.record_link(row, site.link_at, 0.0, 0.0, site.sup, used, 0.0)
+    arrived = np.zeros((1, exchange.ARRIVED_WIDTH))
+    for alive, due in ((True, -1.0), (False, np.nan)):
+        site.step(arrived, 1, np.zeros(4), 0.0, 1e-4, 1, alive, prof, 0.0, due, np.empty(4), np.zeros(4),
+                  np.empty(site.width), np.empty(4))
     site.outgoing(np.empty(4))
     site.sup[:], site.kf[:] = sup, kf
-    delay_at(prof[0], prof[1], prof[2], prof[3], 0.0)
     tick_time(0, rs.period_ns)
     site.state[:], site.W[:] = state, W
 
@@ -412,16 +396,6 @@ def _warm_up(site, rs, prof) -> None:
 def _release(m: wire.StateMessage) -> int:
     """When a message is due: the proxy's stamp, or its send time in direct mode (no delay)."""
     return m.t_ns if m.release_ns is None else m.release_ns
-
-
-def _pace(deadline_mono_ns: int) -> int:
-    """Wait for an absolute monotonic deadline; returns the lateness [ns] (0 if on time)."""
-    now = time.perf_counter_ns()
-    if deadline_mono_ns - now > SPIN_NS:
-        time.sleep((deadline_mono_ns - now - SPIN_NS) * 1e-9)
-    while (now := time.perf_counter_ns()) < deadline_mono_ns:
-        pass
-    return now - deadline_mono_ns
 
 
 def _agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
@@ -486,6 +460,7 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
     if cfg.secure is not None:
         transport.log_to_stderr()
     transport.install_sigterm_handler()
+    pacing.tighten_timer_slack()  # before Zenoh starts its threads: they inherit it
     try:
         return run(cfg)
     except USER_ERRORS as exc:

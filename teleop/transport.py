@@ -34,7 +34,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
-from typing import Literal, get_args
+from typing import Literal, NamedTuple, get_args
 
 import zenoh
 
@@ -309,10 +309,9 @@ def make_config(
     return config
 
 
-@dataclass(frozen=True)
-class Received:
+class Received(NamedTuple):
     """A payload as it arrived: the subscription `key` that got it, its bytes, and the local
-    wall clock at arrival (time.time_ns()) [ns]."""
+    wall clock at arrival (time.time_ns()) [ns]. (A tuple: built once per message.)"""
 
     key: str
     payload: bytes
@@ -502,7 +501,7 @@ class Link:
             if sample.kind == zenoh.SampleKind.PUT:
                 target.push(Received(key, sample.payload.to_bytes(), time.time_ns()))
 
-        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        self._entities.append(self._session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False)))
         return target
 
     def declare_alive(self, key: str) -> None:
