@@ -412,18 +412,20 @@ class Presence:
 
 
 class Outlet:
-    """Publisher of payloads on one key: reliable, real-time priority, express (sent at once, not
-    batched). block=True: a put waits under back-pressure (never drops; what lockstep needs);
-    block=False: a full queue drops the sample instead (what a real-time loop needs: a peer cut
-    off the network must not stall it, measured: a blocking proxy froze for 10 s when one site's
-    link went dark, and took the other site down with it)."""
+    """Publisher of payloads on one key: reliable, real-time priority. Two kinds:
+    - block=True, for throughput (lockstep): a put waits under back-pressure (never drops), and
+      Zenoh may batch samples into one write (measured: a lockstep run 25 % faster, each site's
+      CPU per tick 150 -> 92 us, than with express);
+    - block=False, for latency (real time): express (sent at once, not batched), and a full queue
+      drops the sample: a peer cut off the network must not stall the loop (measured: a blocking
+      proxy froze for 10 s when one site's link went dark, and took the other site down with it)."""
 
     def __init__(self, session: zenoh.Session, key: str, block: bool = True) -> None:
         self._publisher = session.declare_publisher(
             key,
             congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
-            express=True,
+            express=not block,
             reliability=zenoh.Reliability.RELIABLE,
         )
         self._matched = False
