@@ -63,6 +63,21 @@ def test_profile_change_applies_to_later_messages_only(tmp_path):
     assert all(b <= a for b, a in zip([m.release_ns for m in sink.msgs], [m.release_ns for m in sink.msgs][1:]))
 
 
+def test_a_message_processed_after_a_change_keeps_the_profile_it_arrived_under(tmp_path):
+    # The real-time proxy takes arrivals in batches at its next release: what arrived before a
+    # change is scheduled under the old profile, even when the proxy gets to it after the change.
+    proxy, sink = _proxy(tmp_path), _Sink()
+    arrived_before = time.time_ns()
+    proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "constant:0.1"}))
+    for k, recv_wall in enumerate((arrived_before, time.time_ns())):
+        msg = wire.StateMessage("r1", "leader", k, k * 1_000_000, time.time_ns(), (0.0, 0.0), (0.0, 0.0))
+        proxy.on_message("leader", transport.Received("k", wire.encode(msg), recv_wall), {"d2": sink, "d1": sink})
+    assert [m.epoch for m in sink.msgs] == [0, 1]
+    old = sink.msgs[0].release_ns
+    assert old > 300_000_000                                             # the scenario's d2, not 0.1 s
+    assert sink.msgs[1].release_ns == max(old, 1_000_000 + 100_000_000)  # the new one, FIFO behind it
+
+
 def test_invalid_profile_is_refused_and_the_running_one_stays(tmp_path):
     proxy = _proxy(tmp_path)
     before = proxy.describe()["directions"]["d2"]["profile"]

@@ -109,6 +109,31 @@ def test_round_trip_of_every_field_including_proxy_fields() -> None:
     assert decode(encode(notice), run_id=RUN, sender="leader") == notice
 
 
+@pytest.mark.parametrize("msg", [
+    sample(),
+    sample(sender="follower", seq=2**63 - 1, release_ns=2**63 - 1, epoch=3),
+    sample(seq=np.int64(3), pos=(np.float64(1.0), 2.5), vel=(np.float32(0.5), 0)),   # the normalizing path
+    sample(pos=(0.0, 0.0), vel=(0.0, 0.0), release_ns=123, dropped=True),
+])
+def test_encode_state_writes_the_bytes_of_encode(msg: StateMessage) -> None:
+    (p0, p1), (v0, v1) = msg.pos, msg.vel
+    fields = (msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, p0, p1, v0, v1, msg.release_ns, msg.epoch,
+              msg.dropped)
+    assert wire.encode_state(*fields) == encode(msg)
+
+
+@pytest.mark.parametrize("overrides, reason", [
+    ({"seq": -1}, "range"), ({"pos0": float("nan")}, "nonfinite"), ({"vel1": float("inf")}, "nonfinite"),
+    ({"sender": "proxy"}, "sender"), ({"t_ns": 1.5}, "type"), ({"run_id": "r" * MAX_PAYLOAD_BYTES}, "oversize"),
+])
+def test_encode_state_refuses_what_encode_refuses(overrides: dict[str, object], reason: str) -> None:
+    fields = dict(run_id=RUN, sender="leader", seq=1, t_ns=1_000_000, wall_ns=5, pos0=0.1, pos1=0.2, vel0=0.3,
+                  vel1=0.4) | overrides
+    with pytest.raises(WireError) as info:
+        wire.encode_state(**fields)  # type: ignore[arg-type]
+    assert info.value.reason == reason
+
+
 def test_floats_are_sent_as_float64_never_downcast() -> None:
     data = encode(sample(pos=(0.1, 0.2), vel=(0.3, 0.4)))
     assert data.count(b"\xcb") >= 4  # msgpack float64 marker, one per float
