@@ -249,6 +249,29 @@ def bench_tls(duration_s: float = 10.0, pairs: int = 2) -> None:
           f"p99 {a99:.0f} -> {b99:.0f} us ({b99 - a99:+.0f})")
 
 
+def _cpu_steal() -> tuple[int, int] | None:
+    """(steal, total) jiffies of all CPUs so far (/proc/stat), None where there is none."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:9]
+    except OSError:
+        return None
+    values = [int(v) for v in fields]
+    return values[7], sum(values)
+
+
+def bench_host(seconds: float = 5.0) -> None:
+    """What this host gives a lone real-time loop right now: the reference for the real-time tails
+    (one 1 kHz loop paced like a site's, teleop.pacing, nothing else of ours running)."""
+    from teleop import pacing
+
+    pacing.tighten_timer_slack()
+    n = int(seconds * 1000)
+    start = time.perf_counter_ns() + 10_000_000
+    late = sorted(pacing.pace(start + j * 1_000_000) for j in range(n))
+    print(f"host: a lone 1 kHz paced loop, {seconds:g} s: lateness p50 {late[n // 2] * 1e-6:.3f} / "
+          f"p99 {late[int(0.99 * n)] * 1e-6:.3f} / max {late[-1] * 1e-6:.3f} ms")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m teleop.bench", description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
@@ -256,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=["inprocess", "sweep", "networked", "recording", "tls"], action="append")
     args = p.parse_args(argv)
     only = set(args.only or ["inprocess", "sweep", "networked", "recording", "tls"])
+    steal0 = _cpu_steal()
+    bench_host()
     if "inprocess" in only:
         bench_inprocess(args.repeat)
     if "sweep" in only:
@@ -266,6 +291,10 @@ def main(argv: list[str] | None = None) -> int:
         bench_recording(args.repeat)
     if "tls" in only:
         bench_tls()
+    steal1 = _cpu_steal()
+    if steal0 and steal1 and steal1[1] > steal0[1]:
+        print(f"host: CPU steal during the bench {100 * (steal1[0] - steal0[0]) / (steal1[1] - steal0[1]):.1f} % "
+              f"(time the hypervisor gave this machine's CPUs to others)")
     return 0
 
 
