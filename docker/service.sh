@@ -13,7 +13,8 @@
 # TELEOP_LISTEN (netem), TELEOP_CONNECT (sites). Optional, empty = the scenario's value:
 # TELEOP_DURATION [s], TELEOP_SEED, TELEOP_PROFILE (an inline delay profile for both directions,
 # e.g. constant:0.2), TELEOP_SECURE (a certificate directory in the container: mutual TLS and the
-# access rules; the compose file mounts each process's own bundle at /certs).
+# access rules; the compose file mounts each process's own bundle at /certs), TELEOP_RT_PRIORITY
+# (SCHED_FIFO at that priority; the compose file raises the rtprio limit for it).
 # TELEOP_OUT defaults to /runs, where the host directory is mounted.
 set -eu
 
@@ -26,6 +27,7 @@ run_flags() {
     if [ -n "${TELEOP_DURATION:-}" ]; then flags="$flags --duration $TELEOP_DURATION"; fi
     if [ -n "${TELEOP_SEED:-}" ]; then flags="$flags --seed $TELEOP_SEED"; fi
     if [ -n "${TELEOP_SECURE:-}" ]; then flags="$flags --secure $TELEOP_SECURE"; fi
+    if [ -n "${TELEOP_RT_PRIORITY:-}" ]; then flags="$flags --rt-priority $TELEOP_RT_PRIORITY"; fi
     if [ -n "${TELEOP_PROFILE:-}" ]; then
         flags="$flags --set delay.d1=$TELEOP_PROFILE --set delay.d2=$TELEOP_PROFILE"
     fi

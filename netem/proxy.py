@@ -263,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--secure", type=Path, metavar="CERTDIR",
                    help="TLS with the netem certificate from CERTDIR (teleop certs), and the run's access rules")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
     recording.add_rerun_args(p, default="off")
     a = p.parse_args(argv)
     from teleop.cli import USER_ERRORS
@@ -272,13 +274,14 @@ def main(argv: list[str] | None = None) -> int:
         sc = scenario.load(a.scenario, a.overrides)
         rs = system.spec(sc, a.case, a.setting, a.seed, a.duration)
         transport.secured(a.secure, "netem")
+        pacing.use_priority(a.rt_priority)  # before Zenoh starts its threads: they inherit it
     except (ValueError, *USER_ERRORS) as exc:
         print(f"netem: error: {exc}", file=sys.stderr)
         return 2
     if a.secure is not None:
         transport.log_to_stderr()  # TLS handshakes and access-control denials
     transport.install_sigterm_handler()
-    pacing.tighten_timer_slack()  # before Zenoh starts its threads: they inherit it
+    pacing.tighten_timer_slack()  # likewise
     try:
         return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
                    a.rerun)

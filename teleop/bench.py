@@ -48,37 +48,57 @@ def bench_sweep(jobs: int) -> None:
           f"(target <= 30 s), {wall / len(rows) * jobs:.2f} s per run per worker")
 
 
-def _launch(clock: str, duration_s: float, tmp: Path, secure: Path | None = None) -> dict:
+def _launch(clock: str, duration_s: float, tmp: Path, secure: Path | None = None, rt_priority: int | None = None) -> dict:
     from teleop.launch import launch
 
     path = SCENARIOS / "test_b.toml"
     rs = system.spec(scenario.load(path), "s2", "B", None, duration_s)
-    out = tmp / f"{clock}-{duration_s:g}{'-tls' if secure else ''}"
-    return launch(rs, path, [], clock, out, direct=False, force=False, progress=False, secure=secure)
+    out = tmp / f"{clock}-{duration_s:g}{'-tls' if secure else ''}{f'-rt{rt_priority}' if rt_priority else ''}"
+    return launch(rs, path, [], clock, out, direct=False, force=False, progress=False, secure=secure,
+                  rt_priority=rt_priority)
 
 
 def _fmt(p: dict) -> str:
     return f"p50 {p['p50']:.3f} / p99 {p['p99']:.3f} / max {p['max']:.3f} ms"
 
 
+RT_PRIORITY = 10   # the SCHED_FIFO priority of the second real-time run, where the system allows it
+
+
+def _print_realtime(m: dict, head: str) -> None:
+    for site in ("leader", "follower"):
+        t = m["timing"][site]
+        print(f"{head}, {site}: tick lateness {_fmt(t['tick_lateness_ms'])} (target p99 <= 2 ms), "
+              f"overruns {t['overruns']}, drift {t['drift_ms']:.3f} ms (target <= 5 ms)")
+    for d in ("d1", "d2"):
+        link = m["link"][d]
+        print(f"{head}, {d}: achieved - imposed delay {_fmt(link['delay_error_ms'])} "
+              f"(target p50 <= 1, p99 <= 3 ms); sent {link['sent']}, delivered {link['delivered']}")
+
+
 def bench_networked() -> None:
+    """Real time, 100 s, twice: under the normal scheduler (as `teleop launch` runs by default),
+    then, where the system allows it, with every process under SCHED_FIFO (--rt-priority); then
+    lockstep, 100 s, and its equality with the in-process run."""
+    from teleop import pacing
+
     with tempfile.TemporaryDirectory() as tmp:
         short = _launch("realtime", 10.0, Path(tmp))
         m = _launch("realtime", 100.0, Path(tmp))
-        for site in ("leader", "follower"):
-            t = m["timing"][site]
-            print(f"realtime 100 s, {site}: tick lateness {_fmt(t['tick_lateness_ms'])} (target p99 <= 2 ms), "
-                  f"overruns {t['overruns']}, drift {t['drift_ms']:.3f} ms (target <= 5 ms)")
-        for d in ("d1", "d2"):
-            link = m["link"][d]
-            print(f"realtime 100 s, {d}: achieved - imposed delay {_fmt(link['delay_error_ms'])} "
-                  f"(target p50 <= 1, p99 <= 3 ms); sent {link['sent']}, delivered {link['delivered']}")
+        _print_realtime(m, "realtime 100 s, normal scheduler")
         for name, p in m["processes"].items():
             print(f"realtime, {name}: CPU {p['cpu_s']:.1f} s over 100 s ({p['cpu_s']:.0f} %), peak RSS "
                   f"{p['max_rss_mb']:.0f} MB at 100 s vs {short['processes'][name]['max_rss_mb']:.0f} MB at 10 s")
         for site, sv in m["supervision"].items():
             print(f"realtime 100 s, {site} link: " + ", ".join(f"{k} {v:.3f} s" for k, v in sv["time_in_state_s"].items())
                   + f"; safe stops {sv['safe_stops']}, longest bridge {sv['longest_bridge_s'] * 1e3:.0f} ms")
+        try:
+            pacing.probe_priority(RT_PRIORITY)
+        except pacing.PriorityError as exc:
+            print(f"realtime 100 s, SCHED_FIFO: not run ({exc})")
+        else:
+            _print_realtime(_launch("realtime", 100.0, Path(tmp), rt_priority=RT_PRIORITY),
+                            f"realtime 100 s, SCHED_FIFO {RT_PRIORITY}")
         ls = _launch("lockstep", 100.0, Path(tmp))
         print(f"lockstep 100 s Test B s2: {ls['wall_s']:.1f} s wall including start-up (target <= 30 s)")
         import numpy as np

@@ -126,7 +126,7 @@ def cmd_launch(args) -> int:
     sc = scenario.load(args.scenario, overrides)
     rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
     m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
-               secure=args.secure, rerun=args.rerun)
+               secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority)
     line = (f"{sc.name} {rs.case} setting {rs.setting} ({args.clock}{', direct' if args.direct else ''}): "
             f"{rs.duration_s:g} s in {m['wall_s']:.1f} s | RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  "
             f"e_v {m['rms_e_v']:.4f}  e_ω {m['rms_e_w']:.4f}")
@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", type=Path, metavar="CERTDIR",
                    help="TLS on every link, each process with its own certificate from CERTDIR (teleop certs), "
                         "access rules in the router; default: plain tcp on loopback")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="real time: every process under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or "
+                        "ulimit -r >= N); default: the normal scheduler")
     add_rerun_args(p, default="save")
     p.set_defaults(func=cmd_launch)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop import recording, system, trajectory
+from teleop import pacing, recording, system, trajectory
 from teleop import supervision
 from teleop.metrics import figure8, supervision_metrics
 from teleop.outputs import check_target, write_json, write_npz
@@ -174,7 +174,8 @@ def timing_metrics(stage: Path, period_s: float) -> dict:
         late_ms = np.fromfile(stage / site / "timing.f64", dtype=np.float64) * 1e-6
         out[site] = {"tick_lateness_ms": _percentiles(late_ms),
                      "overruns": int(np.sum(late_ms > period_s * 1e3)),
-                     "drift_ms": None if meta["drift_ns"] is None else meta["drift_ns"] * 1e-6}
+                     "drift_ms": None if meta["drift_ns"] is None else meta["drift_ns"] * 1e-6,
+                     "scheduling": meta.get("scheduling", "normal")}
     return out
 
 
@@ -262,12 +263,15 @@ def _stop(children: list[Child]) -> None:
 
 def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock: str, out: Path, direct: bool,
            force: bool, run_id: str | None = None, progress: bool = True, secure: Path | None = None,
-           port: int | None = None, rerun: recording.RerunSink = recording.RerunSink("save")) -> dict:
+           port: int | None = None, rerun: recording.RerunSink = recording.RerunSink("save"),
+           rt_priority: int | None = None) -> dict:
     """secure: certificate directory (teleop certs): every link TLS, each process its own identity,
     the router's access rules. port: the router's loopback port (default: a free one). rerun: the
     processes' Rerun sink; with save (the default) each writes DIR/<name>/recording.rrd and they
-    are merged into DIR/recording.rrd."""
+    are merged into DIR/recording.rrd. rt_priority: every process under SCHED_FIFO at this
+    priority (teleop/pacing.py), refused before anything starts if the system would refuse it."""
     check_target(out, force)
+    pacing.probe_priority(rt_priority)
     system.link(rs)
     run_id = run_id or f"run-{os.getpid()}-{time.time_ns() % 10**9}"
     if secure is not None:
@@ -286,6 +290,8 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     if secure is not None:
         common += ["--secure", str(secure)]
     common += recording.for_children(rerun).argv()
+    if rt_priority is not None:
+        common += ["--rt-priority", str(rt_priority)]
     plan = [] if direct else [("netem", ["-m", "netem", "--listen", endpoint])]
     site_net = ["--direct", "--listen", endpoint, "--connect", endpoint] if direct else ["--connect", endpoint]
     plan += [("leader", ["-m", "leader_site"] + site_net), ("follower", ["-m", "follower_site"] + site_net)]

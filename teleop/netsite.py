@@ -58,6 +58,7 @@ class SiteConfig:
     out: Path
     secure: Path | None = None     # certificate directory: TLS, own certificate, access rules (teleop certs)
     rerun: RerunSink = RerunSink()  # where the Rerun recording goes (teleop/recording.py)
+    rt_priority: int | None = None  # SCHED_FIFO priority (teleop/pacing.py); None: the normal scheduler
 
 
 class _Site:
@@ -169,7 +170,7 @@ def _inbound_key(cfg: SiteConfig, keys: transport.Keys, other: str) -> str:
     return keys.raw(other) if cfg.direct else keys.delivered(cfg.site)
 
 
-def run(cfg: SiteConfig) -> int:
+def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     sc = scenario.load(cfg.scenario, cfg.overrides)
     rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
     link_setup = system.link(rs)
@@ -331,7 +332,7 @@ def run(cfg: SiteConfig) -> int:
                 "delivered": counters.delivered, "drop_notices": counters.drop_notices,
                 "stale": counters.stale, "rejected": rejects.rejected, "rejected_by_reason": rejects.counts(),
                 "lost_by_gap": int(sv.lost_count(site.sup)), "link_state": sv.STATES[int(sv.link_state(site.sup))],
-                "drift_ns": drift_ns,
+                "drift_ns": drift_ns, "scheduling": scheduling,
                 "loop_cpu_s": None if loop_cpu0 is None else time.process_time() - loop_cpu0,
                 # What the run was, so that `teleop assemble DIR` can rebuild it from the outputs alone.
                 "spec": {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides), "case": rs.case,
@@ -436,6 +437,8 @@ def add_site_args(p) -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--secure", type=Path, metavar="CERTDIR",
                    help="TLS with this site's certificate from CERTDIR (teleop certs); endpoints become tls/")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
     add_rerun_args(p, default="off")
 
 
@@ -451,18 +454,19 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
         cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.setting, a.seed, a.duration,
                          a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
                          tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out, a.secure,
-                         a.rerun)
+                         a.rerun, a.rt_priority)
         transport.keys(cfg.run_id)
         transport.secured(cfg.secure, site)
+        scheduling = pacing.use_priority(cfg.rt_priority)  # before Zenoh starts its threads: they inherit it
     except ValueError as exc:
         print(f"{site}: error: {exc}", file=sys.stderr)
         return 2
     if cfg.secure is not None:
         transport.log_to_stderr()
     transport.install_sigterm_handler()
-    pacing.tighten_timer_slack()  # before Zenoh starts its threads: they inherit it
+    pacing.tighten_timer_slack()  # likewise
     try:
-        return run(cfg)
+        return run(cfg, scheduling)
     except USER_ERRORS as exc:
         print(f"{site}: error: {exc}", file=sys.stderr)
         return 2

@@ -5,9 +5,12 @@ sleeps all the way: no final busy-wait, whose CPU the three processes on two cor
 (a spinning site delays the proxy and the other site more than its spin gains it). Linux wakes a
 sleeper up to the thread's timer slack (50 µs by default) after the deadline; `tighten_timer_slack`
 sets it to 1 µs (measured: median lateness of a 1 kHz loop 98 → 46 µs).
+
+`--rt-priority N` (use_priority) runs a process under SCHED_FIFO, where the system allows it.
 """
 
 import ctypes
+import os
 import sys
 import time
 
@@ -34,3 +37,44 @@ def pace(deadline_ns: int) -> int:
         time.sleep((deadline_ns - now) * 1e-9)
         now = time.perf_counter_ns()
     return max(0, now - deadline_ns)
+
+
+class PriorityError(ValueError):
+    """A real-time priority that cannot be had here (the message says why and what grants it)."""
+
+
+def check_priority(priority: int | None) -> None:
+    """Raise PriorityError unless priority is None or an int in [1, 99]."""
+    if priority is not None and (type(priority) is not int or not 1 <= priority <= 99):
+        raise PriorityError(f"--rt-priority {priority!r}: a SCHED_FIFO priority is an integer in 1..99")
+
+
+def use_priority(priority: int | None) -> str:
+    """Run this process under SCHED_FIFO at `priority` (None: leave the normal scheduler); call it
+    before Zenoh starts its threads, which inherit it. Returns the policy in force, for meta.json.
+
+    Why: the three processes share two cores with each other and the host; under the normal
+    scheduler a tick waits behind whatever else is runnable (README: Speed). Raises
+    PriorityError if the system refuses (it needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least
+    priority: `ulimit -r`, or `cap_add: [SYS_NICE]` in Compose)."""
+    check_priority(priority)
+    if priority is None:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        raise PriorityError(f"--rt-priority {priority}: SCHED_FIFO refused ({exc.strerror or exc}); it needs "
+                            "CAP_SYS_NICE or an RLIMIT_RTPRIO >= the priority (ulimit -r; Compose: cap_add SYS_NICE)"
+                            ) from None
+    return f"SCHED_FIFO {priority}"
+
+
+def probe_priority(priority: int | None) -> None:
+    """Raise PriorityError now if use_priority(priority) would be refused, leaving this process as
+    it was (the launcher checks before it starts anything)."""
+    check_priority(priority)
+    if priority is None:
+        return
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    use_priority(priority)
+    os.sched_setscheduler(0, before[0], before[1])

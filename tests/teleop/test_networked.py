@@ -84,3 +84,6 @@ def test_launcher_stops_everything_when_a_child_dies(tmp_path):
 def test_launch_refuses_bad_input_before_starting(tmp_path, capsys):
     rc = main(["launch", str(SCENARIOS / "test_b.toml"), "--netem", "constant:5", "--out", str(tmp_path / "x")])
     assert rc == 2 and "exceeds the bound" in capsys.readouterr().err
+    rc = main(["launch", str(SCENARIOS / "test_b.toml"), "--rt-priority", "0", "--out", str(tmp_path / "y")])
+    assert rc == 2 and "1..99" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
