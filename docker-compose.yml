@@ -34,10 +34,10 @@ x-teleop: &teleop
     # The certificates come from `teleop certs TELEOP_CERTS --bundles` (make compose does it);
     # each container gets its own bundle (ca.pem and its pair) and nothing else. Empty: plain tcp.
     TELEOP_SECURE: ${TELEOP_SECURE-/certs}
-    # Empty: the normal scheduler; N in 1..99: SCHED_FIFO at N (the rtprio limit below allows it).
+    # Empty: the normal scheduler; N in 1..99: SCHED_FIFO at N, which the container's user may
+    # only ask for where the Docker daemon grants it (an override file with `ulimits: rtprio: N`;
+    # refused here: the daemon's own limit is lower). A refusal stops the run before it starts.
     TELEOP_RT_PRIORITY: ${TELEOP_RT_PRIORITY:-}
-  ulimits:
-    rtprio: 99                   # lets the unprivileged user ask for SCHED_FIFO (TELEOP_RT_PRIORITY)
 
 x-health: &health
   interval: 2s

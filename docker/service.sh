@@ -14,7 +14,7 @@
 # TELEOP_DURATION [s], TELEOP_SEED, TELEOP_PROFILE (an inline delay profile for both directions,
 # e.g. constant:0.2), TELEOP_SECURE (a certificate directory in the container: mutual TLS and the
 # access rules; the compose file mounts each process's own bundle at /certs), TELEOP_RT_PRIORITY
-# (SCHED_FIFO at that priority; the compose file raises the rtprio limit for it).
+# (SCHED_FIFO at that priority, where the container is allowed it).
 # TELEOP_OUT defaults to /runs, where the host directory is mounted.
 set -eu
 
