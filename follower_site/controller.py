@@ -16,7 +16,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from teleop.flnn import output_layer
 from teleop.signals import smooth_sign, smooth_sign_slope
 
 
@@ -34,55 +33,48 @@ class FollowerControlParams(NamedTuple):
     V_s: np.ndarray       # (11, L) fixed FLNN input weights
 
 
-@njit(cache=True)
-def observer_rate(p, v_s, z_s, zd_s):
-    """(12) ż_s = (v_s − z_s)/γ."""
-    for i in range(2):
-        zd_s[i] = (v_s[i] - z_s[i]) / p.gamma_s
+@njit(cache=True, inline='always')
+def observer_rate(p, v_s, z_s):
+    """(12) ż_s = (v_s − z_s)/γ, returned as a pair."""
+    return (v_s[0] - z_s[0]) / p.gamma_s, (v_s[1] - z_s[1]) / p.gamma_s
 
 
-@njit(cache=True)
-def coordination_error(p, q_m_delayed, z_s, e_s):
-    """(9) e_s = k_g q_m(t − d2) − z_s."""
-    for i in range(2):
-        e_s[i] = p.k_g * q_m_delayed[i] - z_s[i]
+@njit(cache=True, inline='always')
+def coordination_error(p, q_m_delayed, z_s):
+    """(9) e_s = k_g q_m(t − d2) − z_s, returned as a pair."""
+    return p.k_g * q_m_delayed[0] - z_s[0], p.k_g * q_m_delayed[1] - z_s[1]
 
 
-@njit(cache=True)
-def filtered_error(p, e_s, zd_s, r_s):
-    """(11) r_s = Λ_s e_s − α_s ż_s."""
-    for i in range(2):
-        r_s[i] = p.Lambda_s[i] * e_s[i] - p.alpha_s * zd_s[i]
+@njit(cache=True, inline='always')
+def filtered_error(p, e_s, zd_s):
+    """(11) r_s = Λ_s e_s − α_s ż_s, returned as a pair."""
+    return (p.Lambda_s[0] * e_s[0] - p.alpha_s * zd_s[0],
+            p.Lambda_s[1] * e_s[1] - p.alpha_s * zd_s[1])
 
 
-@njit(cache=True)
-def nn_input(qd_m_delayed, zd_s, z_s, r_s, v_y, slope, xbar):
-    """x̄_s = [1, q̇_m(t − d2), ż_s, z_s, r_s, v_y, θ] ∈ R¹¹."""
-    xbar[0] = 1.0
-    xbar[1:3] = qd_m_delayed
-    xbar[3:5] = zd_s
-    xbar[5:7] = z_s
-    xbar[7:9] = r_s
-    xbar[9] = v_y
-    xbar[10] = slope
+@njit(cache=True, inline='always')
+def nn_input(qd_m_delayed, zd_s, z_s, r_s, v_y, slope):
+    """x̄_s = [1, q̇_m(t − d2), ż_s, z_s, r_s, v_y, θ] ∈ R¹¹, returned as a tuple."""
+    return (1.0, qd_m_delayed[0], qd_m_delayed[1], zd_s[0], zd_s[1], z_s[0], z_s[1], r_s[0], r_s[1], v_y, slope)
 
 
-@njit(cache=True)
-def control_law(p, W_s, sigma, r_s, zd_s, parts):
-    """(15) follower force and moment by parts: parts (4, 2) rows K r, NN, δ sgn, −Λ⁻¹ ż_s."""
-    nn = np.empty(2)
-    output_layer(W_s, sigma, nn)
-    for i in range(2):
-        parts[0, i] = p.K_s[i] * r_s[i]
-        parts[1, i] = p.nn_on * nn[i]
-        parts[2, i] = p.delta_s[i] * smooth_sign(r_s[i], p.eps_sgn)
-        parts[3, i] = -zd_s[i] / p.Lambda_s[i]
+@njit(cache=True, inline='always')
+def control_law(p, nn, r_s, zd_s):
+    """(15) follower force and moment by parts, returned as the pairs (K r, NN, δ sgn, −Λ⁻¹ ż_s);
+    nn is the network's output Ŵ_sᵀ σ(V_sᵀ x̄_s)."""
+    K_r = (p.K_s[0] * r_s[0], p.K_s[1] * r_s[1])
+    NN = (p.nn_on * nn[0], p.nn_on * nn[1])
+    d_sgn = (p.delta_s[0] * smooth_sign(r_s[0], p.eps_sgn), p.delta_s[1] * smooth_sign(r_s[1], p.eps_sgn))
+    damp = (-zd_s[0] / p.Lambda_s[0], -zd_s[1] / p.Lambda_s[1])
+    return K_r, NN, d_sgn, damp
 
 
-@njit(cache=True)
-def damping_diagonal(p, r_s, d):
+@njit(cache=True, inline='always')
+def damping_diagonal(p, r_s):
     """Diagonal of −∂u_s/∂v_s through ż_s = (v_s − z_s)/γ, for the implicit step."""
-    for i in range(2):
-        d[i] = (p.K_s[i] * p.alpha_s
-                + p.alpha_s * p.delta_s[i] * smooth_sign_slope(r_s[i], p.eps_sgn)
-                + 1.0 / p.Lambda_s[i]) / p.gamma_s
+    return ((p.K_s[0] * p.alpha_s
+             + p.alpha_s * p.delta_s[0] * smooth_sign_slope(r_s[0], p.eps_sgn)
+             + 1.0 / p.Lambda_s[0]) / p.gamma_s,
+            (p.K_s[1] * p.alpha_s
+             + p.alpha_s * p.delta_s[1] * smooth_sign_slope(r_s[1], p.eps_sgn)
+             + 1.0 / p.Lambda_s[1]) / p.gamma_s)

@@ -17,7 +17,7 @@ from numba import njit
 
 from follower_site import controller as ctl
 from follower_site import skid_steer as plant
-from teleop.flnn import adapt_weights, frobenius, hidden_layer
+from teleop.flnn import adapt_weights, frobenius, hidden_layer, output_layer
 from teleop.signals import window_value
 
 STATE_WIDTH = 8
@@ -28,7 +28,7 @@ LOG_FIELDS = (
 LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, brake, log):
     """Advance the follower by n_sub fine steps of h seconds from time t0.
 
@@ -39,44 +39,36 @@ def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, brak
         u = M (k_g q̇_ref + brake (k_g q_ref − v_s)),   M = diag(m, J),
     so the robot decelerates as the ramp does, whatever the teleoperation gains.
     """
-    n_hidden = W_s.shape[0]
-    zd = np.empty(2)
-    e_s = np.empty(2)
-    r_s = np.empty(2)
-    xbar = np.empty(11)
-    sigma = np.empty(n_hidden)
-    parts = np.empty((4, 2))
-    u = np.empty(2)
-    f_e = np.empty(2)
-    acc = np.empty(3)
-    dc = np.empty(2)
-    dg = np.empty(3)
+    V_s = pc.V_s
+    sigma = np.empty(W_s.shape[0])
+    # Vectors are pairs (tuples) here: no array is made, viewed or copied per fine step.
     for step in range(n_sub):
         t = t0 + step * h
-        v_s = s[3:5]
-        z = s[6:8]
-        ctl.observer_rate(pc, v_s, z, zd)                  # (12)
-        ctl.coordination_error(pc, remote[0:2], z, e_s)    # (9)
-        ctl.filtered_error(pc, e_s, zd, r_s)               # (11)
-        ctl.nn_input(remote[2:4], zd, z, r_s, s[plant.V_Y], pp.slope_rad, xbar)
-        hidden_layer(pc.V_s, xbar, sigma)                  # σ(V_sᵀ x̄_s), (7)
-        ctl.control_law(pc, W_s, sigma, r_s, zd, parts)    # (15)
+        v_s = (s[plant.V], s[plant.OMEGA])
+        z = (s[6], s[7])
+        q_m = (remote[0], remote[1])                       # q_m(t − d2)
+        qd_m = (remote[2], remote[3])                      # q̇_m(t − d2)
+        zd = ctl.observer_rate(pc, v_s, z)                 # (12)
+        e_s = ctl.coordination_error(pc, q_m, z)           # (9)
+        r_s = ctl.filtered_error(pc, e_s, zd)              # (11)
+        xbar = ctl.nn_input(qd_m, zd, z, r_s, s[plant.V_Y], pp.slope_rad)  # x̄_s
+        hidden_layer(V_s, xbar, sigma)                     # σ(V_sᵀ x̄_s), (7)
+        nn = output_layer(W_s, sigma)
+        K_r, NN, d_sgn, damp = ctl.control_law(pc, nn, r_s, zd)  # (15)
         if brake > 0.0:
-            for i in range(2):
-                mass = pp.m if i == 0 else pp.J
-                parts[0, i] = mass * (pc.k_g * remote[2 + i] + brake * (pc.k_g * remote[i] - v_s[i]))
-                parts[1, i] = parts[2, i] = parts[3, i] = 0.0
-        for i in range(2):
-            u[i] = parts[0, i] + parts[1, i] + parts[2, i] + parts[3, i]
-        window_value(f_e_windows, t, f_e)
+            K_r = (pp.m * (pc.k_g * qd_m[0] + brake * (pc.k_g * q_m[0] - v_s[0])),
+                   pp.J * (pc.k_g * qd_m[1] + brake * (pc.k_g * q_m[1] - v_s[1])))
+            NN = d_sgn = damp = (0.0, 0.0)
+        u = (K_r[0] + NN[0] + d_sgn[0] + damp[0], K_r[1] + NN[1] + d_sgn[1] + damp[1])
+        f_e = window_value(f_e_windows, t)
         mu_c, mu_v = plant.terrain(pp, t)                  # Table 4
-        plant.body_rhs(pp, s, u, f_e, mu_c, mu_v, acc, dg)  # (4)-(6)
+        acc, dg = plant.body_forces(pp, s, u, f_e, mu_c, mu_v)  # (4)-(6)
         if step == 0:
-            _log(log, u, parts, f_e, e_s, r_s, zd, mu_c, mu_v, W_s)
+            _log(log, u, K_r, NN, d_sgn, damp, f_e, e_s, r_s, zd, mu_c, mu_v, frobenius(W_s))
         if brake > 0.0:
-            dc[0], dc[1] = brake * pp.m, brake * pp.J
+            dc = (brake * pp.m, brake * pp.J)
         else:
-            ctl.damping_diagonal(pc, r_s, dc)
+            dc = ctl.damping_diagonal(pc, r_s)
         dv = h * acc[0] / (pp.m + h * (dc[0] + dg[0]))
         dw = h * acc[1] / (pp.J + h * (dc[1] + dg[1]))
         dvy = h * acc[2] / (pp.m + h * dg[2])
@@ -90,32 +82,31 @@ def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, brak
         plant.pose_step(s, h)                              # (2)-(3)
 
 
-@njit(cache=True)
-def _log(log, u, parts, f_e, e_s, r_s, zd, mu_c, mu_v, W_s):
-    for i in range(2):
-        log[i] = u[i]
-        log[2 + i] = parts[0, i]
-        log[4 + i] = parts[1, i]
-        log[6 + i] = parts[2, i]
-        log[8 + i] = parts[3, i]
-        log[10 + i] = f_e[i]
-        log[12 + i] = e_s[i]
-        log[14 + i] = r_s[i]
-        log[16 + i] = zd[i]
+@njit(cache=True, inline='always')
+def _log(log, u, K_r, NN, d_sgn, damp, f_e, e_s, r_s, zd, mu_c, mu_v, W_norm):
+    log[0], log[1] = u
+    log[2], log[3] = K_r
+    log[4], log[5] = NN
+    log[6], log[7] = d_sgn
+    log[8], log[9] = damp
+    log[10], log[11] = f_e
+    log[12], log[13] = e_s
+    log[14], log[15] = r_s
+    log[16], log[17] = zd
     log[18] = mu_c
     log[19] = mu_v
-    log[20] = frobenius(W_s)
+    log[20] = W_norm
 
 
 @njit(cache=True)
 def outgoing(s, pc, out):
     """The follower's state message body: [z_s, ż_s] (4,), ż_s by (12)."""
-    out[0:2] = s[6:8]
-    ctl.observer_rate(pc, s[3:5], s[6:8], out[2:4])
+    out[0], out[1] = s[6], s[7]
+    out[2], out[3] = ctl.observer_rate(pc, (s[plant.V], s[plant.OMEGA]), (s[6], s[7]))
 
 
 @njit(cache=True)
 def own_motion(s, pc):
     """What the robot does, in the units of its remote signal q_m: v_s / k_g. A safe stop ramps
-    the reference down from here (teleop/supervision.py)."""
-    return s[3:5] / pc.k_g
+    the reference down from here (teleop/supervision.py). Returned as a pair."""
+    return s[plant.V] / pc.k_g, s[plant.OMEGA] / pc.k_g

@@ -52,7 +52,7 @@ class SkidSteerParams(NamedTuple):
     mu_v_after: float  # N s/m   viscous coefficient, t ≥ t_terrain_s
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def terrain(p, t):
     """Table 4: (μ_c, μ_v) in force at time t."""
     if t < p.t_terrain_s:
@@ -60,14 +60,13 @@ def terrain(p, t):
     return p.mu_c_after, p.mu_v_after
 
 
-@njit(cache=True)
-def ground_forces(p, v, omega, v_y, mu_c, mu_v, F, D):
-    """Wheel-ground friction F = [F_x, M_z, F_y] (resistive) into F (3,), and the diagonal of
-    ∂F/∂[v, ω, v_y] into D (3,) for the linearly implicit step."""
+@njit(cache=True, inline='always')
+def ground_forces(p, v, omega, v_y, mu_c, mu_v):
+    """Wheel-ground friction F = [F_x, M_z, F_y] (resistive), and the diagonal D of
+    ∂F/∂[v, ω, v_y] for the linearly implicit step; returned as the triples (F, D)."""
     n_i = p.m * p.g * np.cos(p.slope_rad) / 4.0
-    for k in range(3):
-        F[k] = 0.0
-        D[k] = 0.0
+    F0 = F1 = F2 = 0.0
+    D0 = D1 = D2 = 0.0
     for k in range(4):
         x_i = p.a if k < 2 else -p.a
         y_i = p.b if k % 2 == 0 else -p.b
@@ -77,32 +76,39 @@ def ground_forces(p, v, omega, v_y, mu_c, mu_v, F, D):
         sy = smooth_sign(v_yi, p.eps_m_s)
         f_xi = p.mu_r * n_i * sx + mu_v * v_xi
         f_yi = p.kappa_F * mu_c * n_i * sy + mu_v * v_yi
-        F[0] += f_xi
-        F[1] += x_i * f_yi - y_i * f_xi
-        F[2] += f_yi
+        F0 += f_xi
+        F1 += x_i * f_yi - y_i * f_xi
+        F2 += f_yi
         dfx = p.mu_r * n_i * (1.0 - sx * sx) / p.eps_m_s + mu_v   # d tanh(x/ε)/dx = (1 − tanh²)/ε
         dfy = p.kappa_F * mu_c * n_i * (1.0 - sy * sy) / p.eps_m_s + mu_v
-        D[0] += dfx
-        D[1] += x_i * x_i * dfy + y_i * y_i * dfx
-        D[2] += dfy
+        D0 += dfx
+        D1 += x_i * x_i * dfy + y_i * y_i * dfx
+        D2 += dfy
+    return (F0, F1, F2), (D0, D1, D2)
+
+
+@njit(cache=True, inline='always')
+def body_forces(p, s, u, f_e, mu_c, mu_v):
+    """(4)-(6): the generalised forces on the body [m v̇, J ω̇, m v̇_y] and the friction slopes
+    (see ground_forces), returned as the triples (acc, D)."""
+    v = s[V]
+    omega = s[OMEGA]
+    v_y = s[V_Y]
+    F, D = ground_forces(p, v, omega, v_y, mu_c, mu_v)
+    grav = p.m * p.g * np.sin(p.slope_rad)            # g_s(θ) = [m g sin θ, 0]
+    acc = (u[0] + f_e[0] + p.m * omega * v_y - F[0] - grav,   # (4)-(5), −P v_y = +m ω v_y
+           u[1] + f_e[1] - F[1],
+           -F[2] + p.f_ey - p.m * v * omega)                  # (6)
+    return acc, D
 
 
 @njit(cache=True)
 def body_rhs(p, s, u, f_e, mu_c, mu_v, acc, D):
-    """(4)-(6): acc = [m v̇, J ω̇, m v̇_y], the generalised forces on the body (3,);
-    D (3,) receives the friction slopes (see ground_forces)."""
-    v = s[V]
-    omega = s[OMEGA]
-    v_y = s[V_Y]
-    F = np.empty(3)
-    ground_forces(p, v, omega, v_y, mu_c, mu_v, F, D)
-    grav = p.m * p.g * np.sin(p.slope_rad)            # g_s(θ) = [m g sin θ, 0]
-    acc[0] = u[0] + f_e[0] + p.m * omega * v_y - F[0] - grav   # (4)-(5), −P v_y = +m ω v_y
-    acc[1] = u[1] + f_e[1] - F[1]
-    acc[2] = -F[2] + p.f_ey - p.m * v * omega                 # (6)
+    """(4)-(6) into acc = [m v̇, J ω̇, m v̇_y] (3,) and the friction slopes into D (3,) (body_forces)."""
+    (acc[0], acc[1], acc[2]), (D[0], D[1], D[2]) = body_forces(p, s, u, f_e, mu_c, mu_v)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def pose_step(s, h):
     """(2)-(3): integrate the pose over h with the (new) body velocities."""
     c = np.cos(s[PHI])

@@ -15,7 +15,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from teleop.flnn import hidden_layer, output_layer
 from teleop.signals import smooth_sign, smooth_sign_slope
 
 
@@ -33,58 +32,56 @@ class LeaderControlParams(NamedTuple):
     V_m: np.ndarray       # (9, L) fixed FLNN input weights
 
 
-@njit(cache=True)
-def coordination_error(p, z_s_delayed, q_m, e_m):
-    """(8) e_m = z_s(t − d1) − k_g q_m."""
-    for i in range(2):
-        e_m[i] = z_s_delayed[i] - p.k_g * q_m[i]
+@njit(cache=True, inline='always')
+def coordination_error(p, z_s_delayed, q_m):
+    """(8) e_m = z_s(t − d1) − k_g q_m, returned as a pair."""
+    return z_s_delayed[0] - p.k_g * q_m[0], z_s_delayed[1] - p.k_g * q_m[1]
 
 
-@njit(cache=True)
-def filtered_error(p, e_m, qd_m, r_m):
-    """(10) r_m = Λ_m e_m − α_m q̇_m."""
-    for i in range(2):
-        r_m[i] = p.Lambda_m[i] * e_m[i] - p.alpha_m * qd_m[i]
+@njit(cache=True, inline='always')
+def filtered_error(p, e_m, qd_m):
+    """(10) r_m = Λ_m e_m − α_m q̇_m, returned as a pair."""
+    return (p.Lambda_m[0] * e_m[0] - p.alpha_m * qd_m[0],
+            p.Lambda_m[1] * e_m[1] - p.alpha_m * qd_m[1])
 
 
-@njit(cache=True)
-def nn_input(zd_s_delayed, qd_m, q_m, r_m, xbar):
-    """x̄_m = [1, ż_s(t − d1), q̇_m, q_m, r_m] ∈ R⁹."""
-    xbar[0] = 1.0
-    xbar[1:3] = zd_s_delayed
-    xbar[3:5] = qd_m
-    xbar[5:7] = q_m
-    xbar[7:9] = r_m
+@njit(cache=True, inline='always')
+def nn_input(zd_s_delayed, qd_m, q_m, r_m):
+    """x̄_m = [1, ż_s(t − d1), q̇_m, q_m, r_m] ∈ R⁹, returned as a tuple."""
+    return (1.0, zd_s_delayed[0], zd_s_delayed[1], qd_m[0], qd_m[1], q_m[0], q_m[1], r_m[0], r_m[1])
 
 
-@njit(cache=True)
-def control_law(p, W_m, sigma, r_m, qd_m, parts):
-    """(14) leader torque, returned by parts: parts (4, 2) rows K r, NN, δ sgn, damping.
+@njit(cache=True, inline='always')
+def control_law(p, nn, r_m, qd_m):
+    """(14) leader torque by parts, returned as the pairs (K r, NN, δ sgn, damping); nn is the
+    network's output Ŵ_mᵀ σ(V_mᵀ x̄_m).
 
-    The damping row is β_m ‖q̇_m‖ r_m − Λ_m⁻¹ q̇_m. τ_m is the sum of the rows.
+    The damping part is β_m ‖q̇_m‖ r_m − Λ_m⁻¹ q̇_m. τ_m is the sum of the parts.
     """
     qd_norm = np.sqrt(qd_m[0] * qd_m[0] + qd_m[1] * qd_m[1])
-    nn = np.empty(2)
-    output_layer(W_m, sigma, nn)
-    for i in range(2):
-        parts[0, i] = p.K_m[i] * r_m[i]
-        parts[1, i] = p.nn_on * nn[i]
-        parts[2, i] = p.delta_m[i] * smooth_sign(r_m[i], p.eps_sgn)
-        parts[3, i] = p.beta_m * qd_norm * r_m[i] - qd_m[i] / p.Lambda_m[i]
+    K_r = (p.K_m[0] * r_m[0], p.K_m[1] * r_m[1])
+    NN = (p.nn_on * nn[0], p.nn_on * nn[1])
+    d_sgn = (p.delta_m[0] * smooth_sign(r_m[0], p.eps_sgn), p.delta_m[1] * smooth_sign(r_m[1], p.eps_sgn))
+    damp = (p.beta_m * qd_norm * r_m[0] - qd_m[0] / p.Lambda_m[0],
+            p.beta_m * qd_norm * r_m[1] - qd_m[1] / p.Lambda_m[1])
+    return K_r, NN, d_sgn, damp
 
 
-@njit(cache=True)
-def damping_diagonal(p, r_m, qd_m, d):
+@njit(cache=True, inline='always')
+def damping_diagonal(p, r_m, qd_m):
     """Diagonal of −∂τ_m/∂q̇_m (through r_m's −α_m q̇_m and the damping row), for the implicit step."""
     qd_norm = np.sqrt(qd_m[0] * qd_m[0] + qd_m[1] * qd_m[1])
-    for i in range(2):
-        d[i] = (p.K_m[i] * p.alpha_m
-                + p.alpha_m * p.delta_m[i] * smooth_sign_slope(r_m[i], p.eps_sgn)
-                + p.beta_m * qd_norm * p.alpha_m
-                + 1.0 / p.Lambda_m[i])
+    return (p.K_m[0] * p.alpha_m
+            + p.alpha_m * p.delta_m[0] * smooth_sign_slope(r_m[0], p.eps_sgn)
+            + p.beta_m * qd_norm * p.alpha_m
+            + 1.0 / p.Lambda_m[0],
+            p.K_m[1] * p.alpha_m
+            + p.alpha_m * p.delta_m[1] * smooth_sign_slope(r_m[1], p.eps_sgn)
+            + p.beta_m * qd_norm * p.alpha_m
+            + 1.0 / p.Lambda_m[1])
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def adaptation_gain(p):
     """The scalar k_g Γ_m in front of (29)."""
     return p.k_g * p.Gamma_m

@@ -37,44 +37,66 @@ class ManipulatorParams(NamedTuple):
     gravity_sign: float  # +1: restoring about q2 = 0 (SPEC §6 default)
 
 
-@njit(cache=True)
-def inertia(p, q, M):
-    """(36) M(q) = [[θ1 + θ2 sin²q2, θ3 cos q2], [θ3 cos q2, θ4]], written into M (2, 2)."""
+@njit(cache=True, inline='always')
+def inertia_matrix(p, q):
+    """(36) M(q) = [[θ1 + θ2 sin²q2, θ3 cos q2], [θ3 cos q2, θ4]], returned as (M11, M12, M22)."""
     s2 = np.sin(q[1])
     c2 = np.cos(q[1])
-    M[0, 0] = p.theta1 + p.theta2 * s2 * s2
-    M[0, 1] = p.theta3 * c2
+    return p.theta1 + p.theta2 * s2 * s2, p.theta3 * c2, p.theta4
+
+
+@njit(cache=True, inline='always')
+def coriolis_matrix(p, q, qd):
+    """(37) C(q, q̇), the Christoffel form of (36), so that Ṁ − 2C is skew-symmetric; returned
+    by rows ((C11, C12), (C21, C22))."""
+    s2 = np.sin(q[1])
+    sin_2q2 = np.sin(2.0 * q[1])
+    c11 = 0.5 * p.theta2 * qd[1] * sin_2q2
+    c12 = -p.theta3 * qd[1] * s2 + 0.5 * p.theta2 * qd[0] * sin_2q2
+    c21 = -0.5 * p.theta2 * qd[0] * sin_2q2
+    return (c11, c12), (c21, 0.0)
+
+
+@njit(cache=True, inline='always')
+def gravity_torque(p, q):
+    """(38) g(q) = [0, θ5 sin q2]ᵀ (times gravity_sign), returned as a pair."""
+    return 0.0, p.gravity_sign * p.theta5 * np.sin(q[1])
+
+
+@njit(cache=True, inline='always')
+def friction_torque(p, qd):
+    """F_v q̇ + F_c sgn(q̇) (Table 2, θ6..θ9) and its diagonal slope ∂f/∂q̇, returned as the pairs (f, d)."""
+    s1 = smooth_sign(qd[0], p.eps_rad_s)
+    s2 = smooth_sign(qd[1], p.eps_rad_s)
+    f = (p.f_v1 * qd[0] + p.f_c1 * s1, p.f_v2 * qd[1] + p.f_c2 * s2)
+    d = (p.f_v1 + p.f_c1 * (1.0 - s1 * s1) / p.eps_rad_s,   # d tanh(x/ε)/dx = (1 − tanh²)/ε
+         p.f_v2 + p.f_c2 * (1.0 - s2 * s2) / p.eps_rad_s)
+    return f, d
+
+
+@njit(cache=True)
+def inertia(p, q, M):
+    """(36) M(q) written into M (2, 2) (inertia_matrix)."""
+    M[0, 0], M[0, 1], M[1, 1] = inertia_matrix(p, q)
     M[1, 0] = M[0, 1]
-    M[1, 1] = p.theta4
 
 
 @njit(cache=True)
 def coriolis(p, q, qd, C):
-    """(37) C(q, q̇), the Christoffel form of (36), so that Ṁ − 2C is skew-symmetric."""
-    s2 = np.sin(q[1])
-    sin_2q2 = np.sin(2.0 * q[1])
-    C[0, 0] = 0.5 * p.theta2 * qd[1] * sin_2q2
-    C[0, 1] = -p.theta3 * qd[1] * s2 + 0.5 * p.theta2 * qd[0] * sin_2q2  # c12
-    C[1, 0] = -0.5 * p.theta2 * qd[0] * sin_2q2
-    C[1, 1] = 0.0
+    """(37) C(q, q̇) written into C (2, 2) (coriolis_matrix)."""
+    (C[0, 0], C[0, 1]), (C[1, 0], C[1, 1]) = coriolis_matrix(p, q, qd)
 
 
 @njit(cache=True)
 def gravity(p, q, g):
-    """(38) g(q) = [0, θ5 sin q2]ᵀ (times gravity_sign)."""
-    g[0] = 0.0
-    g[1] = p.gravity_sign * p.theta5 * np.sin(q[1])
+    """(38) g(q) written into g (2,) (gravity_torque)."""
+    g[0], g[1] = gravity_torque(p, q)
 
 
 @njit(cache=True)
 def friction(p, qd, f, d):
-    """F_v q̇ + F_c sgn(q̇) (Table 2, θ6..θ9) into f (2,); its diagonal slope ∂f/∂q̇ into d (2,)."""
-    s1 = smooth_sign(qd[0], p.eps_rad_s)
-    s2 = smooth_sign(qd[1], p.eps_rad_s)
-    f[0] = p.f_v1 * qd[0] + p.f_c1 * s1
-    f[1] = p.f_v2 * qd[1] + p.f_c2 * s2
-    d[0] = p.f_v1 + p.f_c1 * (1.0 - s1 * s1) / p.eps_rad_s  # d tanh(x/ε)/dx = (1 − tanh²)/ε
-    d[1] = p.f_v2 + p.f_c2 * (1.0 - s2 * s2) / p.eps_rad_s
+    """F_v q̇ + F_c sgn(q̇) into f (2,), its diagonal slope ∂f/∂q̇ into d (2,) (friction_torque)."""
+    (f[0], f[1]), (d[0], d[1]) = friction_torque(p, qd)
 
 
 @njit(cache=True)

@@ -24,28 +24,30 @@ def site_seeds(seed: int) -> tuple[int, int]:
     return int(ss[0].generate_state(1)[0]), int(ss[1].generate_state(1)[0])
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def hidden_layer(V, xbar, sigma):
-    """σ = tanh(Vᵀ x̄), written into sigma (L,)."""
-    n_in, n_hidden = V.shape
+    """σ = tanh(Vᵀ x̄), written into sigma (L,); x̄ is a tuple (its length is known when compiling,
+    so the inner loop unrolls)."""
+    n_hidden = V.shape[1]
     for k in range(n_hidden):
         acc = 0.0
-        for i in range(n_in):
+        for i in range(len(xbar)):
             acc += V[i, k] * xbar[i]
         sigma[k] = np.tanh(acc)
 
 
-@njit(cache=True)
-def output_layer(W, sigma, out):
-    """Ŵᵀ σ, written into out (2,)."""
-    for j in range(2):
-        acc = 0.0
-        for k in range(sigma.shape[0]):
-            acc += W[k, j] * sigma[k]
-        out[j] = acc
+@njit(cache=True, inline='always')
+def output_layer(W, sigma):
+    """Ŵᵀ σ, returned as a pair."""
+    acc0 = 0.0
+    acc1 = 0.0
+    for k in range(sigma.shape[0]):
+        acc0 += W[k, 0] * sigma[k]
+        acc1 += W[k, 1] * sigma[k]
+    return acc0, acc1
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def adapt_weights(W, sigma, r, gain, eta, h):
     """One explicit step of Ŵ̇ = gain·(σ rᵀ − η ‖r‖ Ŵ): (29) with gain = k_g Γ_m, (30) with Γ_s."""
     r_norm = np.sqrt(r[0] * r[0] + r[1] * r[1])
@@ -54,7 +56,7 @@ def adapt_weights(W, sigma, r, gain, eta, h):
             W[k, j] += h * gain * (sigma[k] * r[j] - eta * r_norm * W[k, j])
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def frobenius(W):
     """‖Ŵ‖_F, the scalar the paper's Figure 7 follows."""
     acc = 0.0

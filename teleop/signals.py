@@ -9,30 +9,30 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def smooth_sign(x, eps):
     """tanh(x/ε): sgn(x) smoothed over a band of half-width ε (same unit as x)."""
     return np.tanh(x / eps)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def smooth_sign_slope(x, eps):
     """d/dx tanh(x/ε) = sech²(x/ε)/ε, used by the linearly implicit step."""
     s = np.tanh(x / eps)
     return (1.0 - s * s) / eps
 
 
-@njit(cache=True)
-def window_value(windows, t, out):
-    """Piecewise-constant 2-vector input at time t.
+@njit(cache=True, inline='always')
+def window_value(windows, t):
+    """Piecewise-constant 2-vector input at time t, returned as a pair.
 
     windows: (n, 4) rows [t_start_s, t_end_s, value_1, value_2]; the value holds on the open
     interval t_start < t < t_end (the paper writes "t > 6 & t < 10") and is zero elsewhere.
-    out: (2,) written in place.
     """
-    out[0] = 0.0
-    out[1] = 0.0
+    out0 = 0.0
+    out1 = 0.0
     for i in range(windows.shape[0]):
         if windows[i, 0] < t < windows[i, 1]:
-            out[0] += windows[i, 2]
-            out[1] += windows[i, 3]
+            out0 += windows[i, 2]
+            out1 += windows[i, 3]
+    return out0, out1

@@ -79,74 +79,83 @@ def new_state(par):
     return sup, np.zeros(KF_WIDTH)
 
 
-@njit(cache=True)
-def _kf_views(kf):
-    return kf[0:6].reshape(2, 3), kf[6:24].reshape(2, 3, 3)
+# Where the estimator's parts sit in its state vector: x_i = [p, ṗ, p̈] of axis i at 3 i, its P_i
+# (3, 3, row-major) at 6 + 9 i, then [t, initialised].
+@njit(cache=True, inline='always')
+def _kf_x(i):
+    return 3 * i
 
 
-@njit(cache=True)
-def _kf_predict(x, P, dt, q):
-    """x ← F x, P ← F P Fᵀ + Q for one axis over dt (constant acceleration, white jerk q), with
+@njit(cache=True, inline='always')
+def _kf_P(i):
+    return 6 + 9 * i
+
+
+@njit(cache=True, inline='always')
+def _kf_predict(kf, i, dt, q):
+    """x ← F x, P ← F P Fᵀ + Q for axis i over dt (constant acceleration, white jerk q), with
     F = [[1, dt, dt²/2], [0, 1, dt], [0, 0, 1]]. Written out: no temporaries (it runs per sample)."""
+    x, P = _kf_x(i), _kf_P(i)
     h = 0.5 * dt * dt
-    x[0] = x[0] + dt * x[1] + h * x[2]
-    x[1] = x[1] + dt * x[2]
-    p00, p01, p02, p11, p12, p22 = P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]
+    kf[x] = kf[x] + dt * kf[x + 1] + h * kf[x + 2]
+    kf[x + 1] = kf[x + 1] + dt * kf[x + 2]
+    p00, p01, p02, p11, p12, p22 = kf[P], kf[P + 1], kf[P + 2], kf[P + 4], kf[P + 5], kf[P + 8]
     # Rows of F P.
     a0, a1, a2 = p00 + dt * p01 + h * p02, p01 + dt * p11 + h * p12, p02 + dt * p12 + h * p22
     b0, b1, b2 = p01 + dt * p02, p11 + dt * p12, p12 + dt * p22
     d2, d3 = dt * dt, dt * dt * dt
-    P[0, 0] = a0 + dt * a1 + h * a2 + q * d3 * d2 / 20.0
-    P[0, 1] = P[1, 0] = a1 + dt * a2 + q * d2 * d2 / 8.0
-    P[0, 2] = P[2, 0] = a2 + q * d3 / 6.0
-    P[1, 1] = b1 + dt * b2 + q * d3 / 3.0
-    P[1, 2] = P[2, 1] = b2 + q * d2 / 2.0
-    P[2, 2] = p22 + q * dt
+    kf[P] = a0 + dt * a1 + h * a2 + q * d3 * d2 / 20.0                  # P[0, 0]
+    kf[P + 1] = kf[P + 3] = a1 + dt * a2 + q * d2 * d2 / 8.0            # P[0, 1] = P[1, 0]
+    kf[P + 2] = kf[P + 6] = a2 + q * d3 / 6.0                           # P[0, 2] = P[2, 0]
+    kf[P + 4] = b1 + dt * b2 + q * d3 / 3.0                             # P[1, 1]
+    kf[P + 5] = kf[P + 7] = b2 + q * d2 / 2.0                           # P[1, 2] = P[2, 1]
+    kf[P + 8] = p22 + q * dt                                            # P[2, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def kalman_update(kf, par, t_sample, sample):
     """Fold one remote sample [p(2), ṗ(2)] taken at t_sample into the estimate."""
-    x, P = _kf_views(kf)
     rp, rv = par.sigma_pos * par.sigma_pos, par.sigma_vel * par.sigma_vel
     if kf[24] == 0.0:
         for i in range(2):
-            x[i, 0], x[i, 1], x[i, 2] = sample[i], sample[2 + i], 0.0
-            P[i, :, :] = 0.0
-            P[i, 0, 0], P[i, 1, 1], P[i, 2, 2] = rp, rv, 1e3
+            x, P = _kf_x(i), _kf_P(i)
+            kf[x], kf[x + 1], kf[x + 2] = sample[i], sample[2 + i], 0.0
+            for k in range(9):
+                kf[P + k] = 0.0
+            kf[P], kf[P + 4], kf[P + 8] = rp, rv, 1e3
         kf[24], kf[25] = t_sample, 1.0
         return
     dt = t_sample - kf[24]
     for i in range(2):
-        xi, Pi = x[i], P[i]
-        _kf_predict(xi, Pi, dt, par.jerk)
+        x, P = _kf_x(i), _kf_P(i)
+        _kf_predict(kf, i, dt, par.jerk)
         # Measurement z = [p, ṗ] = H x, H = [[1, 0, 0], [0, 1, 0]]: S = H P Hᵀ + R, K = P Hᵀ S⁻¹.
-        y0, y1 = sample[i] - xi[0], sample[2 + i] - xi[1]
-        s00, s01, s11 = Pi[0, 0] + rp, Pi[0, 1], Pi[1, 1] + rv
+        y0, y1 = sample[i] - kf[x], sample[2 + i] - kf[x + 1]
+        s00, s01, s11 = kf[P] + rp, kf[P + 1], kf[P + 4] + rv
         det = s00 * s11 - s01 * s01
         i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-        r0 = (Pi[0, 0], Pi[0, 1], Pi[0, 2])   # rows 0 and 1 of P before the update
-        r1 = (Pi[1, 0], Pi[1, 1], Pi[1, 2])
+        r0 = (kf[P], kf[P + 1], kf[P + 2])       # rows 0 and 1 of P before the update
+        r1 = (kf[P + 3], kf[P + 4], kf[P + 5])
         for r in range(3):
-            k0 = Pi[r, 0] * i00 + Pi[r, 1] * i01
-            k1 = Pi[r, 0] * i01 + Pi[r, 1] * i11
-            xi[r] += k0 * y0 + k1 * y1
+            k0 = kf[P + 3 * r] * i00 + kf[P + 3 * r + 1] * i01
+            k1 = kf[P + 3 * r] * i01 + kf[P + 3 * r + 1] * i11
+            kf[x + r] += k0 * y0 + k1 * y1
             for c in range(3):   # P ← (I − K H) P
-                Pi[r, c] -= k0 * r0[c] + k1 * r1[c]
+                kf[P + 3 * r + c] -= k0 * r0[c] + k1 * r1[c]
     kf[24] = t_sample
 
 
 @njit(cache=True)
 def kalman_predict(kf, t, out):
     """The estimate of the remote sample [p(2), ṗ(2)] at time t (the state is left as it is)."""
-    x, _ = _kf_views(kf)
     dt = t - kf[24]
     for i in range(2):
-        out[i] = x[i, 0] + dt * x[i, 1] + 0.5 * dt * dt * x[i, 2]
-        out[2 + i] = x[i, 1] + dt * x[i, 2]
+        x = _kf_x(i)
+        out[i] = kf[x] + dt * kf[x + 1] + 0.5 * dt * dt * kf[x + 2]
+        out[2 + i] = kf[x + 1] + dt * kf[x + 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def note_sample(sup, kf, par, seq, t_sample, t_now, sample):
     """A valid remote sample (sequence seq, taken at t_sample) became available at t_now."""
     if sup[_LAST_SEQ] >= 0 and seq > sup[_LAST_SEQ] + 1:
@@ -168,11 +177,18 @@ def _enter(sup, t, new, reason, ev):
 
 
 @njit(cache=True)
-def _limit_toward(sup, par, target, out):
+def _copy4(src, out):
+    """out[0:4] = src (a 4-tuple)."""
+    for i in range(4):
+        out[i] = src[i]
+
+
+@njit(cache=True, inline='always')
+def _limit_toward(sup, rate, period, target, out):
     """Move the reference toward target (positions) at most rate·period; out gets [ref, ref rate]."""
     reached = True
     for i in range(2):
-        step = par.rate[i] * par.period
+        step = rate[i] * period
         ref = sup[_REF + i]
         d = target[i] - ref
         if d > step:
@@ -181,27 +197,33 @@ def _limit_toward(sup, par, target, out):
             d, reached = -step, False
         sup[_REF + i] = ref + d
         out[i] = ref + d
-        out[2 + i] = d / par.period
+        out[2 + i] = d / period
     return reached
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def supervise(sup, kf, par, t, held, own, alive, out, ev):
     """One tick of the monitor at time t. held (4,): the newest delayed sample (what the paper's
-    controller would use); own (2,): the site's own motion in the remote position's units (the
+    controller would use); own (a pair): the site's own motion in the remote position's units (the
     follower's z_s / k_g: a stop starts from what the robot does, not from the stale command).
     Writes the remote signal the controller uses to out (4,), and to ev
     (4,) [changed, from, to, reason] the transition if there was one. Returns True when the
     adaptation laws may learn (state ok)."""
     ev[0] = 0.0
+    # Read once here (the sample and the parameters), so the branches below touch no array but
+    # the state vectors and out.
+    sample = (held[0], held[1], held[2], held[3])
+    rate = (par.rate[0], par.rate[1])
+    bridge_after, stop_after, resume_after = par.bridge_after, par.stop_after, par.resume_after
+    stop_to_zero, period = par.stop_to_zero != 0.0, par.period
     state = int(sup[_STATE])
     silence = t - sup[_ARRIVAL]
-    fresh = silence <= par.bridge_after
+    fresh = silence <= bridge_after
     # Transitions.
     if state == OK or state == BRIDGING:
         if not alive:
             _enter(sup, t, SAFE_STOP, REMOTE_GONE, ev)
-        elif silence > par.stop_after:
+        elif silence > stop_after:
             _enter(sup, t, SAFE_STOP, TIMEOUT, ev)
         elif state == OK and not fresh and kf[25] != 0.0:   # nothing to bridge before a first sample
             _enter(sup, t, BRIDGING, SILENCE, ev)
@@ -213,32 +235,30 @@ def supervise(sup, kf, par, t, held, own, alive, out, ev):
     elif state == RECOVERING:
         if not alive:
             _enter(sup, t, SAFE_STOP, REMOTE_GONE, ev)
-        elif silence > par.stop_after:
+        elif silence > stop_after:
             _enter(sup, t, SAFE_STOP, TIMEOUT, ev)
     state = int(sup[_STATE])
-    if ev[0] != 0.0 and state == SAFE_STOP and par.stop_to_zero != 0.0:
+    if ev[0] != 0.0 and state == SAFE_STOP and stop_to_zero:
         sup[_REF], sup[_REF + 1] = own[0], own[1]
     # The controller's remote signal. The reference of safe_stop and recovering starts where the
     # signal last was (stored below at every ok or bridging tick), or, for the follower's stop,
     # at the robot's own velocity.
     if state == OK:
-        out[:] = held
+        _copy4(sample, out)
     elif state == BRIDGING:
         if kf[25] == 0.0:
-            out[:] = held
+            _copy4(sample, out)
         else:
             kalman_predict(kf, sup[_HELD_T] + silence, out)
     elif state == SAFE_STOP:
-        target = np.empty(2)
-        for i in range(2):
-            target[i] = 0.0 if par.stop_to_zero != 0.0 else sup[_REF + i]
-        sup[_STOPPED] = 1.0 if _limit_toward(sup, par, target, out) else 0.0
+        target = (0.0, 0.0) if stop_to_zero else (sup[_REF], sup[_REF + 1])
+        sup[_STOPPED] = 1.0 if _limit_toward(sup, rate, period, target, out) else 0.0
     else:
-        reached = _limit_toward(sup, par, held[0:2], out)
-        out[2], out[3] = held[2], held[3]
-        if reached and fresh and t - sup[_ENTERED] >= par.resume_after:
+        reached = _limit_toward(sup, rate, period, sample, out)   # toward the sample's positions
+        out[2], out[3] = sample[2], sample[3]
+        if reached and fresh and t - sup[_ENTERED] >= resume_after:
             _enter(sup, t, OK, HEALTHY, ev)
-            out[:] = held
+            _copy4(sample, out)
     if state == OK or state == BRIDGING:
         sup[_REF], sup[_REF + 1] = out[0], out[1]   # where a safe stop would start from
     return int(sup[_STATE]) == OK
@@ -273,7 +293,8 @@ def record_link(row, at, delay, age, sup, used, due):
     row[at] = delay
     row[at + 1] = age
     row[at + 2] = sup[_STATE]
-    row[at + 3:at + 7] = used
+    for i in range(4):
+        row[at + 3 + i] = used[i]
     row[at + 7] = due
 
 
