@@ -220,23 +220,19 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
             link.declare_alive(keys.alive("netem"))
             sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
             while True:
+                wait_s = 0.05
                 if clock == "realtime":
                     nxt = proxy.release_due(outlets)
-                    wait_s = 0.05 if nxt is None else min(0.05, (nxt - time.time_ns()) * 1e-9)
+                    wait_s = 0.05 if nxt is None else max(0.0, min(0.05, (nxt - time.time_ns()) * 1e-9))
                     if all(proxy.queues.values()):
                         # Both directions hold a message: an arrival now is released after those
                         # (FIFO), so it can wait for the next release. One wake-up per release,
                         # not one per arrival too.
                         if wait_s > 0:
                             time.sleep(wait_s)
-                        items = inbox.drain()
-                    else:
-                        item = inbox.get(timeout_s=max(0.0, wait_s))
-                        items = [] if item is None else [item, *inbox.drain()]
-                else:
-                    item = inbox.get(timeout_s=0.05)
-                    items = [] if item is None else [item, *inbox.drain()]
-                for item in items:
+                        wait_s = 0.0
+                first = inbox.get(timeout_s=wait_s)
+                for item in [] if first is None else [first, *inbox.drain()]:
                     proxy.on_message(sender_of[item.key], item, outlets)
                 names = presence.names()
                 seen |= names & {"leader", "follower"}

@@ -118,7 +118,7 @@ def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
     recording's background threads count."""
     import numpy as np
 
-    from teleop import netsite, recording, trajectory
+    from teleop import exchange, netsite, recording, trajectory
 
     site = netsite._Leader(rs) if site_name == "leader" else netsite._Follower(rs)
     out.mkdir(parents=True, exist_ok=True)
@@ -126,7 +126,8 @@ def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
     columns = trajectory.LEADER_COLUMNS if site_name == "leader" else trajectory.FOLLOWER_COLUMNS
     log = recording.SiteLog(rec, site_name, columns, recording.Geometry.of(rs), rs.period_ns) if rec else None
     recorder = netsite._Recorder(out / "rows.f64", site.width, sink=log and log.rows, step=log and log.step)
-    arrived, held, used, ev, body = np.zeros((1, 6)), np.zeros(4), np.empty(4), np.zeros(4), np.empty(4)
+    arrived, held, used, ev, body = (np.zeros((1, exchange.ARRIVED_WIDTH)), np.zeros(4), np.empty(4), np.zeros(4),
+                                     np.empty(4))
     prof = system.link(rs).delay(site.inbound).compiled()
     n_sub = rs.scenario.run.substeps
     h = rs.period_ns * 1e-9 / n_sub

@@ -75,7 +75,6 @@ class _Site:
         self.supervision = system.supervision(rs, self.name)
         self.sup, self.kf = sv.new_state(self.supervision)
         self.width = width
-        self.link_at = width - trajectory.LINK_WIDTH
         self._exchange = exchange
         self._static = (*static, self.supervision)   # the exchange arguments fixed over a run
 
@@ -204,9 +203,9 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
             inbox = link.subscribe(_inbound_key(cfg, keys, site.other), maxlen=INBOX_LEN)
             peer_status = link.subscribe(keys.status(site.other), maxlen=64)
             presence = link.watch_alive(keys.alive_any)
-            lockstep = cfg.clock == "lockstep"   # real time: a stalled link drops, never blocks the loop
-            outlet = link.publisher(keys.raw(cfg.site), block=lockstep)
-            status = link.publisher(keys.status(cfg.site), block=lockstep)
+            realtime = cfg.clock == "realtime"   # real time: a stalled link drops, never blocks the loop
+            outlet = link.publisher(keys.raw(cfg.site), block=not realtime)
+            status = link.publisher(keys.status(cfg.site), block=not realtime)
             events.status = status
             link.declare_alive(keys.alive(cfg.site))
             needed = {site.other} | (set() if cfg.direct else {"netem"})
@@ -227,8 +226,7 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
             last_seq = -1
             last_release = -1  # FIFO: every later message is released at or after this [ns]
             held_t_ns = -1
-            due = -1.0 if cfg.clock == "lockstep" else np.nan  # real time: lost messages leave no notice
-            realtime = cfg.clock == "realtime"
+            due = np.nan if realtime else -1.0  # real time: lost messages leave no notice
             peer_done = False
             present_ns = 0
             name, run_id = cfg.site, cfg.run_id
@@ -304,10 +302,10 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
                 recorder.commit()
                 if j % 1000 == 0:
                     status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0}))
-            if cfg.clock == "realtime":
+            if realtime:
                 drift_ns = (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns
             status.put(wire.encode_obj({"kind": "done", "site": cfg.site}))
-            if cfg.clock == "lockstep":
+            if not realtime:
                 # Close only once the peer is done too (or gone): a site may finish up to a delay
                 # ahead, and closing drops what it still has in flight, which the peer needs (seen
                 # on a loaded host: a finished follower's last ~300 states never left it).

@@ -39,10 +39,17 @@ def test_a_refused_priority_says_what_would_grant_it(monkeypatch):
         pacing.use_priority(10)
 
 
-def test_the_probe_leaves_the_process_as_it_was():
-    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
-    try:
-        pacing.probe_priority(5)
-    except pacing.PriorityError:
-        pytest.skip("SCHED_FIFO is not permitted here")   # the refusal itself is tested above
-    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+def test_the_probe_leaves_the_process_as_it_was(monkeypatch):
+    # A scheduler that grants SCHED_FIFO, faked so that the test needs no privilege.
+    state = {"policy": os.SCHED_OTHER, "priority": 0}
+
+    def set_scheduler(pid, policy, param):
+        state["policy"], state["priority"] = policy, param.sched_priority
+
+    monkeypatch.setattr(os, "sched_setscheduler", set_scheduler)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda pid: state["policy"])
+    monkeypatch.setattr(os, "sched_getparam", lambda pid: os.sched_param(state["priority"]))
+    assert pacing.use_priority(5) == "SCHED_FIFO 5" and state == {"policy": os.SCHED_FIFO, "priority": 5}
+    state.update(policy=os.SCHED_OTHER, priority=0)
+    pacing.probe_priority(5)
+    assert state == {"policy": os.SCHED_OTHER, "priority": 0}
