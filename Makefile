@@ -1,5 +1,11 @@
 # Quick start: `make demo` runs the main job, `make test` runs the whole suite.
-PYTHON ?= python3.11
+# The interpreter: the newest supported one present (pyproject.toml's requires-python), or PYTHON=.
+SUPPORTED_PYTHONS := 3.13 3.12 3.11
+# pythonX.Y on PATH, else a pyenv installation of it (whose shim runs only where pyenv selects it).
+ifeq ($(origin PYTHON), undefined)
+PYTHON := $(shell for v in $(SUPPORTED_PYTHONS); do for p in python$$v $${PYENV_ROOT:-$$HOME/.pyenv}/versions/$$v.*/bin/python$$v; do \
+	"$$p" -c '' >/dev/null 2>&1 && { echo "$$p"; exit 0; }; done; done)
+endif
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -11,10 +17,14 @@ COMPOSE_CERTS ?= $(abspath $(OUT)/certs)
 
 .PHONY: demo test bench venv clean image compose
 
+# compileall: the project's bytecode, once (an editable install compiles none, and where
+# PYTHONDONTWRITEBYTECODE is set every command would compile ~50 modules: 0.1 s).
 $(STAMP): pyproject.toml
+	@test -x $(PY) || test -n "$(PYTHON)" || { echo "make: no Python $(SUPPORTED_PYTHONS) found; pass PYTHON=/path/to/python3.x" >&2; exit 2; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e .
+	$(PY) -m compileall -q teleop netem leader_site follower_site
 	touch $@
 
 $(STAMP_TEST): $(STAMP)
@@ -30,7 +40,7 @@ test: $(STAMP_TEST)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) -m teleop.bench
+	$(PY) -m teleop.apps.bench --docs docs/performance.md
 
 # teleop:latest without a registry: a debootstrap base (needs root or sudo once), then the project.
 image:

@@ -103,6 +103,29 @@ services:
     volumes:
       - ${TELEOP_CERTS:-./runs/certs}/operator:/certs:ro
 
+  # Parameter studies (docs/studies.md): a Dask scheduler and N workers on the one image, started
+  # only with the profile; the host submits studies to the published port, 127.0.0.1 only:
+  #   TELEOP_UID=$(id -u) TELEOP_GID=$(id -g) docker-compose --profile study up -d --scale worker=2 scheduler worker
+  #   teleop study scenarios/studies/dropout.toml --out runs/dropout --cluster tcp://127.0.0.1:8786
+  #   docker-compose --profile study down
+  # A worker needs nothing but the image: the runs arrive whole (resolved on the host), results go
+  # back through the scheduler, the kernels come compiled in the image's cache.
+  scheduler:
+    <<: *teleop
+    profiles: ["study"]
+    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    ports: ["127.0.0.1:${TELEOP_STUDY_PORT:-8786}:8786"]
+    networks: [study_net]
+
+  worker:
+    <<: *teleop
+    profiles: ["study"]
+    # One single-threaded worker process per container: a run is one compiled call holding a core;
+    # --scale worker=N gives N of them.
+    command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
+    depends_on: [scheduler]
+    networks: [study_net]
+
 # Two networks, one per site; only netem joins both, so no state can bypass the impairment.
 # Internal: no route out of this machine (docker/compose.split.yml opens them for two hosts).
 networks:
@@ -110,3 +133,4 @@ networks:
     internal: true
   follower_net:
     internal: true
+  study_net: {}                  # not internal: the scheduler's port is published to the host

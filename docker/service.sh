@@ -7,13 +7,14 @@
 #                                                which is emptied first (each run replaces the last)
 #   teleop-service report                        teleop assemble $TELEOP_OUT: metrics.json, trajectory.npz
 #                                                and the figures next to the three outputs
-#   teleop-service health netem | leader | follower    the health check (python -m teleop.health)
+#   teleop-service health netem | leader | follower    the health check (python -m teleop.apps.health)
 #
 # Required: TELEOP_SCENARIO, TELEOP_CASE, TELEOP_SETTING, TELEOP_CLOCK, TELEOP_RUN_ID,
 # TELEOP_LISTEN (netem), TELEOP_CONNECT (sites). Optional, empty = the scenario's value:
 # TELEOP_DURATION [s], TELEOP_SEED, TELEOP_PROFILE (an inline delay profile for both directions,
 # e.g. constant:0.2), TELEOP_SECURE (a certificate directory in the container: mutual TLS and the
-# access rules; the compose file mounts each process's own bundle at /certs), TELEOP_RT_PRIORITY
+# access rules; the compose file mounts each process's own bundle at /certs; empty: --insecure,
+# plain tcp, warned about), TELEOP_RT_PRIORITY
 # (SCHED_FIFO at that priority, where the container is allowed it).
 # TELEOP_OUT defaults to /runs, where the host directory is mounted.
 set -eu
@@ -26,7 +27,7 @@ run_flags() {
     flags="$flags --clock ${TELEOP_CLOCK:?} --run-id ${TELEOP_RUN_ID:?} --out $out/$role"
     if [ -n "${TELEOP_DURATION:-}" ]; then flags="$flags --duration $TELEOP_DURATION"; fi
     if [ -n "${TELEOP_SEED:-}" ]; then flags="$flags --seed $TELEOP_SEED"; fi
-    if [ -n "${TELEOP_SECURE:-}" ]; then flags="$flags --secure $TELEOP_SECURE"; fi
+    if [ -n "${TELEOP_SECURE:-}" ]; then flags="$flags --secure $TELEOP_SECURE"; else flags="$flags --insecure"; fi
     if [ -n "${TELEOP_RT_PRIORITY:-}" ]; then flags="$flags --rt-priority $TELEOP_RT_PRIORITY"; fi
     if [ -n "${TELEOP_PROFILE:-}" ]; then
         flags="$flags --set delay.d1=$TELEOP_PROFILE --set delay.d2=$TELEOP_PROFILE"
@@ -64,9 +65,9 @@ health)
     # NUMBA_CACHE_DIR set: importing teleop skips keying the kernel cache (the check compiles nothing).
     export NUMBA_CACHE_DIR=/tmp/teleop-health-unused
     if [ "$process" = netem ]; then
-        exec python -m teleop.health netem --listen "${TELEOP_LISTEN:?}"
+        exec python -m teleop.apps.health netem --listen "${TELEOP_LISTEN:?}"
     fi
-    exec python -m teleop.health "$process" --out "$out/$process"
+    exec python -m teleop.apps.health "$process" --out "$out/$process"
     ;;
 *)
     echo "teleop-service: unknown role '$role' (netem, leader, follower, report, health)" >&2

@@ -1,8 +1,8 @@
-"""python -m follower_site: the follower site process (see teleop.netsite)."""
+"""python -m follower_site: the follower site process (see teleop.site.loop)."""
 
 import sys
 
-from teleop.netsite import site_main
+from teleop.site.loop import site_main
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,112 +1,115 @@
-"""The follower site step: plant (2)-(6), observer (12), control (15) and adaptation (30) over
+"""The follower site step: plant (2)-(6), the observer (12) and a control scheme's follower law over
 one exchange period.
 
-The in-process runner and the networked follower process both call `follower_tick`.
+The in-process runner and the networked follower process both call `follower_tick`, a template
+whose global LAW a scheme binds (teleop/link/exchange.py), as leader_site/site.py's.
 
-State s = [x, y, φ, v, ω, v_y, z_s1, z_s2]; Ŵ_s (L, 2). The remote sample is what the follower
-holds of the leader: [q_m, q̇_m](t − d2), zero before the first sample arrives.
+State s = [x, y, φ, v, ω, v_y, z_s1, z_s2]; the law's own state c (1-D, the scheme's size). The
+remote sample is what the follower holds of the leader: [q_m, q̇_m](t − d2) (and the scheme's
+extra fields), zero before the first sample arrives. z_s is the site's, every scheme's
+measurement of the body velocity: a first-order low-pass (12) of v_s, ż_s its rate.
 
 Integration: linearly implicit Euler at the fine step h. Through ż_s = (v_s − z_s)/γ the
 control damping is (K_s α_s + Λ_s⁻¹)/γ, about 4700 N s/m in Test B at s6, a yaw pole near
 −7000 1/s; each body velocity therefore solves (M + h D) Δv = h · force with D the diagonal of
-the control and friction slopes. Pose and observer use explicit steps (their poles are slow).
+the control and friction slopes (the law returns its part). Pose and observer use explicit steps
+(their poles are slow).
 """
 
-import numpy as np
-from numba import njit
+from typing import NamedTuple
 
 from follower_site import controller as ctl
 from follower_site import skid_steer as plant
-from teleop.flnn import adapt_weights, frobenius, hidden_layer, output_layer
-from teleop.signals import window_value
+from teleop.kernels.body import BODY_WIDTH
+from teleop.kernels.jit import kernel
+from teleop.kernels.signals import window_value
 
 STATE_WIDTH = 8
-LOG_FIELDS = (
-    ("u_s", 2), ("u_K", 2), ("u_nn", 2), ("u_delta", 2), ("u_damp", 2),
-    ("f_e", 2), ("e_s", 2), ("r_s", 2), ("zdot_s", 2), ("mu_c", 1), ("mu_v", 1), ("W_s_norm", 1),
-)
+Z_S = 6   # s[Z_S], s[Z_S + 1]: the observer state z_s of (12), after the plant's [x, y, φ, v, ω, v_y]
+# Signals the site logs at the start of each tick (name, width); the scheme's signals follow.
+# v_ch_s, f_ch_s: the flow (velocity command) the channel delivers at the follower's port and
+# the force the follower's law exerts through it, as the law used them; wave_s: the wave it sends.
+LOG_FIELDS = (("u_s", 2), ("f_e", 2), ("zdot_s", 2), ("mu_c", 1), ("mu_v", 1), ("v_ch_s", 2), ("f_ch_s", 2),
+              ("wave_s", 2))
 LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 
-@njit(cache=True, inline='always')
-def follower_tick(s, W_s, remote, t0, h, n_sub, pp, pc, f_e_windows, adapt, brake, log):
+class FollowerSiteParams(NamedTuple):
+    gamma_s: float        # s       observer time constant γ of (12)
+    k_g: float            # (m/s)/rad  leader position → follower velocity scale
+
+
+def follower_tick(s, c, remote, t0, h, n_sub, pp, sp, lp, f_e_windows, adapt, brake, log):
     """Advance the follower by n_sub fine steps of h seconds from time t0.
 
-    s (8,) and W_s (L, 2) are updated in place; remote (4,) = [q_m, q̇_m](t − d2);
-    adapt: False freezes (30); log (LOG_WIDTH,) receives the signals at t0.
-    brake [1/s]: 0 normally; during a safe stop (teleop/supervision.py) the gain of the braking
-    law that replaces (15): the body velocities track the stop ramp k_g·remote,
-        u = M (k_g q̇_ref + brake (k_g q_ref − v_s)),   M = diag(m, J),
-    so the robot decelerates as the ramp does, whatever the teleoperation gains.
+    s (8,) and the law's state c are updated in place; remote: what the law gets of the leader;
+    sp: FollowerSiteParams; lp: the law's parameters; adapt: False freezes the law's learning;
+    log (LOG_WIDTH + the law's signals) receives the signals at t0. brake [1/s]: 0 normally;
+    during a safe stop (teleop/link/supervision.py) the gain of the braking law that replaces
+    the scheme's (follower_site/controller.py: braking_law); the law still runs (its signals
+    show what it would command) but does not act.
+
+    The law's contract (every scheme): LAW(lp, c, pp, s, z_s, ż_s, remote, t, h, adapt, signals,
+    first) -> (u_s, D, v_ch, f_ch, wave), each a pair: its force and moment, the diagonal of
+    −∂u_s/∂v_s, the command flow the channel delivered as the law tracked it and the force the
+    law exerts through the channel's port (the port's flow and effort), and the wave variable
+    to send (zeros if none), having updated c over the step h (its learning only if adapt) and,
+    when first, written its signals. remote: see teleop/kernels/body.py.
     """
-    V_s = pc.V_s
-    sigma = np.empty(W_s.shape[0])
+    signals = log[LOG_WIDTH:]
     # Vectors are pairs (tuples) here: no array is made, viewed or copied per fine step.
     for step in range(n_sub):
         t = t0 + step * h
         v_s = (s[plant.V], s[plant.OMEGA])
-        z = (s[6], s[7])
-        q_m = (remote[0], remote[1])                       # q_m(t − d2)
-        qd_m = (remote[2], remote[3])                      # q̇_m(t − d2)
-        zd = ctl.observer_rate(pc, v_s, z)                 # (12)
-        e_s = ctl.coordination_error(pc, q_m, z)           # (9)
-        r_s = ctl.filtered_error(pc, e_s, zd)              # (11)
-        xbar = ctl.nn_input(qd_m, zd, z, r_s, s[plant.V_Y], pp.slope_rad)  # x̄_s
-        hidden_layer(V_s, xbar, sigma)                     # σ(V_sᵀ x̄_s), (7)
-        nn = output_layer(W_s, sigma)
-        K_r, NN, d_sgn, damp = ctl.control_law(pc, nn, r_s, zd)  # (15)
+        z = (s[Z_S], s[Z_S + 1])
+        zd = ctl.observer_rate(sp, v_s, z)                 # (12)
+        u, dc, v_ch, f_ch, wave = LAW(lp, c, pp, s, z, zd, remote, t, h, adapt, signals, step == 0)
         if brake > 0.0:
-            K_r = (pp.m * (pc.k_g * qd_m[0] + brake * (pc.k_g * q_m[0] - v_s[0])),
-                   pp.J * (pc.k_g * qd_m[1] + brake * (pc.k_g * q_m[1] - v_s[1])))
-            NN = d_sgn = damp = (0.0, 0.0)
-        u = (K_r[0] + NN[0] + d_sgn[0] + damp[0], K_r[1] + NN[1] + d_sgn[1] + damp[1])
+            u = ctl.braking_law(sp, pp.m, pp.J, brake, (remote[0], remote[1]), (remote[2], remote[3]), v_s)
+            dc = ctl.braking_damping(pp.m, pp.J, brake)
         f_e = window_value(f_e_windows, t)
         mu_c, mu_v = plant.terrain(pp, t)                  # Table 4
         acc, dg = plant.body_forces(pp, s, u, f_e, mu_c, mu_v)  # (4)-(6)
         if step == 0:
-            _log(log, u, K_r, NN, d_sgn, damp, f_e, e_s, r_s, zd, mu_c, mu_v, frobenius(W_s))
-        if brake > 0.0:
-            dc = (brake * pp.m, brake * pp.J)
-        else:
-            dc = ctl.damping_diagonal(pc, r_s)
+            log[0], log[1] = u
+            log[2], log[3] = f_e
+            log[4], log[5] = zd
+            log[6] = mu_c
+            log[7] = mu_v
+            log[8], log[9] = v_ch
+            log[10], log[11] = f_ch
+            log[12], log[13] = wave
         dv = h * acc[0] / (pp.m + h * (dc[0] + dg[0]))
         dw = h * acc[1] / (pp.J + h * (dc[1] + dg[1]))
         dvy = h * acc[2] / (pp.m + h * dg[2])
-        if adapt:
-            adapt_weights(W_s, sigma, r_s, pc.Gamma_s, pc.eta_s, h)  # (30)
-        s[6] += h * zd[0]
-        s[7] += h * zd[1]
+        s[Z_S] += h * zd[0]
+        s[Z_S + 1] += h * zd[1]
         s[plant.V] += dv
         s[plant.OMEGA] += dw
         s[plant.V_Y] += dvy
         plant.pose_step(s, h)                              # (2)-(3)
 
 
-@njit(cache=True, inline='always')
-def _log(log, u, K_r, NN, d_sgn, damp, f_e, e_s, r_s, zd, mu_c, mu_v, W_norm):
-    log[0], log[1] = u
-    log[2], log[3] = K_r
-    log[4], log[5] = NN
-    log[6], log[7] = d_sgn
-    log[8], log[9] = damp
-    log[10], log[11] = f_e
-    log[12], log[13] = e_s
-    log[14], log[15] = r_s
-    log[16], log[17] = zd
-    log[18] = mu_c
-    log[19] = mu_v
-    log[20] = W_norm
+@kernel
+def outgoing(s, sp, out):
+    """The follower's state message body (teleop/kernels/body.py): [z_s, ż_s], ż_s by (12), the
+    rest zero (the exchange fills in wave, force and energy)."""
+    out[0], out[1] = s[Z_S], s[Z_S + 1]
+    out[2], out[3] = ctl.observer_rate(sp, (s[plant.V], s[plant.OMEGA]), (s[Z_S], s[Z_S + 1]))
+    for i in range(4, BODY_WIDTH):
+        out[i] = 0.0
 
 
-@njit(cache=True)
-def outgoing(s, pc, out):
-    """The follower's state message body: [z_s, ż_s] (4,), ż_s by (12)."""
-    out[0], out[1] = s[6], s[7]
-    out[2], out[3] = ctl.observer_rate(pc, (s[plant.V], s[plant.OMEGA]), (s[6], s[7]))
+@kernel
+def port(s, sp, log):
+    """The follower's channel port this tick, from its log: (power into the channel [W], the wave
+    to send, the force to send). Power = −f_ch · v_ch: what the channel delivers leaves it."""
+    power = -(log[10] * log[8] + log[11] * log[9])
+    return power, (log[12], log[13]), (log[10], log[11])
 
 
-@njit(cache=True)
-def own_motion(s, pc):
+@kernel
+def own_motion(s, sp):
     """What the robot does, in the units of its remote signal q_m: v_s / k_g. A safe stop ramps
-    the reference down from here (teleop/supervision.py). Returned as a pair."""
-    return s[plant.V] / pc.k_g, s[plant.OMEGA] / pc.k_g
+    the reference down from here (teleop/link/supervision.py). Returned as a pair."""
+    return s[plant.V] / sp.k_g, s[plant.OMEGA] / sp.k_g

@@ -26,9 +26,9 @@ The terrain (μ_c, μ_v) switches at t_terrain_s (Table 4: 0.7, 0.6 then 0.4, 0.
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
-from teleop.signals import smooth_sign
+from teleop.kernels.jit import kernel
+from teleop.kernels.signals import smooth_sign
 
 # Pose and body velocities inside the follower state vector.
 X, Y, PHI, V, OMEGA, V_Y = 0, 1, 2, 3, 4, 5
@@ -52,7 +52,7 @@ class SkidSteerParams(NamedTuple):
     mu_v_after: float  # N s/m   viscous coefficient, t ≥ t_terrain_s
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def terrain(p, t):
     """Table 4: (μ_c, μ_v) in force at time t."""
     if t < p.t_terrain_s:
@@ -60,7 +60,7 @@ def terrain(p, t):
     return p.mu_c_after, p.mu_v_after
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def ground_forces(p, v, omega, v_y, mu_c, mu_v):
     """Wheel-ground friction F = [F_x, M_z, F_y] (resistive), and the diagonal D of
     ∂F/∂[v, ω, v_y] for the linearly implicit step; returned as the triples (F, D)."""
@@ -87,7 +87,7 @@ def ground_forces(p, v, omega, v_y, mu_c, mu_v):
     return (F0, F1, F2), (D0, D1, D2)
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def body_forces(p, s, u, f_e, mu_c, mu_v):
     """(4)-(6): the generalised forces on the body [m v̇, J ω̇, m v̇_y] and the friction slopes
     (see ground_forces), returned as the triples (acc, D)."""
@@ -102,13 +102,7 @@ def body_forces(p, s, u, f_e, mu_c, mu_v):
     return acc, D
 
 
-@njit(cache=True)
-def body_rhs(p, s, u, f_e, mu_c, mu_v, acc, D):
-    """(4)-(6) into acc = [m v̇, J ω̇, m v̇_y] (3,) and the friction slopes into D (3,) (body_forces)."""
-    (acc[0], acc[1], acc[2]), (D[0], D[1], D[2]) = body_forces(p, s, u, f_e, mu_c, mu_v)
-
-
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def pose_step(s, h):
     """(2)-(3): integrate the pose over h with the (new) body velocities."""
     c = np.cos(s[PHI])
@@ -118,7 +112,7 @@ def pose_step(s, h):
     s[PHI] += h * s[OMEGA]
 
 
-@njit(cache=True)
+@kernel
 def kinetic_energy(p, s):
     """½ m (v² + v_y²) + ½ J ω² [J]."""
     return 0.5 * p.m * (s[V] * s[V] + s[V_Y] * s[V_Y]) + 0.5 * p.J * s[OMEGA] * s[OMEGA]

@@ -16,9 +16,9 @@ as above (SPEC §1). Gravity (38) is restoring by default (SPEC §6), `gravity_s
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
-from teleop.signals import smooth_sign
+from teleop.kernels.jit import kernel
+from teleop.kernels.signals import smooth_sign
 
 
 class ManipulatorParams(NamedTuple):
@@ -37,7 +37,7 @@ class ManipulatorParams(NamedTuple):
     gravity_sign: float  # +1: restoring about q2 = 0 (SPEC §6 default)
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def inertia_matrix(p, q):
     """(36) M(q) = [[θ1 + θ2 sin²q2, θ3 cos q2], [θ3 cos q2, θ4]], returned as (M11, M12, M22)."""
     s2 = np.sin(q[1])
@@ -45,7 +45,7 @@ def inertia_matrix(p, q):
     return p.theta1 + p.theta2 * s2 * s2, p.theta3 * c2, p.theta4
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def coriolis_matrix(p, q, qd):
     """(37) C(q, q̇), the Christoffel form of (36), so that Ṁ − 2C is skew-symmetric; returned
     by rows ((C11, C12), (C21, C22))."""
@@ -57,13 +57,13 @@ def coriolis_matrix(p, q, qd):
     return (c11, c12), (c21, 0.0)
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def gravity_torque(p, q):
     """(38) g(q) = [0, θ5 sin q2]ᵀ (times gravity_sign), returned as a pair."""
     return 0.0, p.gravity_sign * p.theta5 * np.sin(q[1])
 
 
-@njit(cache=True, inline='always')
+@kernel(inline="always")
 def friction_torque(p, qd):
     """F_v q̇ + F_c sgn(q̇) (Table 2, θ6..θ9) and its diagonal slope ∂f/∂q̇, returned as the pairs (f, d)."""
     s1 = smooth_sign(qd[0], p.eps_rad_s)
@@ -74,40 +74,14 @@ def friction_torque(p, qd):
     return f, d
 
 
-@njit(cache=True)
-def inertia(p, q, M):
-    """(36) M(q) written into M (2, 2) (inertia_matrix)."""
-    M[0, 0], M[0, 1], M[1, 1] = inertia_matrix(p, q)
-    M[1, 0] = M[0, 1]
-
-
-@njit(cache=True)
-def coriolis(p, q, qd, C):
-    """(37) C(q, q̇) written into C (2, 2) (coriolis_matrix)."""
-    (C[0, 0], C[0, 1]), (C[1, 0], C[1, 1]) = coriolis_matrix(p, q, qd)
-
-
-@njit(cache=True)
-def gravity(p, q, g):
-    """(38) g(q) written into g (2,) (gravity_torque)."""
-    g[0], g[1] = gravity_torque(p, q)
-
-
-@njit(cache=True)
-def friction(p, qd, f, d):
-    """F_v q̇ + F_c sgn(q̇) into f (2,), its diagonal slope ∂f/∂q̇ into d (2,) (friction_torque)."""
-    (f[0], f[1]), (d[0], d[1]) = friction_torque(p, qd)
-
-
-@njit(cache=True)
+@kernel
 def kinetic_energy(p, q, qd):
     """½ q̇ᵀ M(q) q̇ [J]."""
-    M = np.empty((2, 2))
-    inertia(p, q, M)
-    return 0.5 * (qd[0] * (M[0, 0] * qd[0] + M[0, 1] * qd[1]) + qd[1] * (M[1, 0] * qd[0] + M[1, 1] * qd[1]))
+    M11, M12, M22 = inertia_matrix(p, q)
+    return 0.5 * (qd[0] * (M11 * qd[0] + M12 * qd[1]) + qd[1] * (M12 * qd[0] + M22 * qd[1]))
 
 
-@njit(cache=True)
+@kernel
 def potential_energy(p, q):
     """∫ g dq = θ5 (1 − cos q2) (times gravity_sign) [J]."""
     return p.gravity_sign * p.theta5 * (1.0 - np.cos(q[1]))

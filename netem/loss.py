@@ -3,7 +3,7 @@
 Shared by the proxy and the in-process runner: both ask `is_lost` about every message of a
 direction in sequence order, so a seed gives the same losses everywhere.
 
-Randomness is counter-based: the uniform draws of message `seq` are a hash of (seed, direction,
+Randomness is counter-based (netem/draws.py): the uniform draws of message `seq` are a hash of (seed, direction,
 seq, draw). The losses therefore depend on nothing but the seed and the message, not on timing,
 and a profile change keeps the random stream continuous (the FIELD_NOTES lesson from tc netem).
 The Gilbert–Elliott chain's state is the only memory; it moves once per message, dropouts or not.
@@ -20,33 +20,17 @@ Dropout windows: every message *sent* in [start, start + duration) is lost.
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from netem.profiles import ProfileError
+from netem.draws import uniform
+from netem.impair import SUFFIXES, Impairments, parse_suffix
+from netem.profiles import ProfileError, parse
+from teleop.kernels.jit import NO_RUNTIME, kernel
 
 NONE, BERNOULLI, GILBERT_ELLIOTT = 0, 1, 2
 STREAMS = {"d1": 1, "d2": 2}   # keeps the two directions' draws independent
 
 
-@njit(cache=True)
-def _mix(x):
-    """splitmix64's finaliser on a uint64."""
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
-
-
-@njit(cache=True)
-def uniform(seed, stream, seq, draw):
-    """A U[0, 1) draw determined by (seed, stream, seq, draw) alone."""
-    golden = np.uint64(0x9E3779B97F4A7C15)
-    x = _mix(np.uint64(seed) * golden + np.uint64(stream))
-    x = _mix(x ^ (np.uint64(seq) * golden))
-    x = _mix(x + np.uint64(draw) * golden)
-    return (x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True)
+@kernel
 def is_lost(code, params, seed, stream, seq, send_t, windows, chain):
     """Is message `seq` (sent at send_t s) lost? chain (1,) int64 holds the Gilbert–Elliott state
     (0 good, 1 bad) and is advanced; windows (n, 2) are [start, end) of send time."""
@@ -68,14 +52,17 @@ def is_lost(code, params, seed, stream, seq, send_t, windows, chain):
     return lost
 
 
-@njit(cache=True)
-def loss_mask(code, params, seed, stream, windows, n, period_ns):
+def loss_mask(code, params, seed, stream, windows, n, period_ns) -> np.ndarray:
     """is_lost for messages 0..n−1 sent every period: what the in-process runner drops."""
-    chain = np.zeros(1, np.int64)
     out = np.empty(n, np.bool_)
-    for j in range(n):
-        out[j] = is_lost(code, params, seed, stream, j, (j * period_ns) * 1e-9, windows, chain)
+    _loss_mask(code, params, seed, stream, windows, period_ns, np.zeros(1, np.int64), out)
     return out
+
+
+@kernel(**NO_RUNTIME)
+def _loss_mask(code, params, seed, stream, windows, period_ns, chain, out):
+    for j in range(out.shape[0]):
+        out[j] = is_lost(code, params, seed, stream, j, (j * period_ns) * 1e-9, windows, chain)
 
 
 @dataclass(frozen=True)
@@ -153,27 +140,32 @@ def parse_dropout(spec: str, where: str = "dropout") -> tuple[float, float]:
 
 
 def parse_link(spec: str, direction: str, duration_s: float):
-    """A runtime profile: `DELAY[;loss=MODEL][;dropout=START:DURATION]...`, each part optional.
+    """A link string: `[DELAY][;loss=MODEL][;dropout=START:DURATION]...[;IMPAIRMENT]...`, each part
+    optional (impairments: netem/impair.py, e.g. jitter=normal:sigma=0.01;duplicate=0.01).
 
-    Returns (DelayProfile or None, LossModel or None): None where the spec leaves a part as it is.
-    A loss or dropout part replaces the direction's whole loss model (dropouts included).
+    Returns (DelayProfile or None, LossModel or None, Impairments or None): None where the spec
+    leaves a part as it is. A loss or dropout part replaces the direction's whole loss model
+    (dropouts included); an impairment part replaces its whole set of impairments.
     """
-    from netem.profiles import parse
 
-    delay, loss, drops = None, None, []
+    delay, loss, drops, impairs = None, None, [], None
     for part in filter(None, (p.strip() for p in spec.split(";"))):
         key, sep, value = part.partition("=")
-        if sep and key.strip() == "loss":
+        key = key.strip()
+        if sep and key == "loss":
             loss = parse_loss(value)
-        elif sep and key.strip() == "dropout":
+        elif sep and key == "dropout":
             drops.append(parse_dropout(value.strip()))
+        elif sep and key in SUFFIXES:
+            impairs = {} if impairs is None else impairs
+            parse_suffix(spec, key, value, impairs)
         elif delay is None and ":" in part and "=" not in part.partition(":")[0]:
             delay = parse(part, direction, duration_s)
         else:
             raise ProfileError(f"profile '{spec}': cannot read '{part}' (expected a delay profile, "
-                               f"loss=MODEL or dropout=START:DURATION)")
-    if delay is None and loss is None and not drops:
+                               f"loss=MODEL, dropout=START:DURATION or an impairment: {', '.join(SUFFIXES)})")
+    if delay is None and loss is None and not drops and impairs is None:
         raise ProfileError(f"profile '{spec}': empty")
     if drops:
         loss = (loss or LossModel()).with_dropouts(drops)
-    return delay, loss
+    return delay, loss, None if impairs is None else Impairments(**impairs)

@@ -1,14 +1,18 @@
-"""The netem proxy: the hub every state crosses, imposing per-direction delay, loss and dropouts.
+"""The netem proxy: the hub every state crosses, imposing per-direction delay, loss, dropouts and
+impairments (jitter, reorder, duplicate, corrupt, rate, slot: netem/impair.py).
 
 It is the Zenoh router (the sites are its clients), subscribes to both sites' raw state keys,
 and republishes each message on the other site's inbound key:
-- lockstep: at once, stamped with its release time (a lost message becomes a drop notice, so
-  the receiver's virtual time still advances);
+- lockstep: at once, stamped with its release time (a lost or queue-dropped message becomes a
+  drop notice, and a corrupted one is followed by one, so the receiver's virtual time advances);
 - realtime: held until its release (send wall time + imposed delay), then forwarded; a lost
   message is not forwarded.
-Release times come from netem.channel.release_ns (FIFO: never earlier than the previous release
-of that direction), so a profile change applies to later messages only and never releases queued
-ones early. Every message is logged to DIR/messages.csv (a restarted proxy: messages.1.csv, ...).
+Release times come from netem.impair.schedule, the function the in-process runner calls (FIFO
+unless reorder=true: never earlier than the previous release of that direction), so a profile
+change applies to later messages only and never releases queued ones early. Every message (and
+every duplicate) is logged to DIR/messages.csv (a restarted proxy: messages.1.csv, ...): the
+columns of netem/messagelog.py's COLUMNS; fate is delivered, lost or queue_drop; sizes are the raw
+message's bytes (`teleop launch` keeps them as one Parquet table: netem/messagelog.py).
 
 Runtime control: a queryable on the run's control key answers {"op": "get"} and
 {"op": "set", "direction": "d1"|"d2"|"both", "profile": SPEC}; an invalid profile is refused with
@@ -16,6 +20,9 @@ its validation error and the running one stays in force.
 """
 
 import argparse
+import dataclasses
+import heapq
+import json
 import sys
 import threading
 import time
@@ -25,16 +32,22 @@ from pathlib import Path
 
 import numpy as np
 
-from netem.channel import release_ns
+from netem import impair, messagelog
+from netem.impair import Impairments
+from netem.draws import uniform
 from netem.loss import STREAMS, LossModel, is_lost, parse_link
 from netem.profiles import DelayProfile, ProfileError
-from teleop import pacing, recording, scenario, system, transport, wire
+from teleop import recording
+from teleop.config import scenario, system
+from teleop.errors import USER_ERRORS
+from teleop.net import pacing, security, transport, wire
+from teleop.net.keys import Keys
+from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
 
-LOG_COLUMNS = ("direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns", "release_wall_ns",
-               "forward_wall_ns", "dropped", "epoch")
 
 # Raw key of the sender -> (direction, receiving site).
 ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
+ACK_GRACE_S = 2.0   # lockstep: how long after a site's done its missing messages are waited for
 
 
 @dataclass
@@ -44,39 +57,62 @@ class Direction:
     loss: LossModel
     seed: int
     bound_s: float
+    impair: Impairments = Impairments()
     epoch: int = 0
-    prev_release_ns: int = -1
 
     def __post_init__(self):
         self.chain = np.zeros(1, np.int64)   # the Gilbert–Elliott state: continuous across changes
-        self._versions: deque = deque()       # (in force from [wall ns], epoch, delay kernel, loss kernel)
-        self.set(self.profile, self.loss, since_wall_ns=0)
+        self.ist, self.fst = impair.new_state()   # FIFO, rate link, slots, jitter: likewise
+        self.out = np.empty(5, np.int64)
+        self._versions: deque = deque()       # (in force from [wall ns], epoch, delay, loss, impairment kernels)
+        self.set(self.profile, self.loss, self.impair, since_wall_ns=0)
 
-    def set(self, profile: DelayProfile, loss: LossModel, since_wall_ns: int) -> None:
-        """Apply profile and loss to the messages that arrive from since_wall_ns on (time.time_ns());
-        the first set is epoch 0, each later one the next epoch."""
+    @property
+    def prev_release_ns(self) -> int:
+        return int(self.ist[impair.S_PREV])
+
+    def set(self, profile: DelayProfile, loss: LossModel, impairments: Impairments, since_wall_ns: int) -> None:
+        """Apply profile, loss and impairments to the messages that arrive from since_wall_ns on
+        (time.time_ns()); the first set is epoch 0, each later one the next epoch."""
         if self._versions:
             self.epoch += 1
-        self.profile, self.loss = profile, loss
-        self._versions.append((since_wall_ns, self.epoch, profile.compiled(), loss.compiled()))
+        self.profile, self.loss, self.impair = profile, loss, impairments
+        self._versions.append((since_wall_ns, self.epoch, profile.compiled(), loss.compiled(), impairments.compiled()))
+
+    def describe(self) -> str:
+        """The link string in force (profile;loss;impairments)."""
+        return ";".join(filter(None, (self.profile.spec, f"loss={self.loss.describe()}", self.impair.describe())))
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels before the sites can reach us: a first message must not
         wait for a compiler (that held real-time messages ~0.3 s once)."""
-        _, _, (code, params, kt, kd), (lcode, lparams, windows) = self._versions[-1]
-        release_ns(0, code, params, kt, kd, -1)
+        _, _, (code, params, kt, kd), (lcode, lparams, windows), ip = self._versions[-1]
         is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
+        ist, fst = impair.new_state()
+        impair.schedule(0, 0, 100, False, self.seed, STREAMS[self.name], code, params, kt, kd, ip, ist, fst,
+                        np.empty(5, np.int64))
+        uniform(self.seed, STREAMS[self.name], 0, impair.DRAW_BIT)
 
-    def schedule(self, seq: int, send_ns: int, arrived_wall_ns: int) -> tuple[int, bool, int]:
-        """(release time, lost, epoch) of message seq sent at send_ns, under the profile in force
-        when it arrived; called in arrival order (which the proxy may process later, in batches)."""
+    def schedule(self, seq: int, send_ns: int, size: int, arrived_wall_ns: int) -> tuple[int, int, int, bool, int, int]:
+        """(release time, fate, copy's release or -1, corrupt, copy's fate, epoch) of message seq sent
+        at send_ns, size bytes on the wire, under the link in force when it arrived; called in
+        arrival order (which the proxy may process later, in batches)."""
         versions = self._versions
         while len(versions) > 1 and versions[1][0] <= arrived_wall_ns:
             versions.popleft()   # arrivals come in order: no later one needs it
-        _, epoch, (code, params, kt, kd), (lcode, lparams, windows) = versions[0]
-        self.prev_release_ns = int(release_ns(send_ns, code, params, kt, kd, self.prev_release_ns))
-        lost = bool(is_lost(lcode, lparams, self.seed, STREAMS[self.name], seq, send_ns * 1e-9, windows, self.chain))
-        return self.prev_release_ns, lost, epoch
+        _, epoch, (code, params, kt, kd), (lcode, lparams, windows), ip = versions[0]
+        stream = STREAMS[self.name]
+        lost = bool(is_lost(lcode, lparams, self.seed, stream, seq, send_ns * 1e-9, windows, self.chain))
+        out = self.out
+        impair.schedule(seq, send_ns, size, lost, self.seed, stream, code, params, kt, kd, ip, self.ist, self.fst, out)
+        return int(out[0]), int(out[1]), int(out[2]), bool(out[3]), int(out[4]), epoch
+
+    def corrupted(self, seq: int, payload: bytes) -> bytes:
+        """payload with one bit flipped, chosen by the message's own draw."""
+        bit = int(uniform(self.seed, STREAMS[self.name], seq, impair.DRAW_BIT) * 8 * len(payload))
+        flipped = bytearray(payload)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        return bytes(flipped)
 
 
 class Proxy:
@@ -84,23 +120,43 @@ class Proxy:
         link = system.link(rs)
         T1, T2 = rs.bounds
         self.rs, self.run_id, self.clock = rs, run_id, clock
-        self.mu = rs.scenario.delay.mu
-        self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T)
+        self.mu, self.strict = rs.scenario.delay.mu, rs.scenario.delay.strict
+        self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T, link.impair(d))
                      for d, T in (("d1", T1), ("d2", T2))}
         for d in self.dirs.values():
             d.warm_up()
         self.lock = threading.Lock()
         self.rejects = {s: wire.RejectCounter(run_id=run_id, sender=s) for s in ROUTES}
-        self.counts = {d: {"sent": 0, "delivered": 0, "dropped": 0} for d in self.dirs}
-        self.queues: dict[str, deque] = {d: deque() for d in self.dirs}
+        self.counts = {d: {"sent": 0, "delivered": 0, "dropped": 0, "queue_drops": 0, "duplicated": 0,
+                           "corrupted": 0} for d in self.dirs}
+        # Real time: what is held, per direction, a heap of (release wall ns, order, payload, log fields).
+        self.queues: dict[str, list] = {d: [] for d in self.dirs}
+        self._order = 0
         out.mkdir(parents=True, exist_ok=True)
         # A proxy restarted into the same directory (the launcher's or Compose's restart) keeps
         # its predecessor's log: messages.csv, then messages.1.csv, ...
-        log_path = next(p for k in range(1000) if not (p := out / ("messages.csv" if k == 0 else f"messages.{k}.csv")).exists())
+        log_path = next(p for k in range(1000) if not (p := out / messagelog.csv_name(k)).exists())
+        self.log_path = log_path
         self.log_fh = open(log_path, "x", newline="", buffering=1 << 16)
-        self.log_fh.write(",".join(LOG_COLUMNS) + "\n")  # CSV: numbers and direction names, nothing to quote
+        self.log_fh.write(",".join(messagelog.COLUMNS) + "\n")  # CSV: numbers and direction names, nothing to quote
         self.last_sim_t = 0.0
         self.rerun: recording.NetemLog | None = None
+        # Plausibility (the receivers' test, teleop/site/loop.py): before a message is scheduled,
+        # its time must not lead the run's clock, or it would hold every later one (FIFO).
+        self.lookahead_ns = self._lookahead_ns()
+        self.newest_t_ns = dict.fromkeys(self.dirs, 0)
+        self.epoch_ns = time.time_ns()   # until the leader's start is heard: no run began before us
+        self.statuses: transport.Inbox | None = None   # the sites' status (the leader's epoch; done)
+        # A site closes only once the proxy has taken every message it sent (closing a session drops
+        # what is still in flight, and a site's last messages count): it says done with its count,
+        # and the proxy acknowledges on its own status key once it has heard that many.
+        self.heard = dict.fromkeys(ROUTES, 0)    # messages taken from each sender (refused ones too)
+        self.owed: dict[str, tuple[int, float]] = {}   # sender -> (the count it said done with, when): to acknowledge
+
+    @property
+    def fifo(self) -> bool:
+        """No direction reorders: a later arrival is never released before what is held."""
+        return not any(d.impair.reorder for d in self.dirs.values())
 
     # Control plane (runs on a Zenoh thread).
     def control(self, request: bytes) -> bytes:
@@ -122,56 +178,144 @@ class Proxy:
         try:
             new = {}
             for name in names:
-                prof, loss = parse_link(spec, name, self.rs.duration_s)
-                if prof is not None:
+                prof, loss, impairments = parse_link(spec, name, self.rs.duration_s)
+                if prof is not None and self.strict:
                     prof.validate(name, self.dirs[name].bound_s, self.mu, self.rs.duration_s)
-                new[name] = (prof, loss)
+                elif prof is not None:
+                    prof.check_causal(name, self.rs.duration_s)
+                new[name] = (prof, loss, impairments)
         except ProfileError as exc:
             return wire.encode_obj({"ok": False, "error": str(exc)})
         with self.lock:
-            for name, (prof, loss) in new.items():
+            for name, (prof, loss, impairments) in new.items():
                 d = self.dirs[name]
-                d.set(prof or d.profile, loss or d.loss, time.time_ns())
+                d.set(prof or d.profile, loss or d.loss, impairments or d.impair, time.time_ns())
+                self.lookahead_ns = max(self.lookahead_ns, self._lookahead_ns())
                 if self.rerun is not None:
-                    self.rerun.event(f"{name}: profile {d.profile.spec}, loss {d.loss.describe()} (epoch {d.epoch})")
+                    self.rerun.event(f"{name}: {d.describe()} (epoch {d.epoch})")
         return wire.encode_obj({"ok": True, **self.describe()})
 
     def describe(self) -> dict:
         with self.lock:
             return {"run_id": self.run_id, "clock": self.clock,
-                    "directions": {d.name: {"profile": d.profile.spec, "loss": d.loss.describe(), "epoch": d.epoch, "bound_s": d.bound_s,
+                    "directions": {d.name: {"profile": d.profile.spec, "loss": d.loss.describe(),
+                                            "impairments": d.impair.describe(), "epoch": d.epoch, "bound_s": d.bound_s,
                                             **self.counts[d.name]} for d in self.dirs.values()},
                     "rejected": {s: r.rejected for s, r in self.rejects.items()}}
 
     def on_message(self, sender: str, item: transport.Received, outlets) -> None:
+        self.heard[sender] += 1
         msg = self.rejects[sender].try_decode(item.payload)
         if msg is None or msg.release_ns is not None or msg.dropped:
             return
         direction, _ = ROUTES[sender]
+        if not self._plausible(direction, msg, item.recv_wall_ns):
+            self.rejects[sender].reject("future")
+            return
         with self.lock:
             d = self.dirs[direction]
-            rel, lost, epoch = d.schedule(msg.seq, msg.t_ns, item.recv_wall_ns)
+            rel, fate, copy_rel, corrupt, copy_fate, epoch = d.schedule(msg.seq, msg.t_ns, len(item.payload),
+                                                                        item.recv_wall_ns)
         counts = self.counts[direction]
         counts["sent"] += 1
-        release_wall = msg.wall_ns + (rel - msg.t_ns)
-        if lost:
+        if fate != impair.DELIVERED:
             counts["dropped"] += 1
-            if self.clock == "lockstep":  # an empty notice, so the receiver's virtual time advances
-                outlets[direction].put(wire.encode(wire.StateMessage(
-                    msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, (0.0, 0.0), (0.0, 0.0), release_ns=rel,
-                    epoch=epoch, dropped=True)))
-            self._log(direction, msg, item.recv_wall_ns, rel, release_wall, None, True, epoch)
-        elif self.clock == "lockstep":
-            self._forward(outlets[direction], msg, rel, epoch)
-            counts["delivered"] += 1
-            self._log(direction, msg, item.recv_wall_ns, rel, release_wall, time.time_ns(), False, epoch)
+            counts["queue_drops"] += fate == impair.QUEUE_DROP
+            if self.clock == "lockstep":
+                self._notice(outlets[direction], msg, rel, epoch)
+            self._log(direction, msg, item.recv_wall_ns, rel, fate, False, False, len(item.payload), None, epoch)
+            return
+        payload = self._payload(msg, rel, epoch)
+        if corrupt:
+            payload = d.corrupted(msg.seq, payload)
+            counts["corrupted"] += 1
+        copies = [(rel, False, payload)]
+        if copy_rel >= 0 and copy_fate == impair.DELIVERED:
+            counts["duplicated"] += 1
+            copy = self._payload(msg, copy_rel, epoch)
+            copies.append((copy_rel, True, d.corrupted(msg.seq, copy) if corrupt else copy))
+        elif copy_rel >= 0:
+            counts["queue_drops"] += 1
+            self._log(direction, msg, item.recv_wall_ns, copy_rel, impair.QUEUE_DROP, True, corrupt,
+                      len(item.payload), None, epoch)
+        for release, is_copy, data in copies:
+            if self.clock == "lockstep":
+                outlets[direction].put(data)
+                counts["delivered"] += 1
+                self._log(direction, msg, item.recv_wall_ns, release, fate, is_copy, corrupt, len(item.payload),
+                          time.time_ns(), epoch)
+            else:
+                self._order += 1
+                heapq.heappush(self.queues[direction], (msg.wall_ns + (release - msg.t_ns), self._order, data,
+                                                        msg, item.recv_wall_ns, release, is_copy, corrupt,
+                                                        len(item.payload), epoch))
+        if corrupt and self.clock == "lockstep":
+            self._notice(outlets[direction], msg, rel, epoch)  # the receiver rejects the payload: time goes on
+
+    def _lookahead_ns(self) -> int:
+        """Lockstep: how far a site may run ahead of the other: the longest delay the link imposes
+        (system.longest_delay_s, under the profiles in force)."""
+        ls = dataclasses.replace(system.link(self.rs), d1=self.dirs["d1"].profile, d2=self.dirs["d2"].profile,
+                                 impair1=self.dirs["d1"].impair, impair2=self.dirs["d2"].impair)
+        longest = max(system.longest_delay_s(self.rs, ls, d, wire.MAX_PAYLOAD_BYTES) for d in ("d1", "d2"))
+        return int(longest * 1e9) + 2 * self.rs.period_ns
+
+    def _plausible(self, direction: str, msg: wire.StateMessage, recv_wall_ns: int) -> bool:
+        """Lockstep: within the lookahead of the other direction's newest time (a site runs ahead of
+        the other by at most the delay bound). Real time: not ahead of the run's clock (the leader's
+        epoch) by more than the clock skew the sites allow."""
+        if self.clock == "lockstep":
+            other = "d1" if direction == "d2" else "d2"
+            limit = self.newest_t_ns[other] + self.lookahead_ns
         else:
-            self.queues[direction].append((release_wall, msg, item.recv_wall_ns, rel, epoch))
+            self.hear_status()
+            limit = recv_wall_ns - self.epoch_ns + CLOCK_SKEW_NS
+        if msg.t_ns > limit or msg.seq * self.rs.period_ns > limit:
+            return False
+        self.newest_t_ns[direction] = max(self.newest_t_ns[direction], msg.t_ns)
+        return True
+
+    def hear_status(self) -> None:
+        """The sites' status reports: the leader's epoch (the run's clock), and a site's done with
+        the count of messages it sent (to acknowledge once they are all heard: acknowledge)."""
+        for item in [] if self.statuses is None else self.statuses.drain():
+            try:
+                report = wire.decode_obj(item.payload)
+            except wire.WireError:
+                continue
+            site, epoch, sent = report.get("site"), report.get("epoch_ns"), report.get("sent")
+            if site not in ROUTES or not item.key.endswith(f"/{site}/status"):
+                continue   # a status names its own sender
+            if site == "leader" and isinstance(epoch, int) and not isinstance(epoch, bool):
+                self.epoch_ns = epoch
+            if report.get("kind") == "done" and isinstance(sent, int) and not isinstance(sent, bool):
+                self.owed[site] = (sent, time.monotonic())
+
+    def acknowledge(self, inbox: transport.Inbox, keys: Keys, outlet) -> None:
+        """Tell each site that said done that what it sent has reached the proxy. Lockstep: once
+        every message it counted has been heard (a blocking link drops none), or ACK_GRACE_S after
+        its done if some never come. Real time: at once, since its messages travel ahead of its
+        done on the same link (same priority, in order) and a dropping link may have lost some."""
+        self.hear_status()
+        now = time.monotonic()
+        for site, (sent, since) in list(self.owed.items()):
+            limit = inbox.limits.get(keys.raw(site))
+            heard = self.heard[site] + (0 if limit is None else limit.limited)   # refused by the rate limit: heard
+            if heard >= sent or self.clock == "realtime" or now - since > ACK_GRACE_S:
+                outlet.put(wire.encode_obj({"kind": "heard", "site": site, "count": self.heard[site]}))
+                del self.owed[site]
 
     @staticmethod
-    def _forward(outlet, msg: wire.StateMessage, rel: int, epoch: int) -> None:
-        (p0, p1), (v0, v1) = msg.pos, msg.vel
-        outlet.put(wire.encode_state(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, p0, p1, v0, v1, rel, epoch))
+    def _payload(msg: wire.StateMessage, rel: int, epoch: int) -> bytes:
+        (p0, p1), (v0, v1), (w0, w1), (f0, f1) = msg.pos, msg.vel, msg.wave, msg.force
+        return wire.encode_state(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, p0, p1, v0, v1, rel, epoch,
+                                 False, w0, w1, f0, f1, msg.energy)
+
+    @staticmethod
+    def _notice(outlet, msg: wire.StateMessage, rel: int, epoch: int) -> None:
+        """Lockstep: an empty notice for a message the receiver will not get, so its virtual time advances."""
+        outlet.put(wire.encode(wire.StateMessage(msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, (0.0, 0.0),
+                                                 (0.0, 0.0), release_ns=rel, epoch=epoch, dropped=True)))
 
     def release_due(self, outlets) -> int | None:
         """Forward every held message whose release wall time has come; the next one's time, if any."""
@@ -180,22 +324,78 @@ class Proxy:
             if q and q[0][0] <= time.time_ns():
                 outlet, counts = outlets[direction], self.counts[direction]
                 while q and q[0][0] <= time.time_ns():
-                    release_wall, msg, recv_wall, rel, epoch = q.popleft()
-                    self._forward(outlet, msg, rel, epoch)
+                    _, _, data, msg, recv_wall, rel, is_copy, corrupt, size, epoch = heapq.heappop(q)
+                    outlet.put(data)
                     counts["delivered"] += 1
-                    self._log(direction, msg, recv_wall, rel, release_wall, time.time_ns(), False, epoch)
+                    self._log(direction, msg, recv_wall, rel, impair.DELIVERED, is_copy, corrupt, size, time.time_ns(),
+                              epoch)
             if q and (nxt is None or q[0][0] < nxt):
                 nxt = q[0][0]
         return nxt
 
-    def _log(self, direction, msg, recv_wall, rel, release_wall, forward_wall, dropped, epoch):
+    def _log(self, direction, msg, recv_wall, rel, fate, is_copy, corrupt, size, forward_wall, epoch):
+        release_wall = msg.wall_ns + (rel - msg.t_ns)
+        dropped = fate != impair.DELIVERED
         self.log_fh.write(f"{direction},{msg.seq},{msg.t_ns},{msg.wall_ns},{recv_wall},{rel},{release_wall},"
-                          f"{'' if forward_wall is None else forward_wall},{int(dropped)},{epoch}\n")
+                          f"{'' if forward_wall is None else forward_wall},{int(dropped)},{epoch},{messagelog.FATES[fate]},"
+                          f"{int(is_copy)},{int(corrupt)},{size}\n")
         if self.rerun is not None:
             self.rerun.message(direction, msg.t_ns, msg.wall_ns, rel, forward_wall, dropped)
 
     def close(self):
         self.log_fh.close()
+        # What each sender's raw key carried that was refused, by reason (future: see _plausible).
+        (self.log_path.parent / "rejected.json").write_text(
+            json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
+
+
+def _wait_s(proxy: Proxy, outlets) -> float:
+    """Real time: release what is due, then how long the loop may wait for arrivals [s]."""
+    nxt = proxy.release_due(outlets)
+    wait_s = 0.05 if nxt is None else max(0.0, min(0.05, (nxt - time.time_ns()) * 1e-9))
+    if proxy.fifo and all(proxy.queues.values()):
+        # Both directions hold a message: an arrival now is released after those (FIFO), so it
+        # can wait for the next release. One wake-up per release, not one per arrival too.
+        if wait_s > 0:
+            time.sleep(wait_s)
+        wait_s = 0.0
+    return wait_s
+
+
+def _take_arrivals(proxy: Proxy, inbox, sender_of: dict[str, str], outlets, wait_s: float) -> None:
+    """Everything that arrived (waiting up to wait_s for the first), each scheduled in arrival order."""
+    first = inbox.get(timeout_s=wait_s)
+    for item in [] if first is None else [first, *inbox.drain()]:
+        proxy.on_message(sender_of[item.key], item, outlets)
+
+
+def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
+    """The proxy's loop on an open link, until both sites have come and gone and nothing is held."""
+    # Real time: per sender (one raw key each), a flood costs bounded CPU.
+    rate_hz = RATE_PER_PERIOD * 1e9 / proxy.rs.period_ns if clock == "realtime" else None
+    inbox = link.subscribe(keys.raw("leader"), maxlen=65536, rate_hz=rate_hz, burst=INBOUND_BURST)
+    link.subscribe(keys.raw("follower"), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
+    proxy.statuses = link.subscribe(keys.status("leader"), maxlen=256)
+    link.subscribe(keys.status("follower"), inbox=proxy.statuses)
+    acks = link.publisher(keys.status("netem"), block=clock == "lockstep")
+    # Real time: a site cut off must not stall the proxy (and so the other site): drop.
+    block = clock == "lockstep"
+    outlets = {"d2": link.publisher(keys.delivered("follower"), block),
+               "d1": link.publisher(keys.delivered("leader"), block)}
+    link.serve(keys.control, proxy.control)
+    presence = link.watch_alive(keys.alive_any)
+    link.declare_alive(keys.alive("netem"))
+    sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
+    seen: set[str] = set()
+    while True:
+        wait_s = _wait_s(proxy, outlets) if clock == "realtime" else 0.05
+        _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
+        proxy.acknowledge(inbox, keys, acks)
+        names = presence.names()
+        seen |= names & {"leader", "follower"}
+        if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
+            if len(inbox) == 0:
+                return 0   # (else the sites' last messages are still to schedule, log and forward)
 
 
 def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path,
@@ -203,41 +403,12 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
     proxy = Proxy(rs, run_id, clock, out)
     rec = recording.open_recording(rerun, run_id, out, "netem")
     proxy.rerun = recording.NetemLog(rec, clock == "realtime") if rec else None
-    keys = transport.keys(run_id)
-    tls = transport.secured(secure, "netem")  # the router: TLS, and the run's access rules
-    conf = transport.make_config("router", (), listen, tls=tls, access=transport.access_control(keys) if tls else None)
-    seen: set[str] = set()
+    keys = Keys(run_id)
+    tls = security.secured(secure, "netem")  # the router: TLS, and the run's access rules
+    conf = transport.make_config("router", (), listen, tls=tls, access=security.access_control(keys) if tls else None)
     try:
         with transport.Link(conf) as link:
-            inbox = link.subscribe(keys.raw("leader"), maxlen=65536)
-            link.subscribe(keys.raw("follower"), inbox=inbox)
-            # Real time: a site cut off must not stall the proxy (and so the other site): drop.
-            block = clock == "lockstep"
-            outlets = {"d2": link.publisher(keys.delivered("follower"), block),
-                       "d1": link.publisher(keys.delivered("leader"), block)}
-            link.serve(keys.control, proxy.control)
-            presence = link.watch_alive(keys.alive_any)
-            link.declare_alive(keys.alive("netem"))
-            sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
-            while True:
-                wait_s = 0.05
-                if clock == "realtime":
-                    nxt = proxy.release_due(outlets)
-                    wait_s = 0.05 if nxt is None else max(0.0, min(0.05, (nxt - time.time_ns()) * 1e-9))
-                    if all(proxy.queues.values()):
-                        # Both directions hold a message: an arrival now is released after those
-                        # (FIFO), so it can wait for the next release. One wake-up per release,
-                        # not one per arrival too.
-                        if wait_s > 0:
-                            time.sleep(wait_s)
-                        wait_s = 0.0
-                first = inbox.get(timeout_s=wait_s)
-                for item in [] if first is None else [first, *inbox.drain()]:
-                    proxy.on_message(sender_of[item.key], item, outlets)
-                names = presence.names()
-                seen |= names & {"leader", "follower"}
-                if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
-                    return 0
+            return _serve(proxy, link, keys, clock)
     finally:
         proxy.close()
         if proxy.rerun is not None:
@@ -249,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", type=Path, required=True)
     p.add_argument("--set", dest="overrides", action="append", default=[])
     p.add_argument("--case")
-    p.add_argument("--setting", choices=scenario.SETTINGS)
+    p.add_argument("--setting", metavar="SCHEME")
     p.add_argument("--seed", type=int)
     p.add_argument("--duration", type=float)
     p.add_argument("--run-id", required=True)
@@ -257,23 +428,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect", action="append", default=[], help="unused: the proxy is the hub")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--secure", type=Path, metavar="CERTDIR",
-                   help="TLS with the netem certificate from CERTDIR (teleop certs), and the run's access rules")
+    security.add_security_args(p, "the netem")
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
     recording.add_rerun_args(p, default="off")
     a = p.parse_args(argv)
-    from teleop.cli import USER_ERRORS
-
     try:
-        transport.keys(a.run_id)
+        Keys(a.run_id)
         sc = scenario.load(a.scenario, a.overrides)
         rs = system.spec(sc, a.case, a.setting, a.seed, a.duration)
-        transport.secured(a.secure, "netem")
+        security.secured(a.secure, "netem")
+        transport.check_listen(tuple(a.listen) or (transport.DEFAULT_ENDPOINT,))
         pacing.use_priority(a.rt_priority)  # before Zenoh starts its threads: they inherit it
     except (ValueError, *USER_ERRORS) as exc:
         print(f"netem: error: {exc}", file=sys.stderr)
         return 2
+    security.warn_if_insecure("netem", a.insecure)
     if a.secure is not None:
         transport.log_to_stderr()  # TLS handshakes and access-control denials
     transport.install_sigterm_handler()

@@ -1,31 +1,12 @@
-"""Shared core of the teleoperation co-simulation.
+"""Shared core of the teleoperation co-simulation, in layers that import one way (README, "Layers").
 
-Importing it first (every site package does) points Numba's on-disk kernel cache at a directory
-keyed by a hash of the project's kernel sources (every module that defines a Numba function).
-Numba checks only the source file of the cached function itself, so a kernel that inlines a
-plant from another module would otherwise keep running the old plant after that module changed.
-Modules without kernels cannot change compiled code, so editing them recompiles nothing.
+kernels  Numba set-up and the numerics both sites share (smooth signs, the FLNN)
+config   scenario files, the assembled run, the stability conditions (35)
+link     a site's end of the link: the exchange tick, supervision and the Kalman bridge
+net      the wire format (msgpack), Zenoh transport and security, certificates, pacing
+site     the generic networked site process
+recording  Rerun recordings
+results  trajectories, metrics, figures, run directories
+runners  the in-process runner and the sweep
+apps     the programs on top: CLI, launcher, benchmarks, health checks
 """
-
-import hashlib
-import os
-from pathlib import Path
-
-
-def _kernel_cache_dir() -> Path:
-    root = Path(__file__).resolve().parents[1]
-    digest = hashlib.sha256()
-    for pkg in ("teleop", "leader_site", "follower_site", "netem"):
-        for path in sorted((root / pkg).glob("*.py")):
-            source = path.read_bytes()
-            if b"@njit" in source:
-                digest.update(path.name.encode())
-                digest.update(source)
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "teleop"
-    return base / f"numba-{digest.hexdigest()[:16]}"
-
-
-if "NUMBA_CACHE_DIR" not in os.environ:
-    import numba
-
-    numba.config.CACHE_DIR = str(_kernel_cache_dir())

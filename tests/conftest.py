@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop import scenario
+from teleop.config import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+import waits
 
 ROOT = Path(__file__).resolve().parents[2]
 IMAGE = os.environ.get("TELEOP_IMAGE", "teleop:latest")
@@ -141,16 +142,24 @@ class Deployment:
     def wait_healthy(self, services=SITES, timeout_s: float = 120) -> float:
         """Wait until every one of `services` is healthy; the seconds it took."""
         t0 = time.monotonic()
-        while True:
-            state = {c["service"]: c for c in self.containers() if c["service"] in services and not c["oneoff"]}
-            if len(state) == len(services) and all(c["health"] == "healthy" for c in state.values()):
-                return time.monotonic() - t0
-            dead = [c for c in state.values() if c["status"] == "exited"]
-            if dead or time.monotonic() - t0 > timeout_s:
-                raise AssertionError(f"{self.name}: not healthy after {time.monotonic() - t0:.0f} s: "
-                                     + ", ".join(f"{s} {c['status']}/{c['health']} ({c['health_log']})"
-                                                 for s, c in state.items()) + "\n" + self.logs())
-            time.sleep(0.5)
+
+        def state():
+            return {c["service"]: c for c in self.containers() if c["service"] in services and not c["oneoff"]}
+
+        def settled():   # (state, healthy) once every one is healthy or one has exited (it never will be)
+            now = state()
+            healthy = len(now) == len(services) and all(c["health"] == "healthy" for c in now.values())
+            return (healthy or any(c["status"] == "exited" for c in now.values())) and (now, healthy)
+
+        try:
+            now, healthy = waits.until(settled, timeout_s, "healthy", poll_s=0.5)
+        except AssertionError:
+            now, healthy = state(), False
+        if not healthy:
+            raise AssertionError(f"{self.name}: not healthy after {time.monotonic() - t0:.0f} s: "
+                                 + ", ".join(f"{s} {c['status']}/{c['health']} ({c['health_log']})"
+                                             for s, c in now.items()) + "\n" + self.logs())
+        return time.monotonic() - t0
 
     def wait_exited(self, services=SITES, timeout_s: float = 300) -> dict[str, int]:
         """Wait until every one of `services` has exited; their exit statuses."""
@@ -191,7 +200,7 @@ def new_deployment(image):
     caller takes it down; `deploy` does that for you."""
 
     def make(run_dir: Path, **settings) -> Deployment:
-        from teleop import certs
+        from teleop.net import certs
 
         name = f"teleop-e2e-{uuid.uuid4().hex[:8]}-{next(_counter)}"
         run_dir.mkdir(parents=True, exist_ok=True)

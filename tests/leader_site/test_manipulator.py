@@ -6,15 +6,12 @@ from leader_site import manipulator as m
 
 
 def _M(p, q):
-    M = np.empty((2, 2))
-    m.inertia(p, q, M)
-    return M
+    M11, M12, M22 = m.inertia_matrix(p, q)
+    return np.array([[M11, M12], [M12, M22]])
 
 
 def _C(p, q, qd):
-    C = np.empty((2, 2))
-    m.coriolis(p, q, qd, C)
-    return C
+    return np.array(m.coriolis_matrix(p, q, qd))
 
 
 def test_inertia_symmetric_positive_definite(test_b):
@@ -46,8 +43,7 @@ def test_frictionless_unforced_leader_conserves_energy(test_b):
 
     def f(x):
         q, qd = x[:2], x[2:]
-        g = np.empty(2)
-        m.gravity(p, q, g)
+        g = np.array(m.gravity_torque(p, q))
         return np.concatenate([qd, np.linalg.solve(_M(p, q), -_C(p, q, qd) @ qd - g)])
 
     x = np.array([0.3, 1.2, 2.0, -1.5])
@@ -64,8 +60,7 @@ def test_frictionless_unforced_leader_conserves_energy(test_b):
 
 
 def test_friction_dissipates(test_b):
-    f, d = np.empty(2), np.empty(2)
     for qd in np.random.default_rng(2).uniform(-2, 2, (100, 2)):
-        m.friction(test_b.leader, qd, f, d)
+        f, d = map(np.array, m.friction_torque(test_b.leader, qd))
         assert qd @ f >= 0
         assert np.all(d > 0)

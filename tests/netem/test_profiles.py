@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from netem import profiles
-from netem.channel import release_ns
+from netem import impair
 from netem.profiles import ProfileError
 
 
@@ -69,18 +69,29 @@ def test_trace_file(tmp_path):
     f.write_text("t_s,d1_s,d2_s\n0,0.1,0.2\n10,0.3,0.2\n")
     d1, d2 = profiles.read_trace(f)
     assert d1.at(5.0) == pytest.approx(0.2) and d2.at(5.0) == 0.2
-    f.write_text("t_s,d1_s,d2_s\n0,0.1,0.2\n0,0.3,x\n")
-    with pytest.raises(ProfileError, match="line 3: not a number"):
+    f.write_text("t_s,d1_s,d2_s\n0,0.1,0.2\n1,0.3,x\n")
+    with pytest.raises(ProfileError, match=r"tr.csv:3:7: column 'd2_s': not a number: 'x'"):
         profiles.read_trace(f)
     f.write_text("time,a,b\n")
-    with pytest.raises(ProfileError, match="header t_s,d1_s,d2_s"):
+    with pytest.raises(ProfileError, match="no data rows"):
+        profiles.read_trace(f)
+    f.write_text("0,0.1,0.2\n1,0.3,0.2\n")
+    with pytest.raises(ProfileError, match="tr.csv:1:1: the first line must be a header"):
         profiles.read_trace(f)
 
 
 def test_release_is_fifo_and_in_integer_ns():
-    code, params, kt, kd = profiles.piecewise([0.0, 1.0], [0.5, 0.0], "down").compiled()
-    prev = -1
-    for k in range(0, 1000):
-        rel = release_ns(k * 1_000_000, code, params, kt, kd, prev)
-        assert rel >= prev
-        prev = rel
+    # A delay falling faster than time (|ḋ| = 0.5 s/s here is not, 2 s/s below is): FIFO holds them.
+    for knots in ([0.5, 0.0], [2.0, 0.0]):
+        code, params, kt, kd = profiles.piecewise([0.0, 1.0], knots, "down").compiled()
+        ist, fst = impair.new_state()
+        out = np.empty(5, np.int64)
+        ip = impair.Impairments().compiled()
+        prev = -1
+        for k in range(0, 1000):
+            impair.schedule(k, k * 1_000_000, 100, False, 1, 1, code, params, kt, kd, ip, ist, fst, out)
+            rel = int(out[0])
+            assert rel >= prev and rel >= k * 1_000_000
+            expected = k * 1_000_000 + np.interp(k * 1e-3, [0.0, 1.0], knots) * 1e9   # s + d(s)
+            assert abs(rel - max(prev, expected)) <= 1   # rounded to the ns, never before the one before
+            prev = rel

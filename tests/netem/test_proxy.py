@@ -7,9 +7,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import waits
 
 from netem.proxy import Proxy
-from teleop import scenario, system, transport, wire
+from teleop.config import scenario, system
+from teleop.net import transport, wire
+from teleop.net.keys import Keys
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -27,9 +30,20 @@ def _proxy(tmp_path, clock="lockstep", overrides=()):
     return Proxy(rs, "r1", clock, tmp_path)
 
 
-def _send(proxy, sink, seq, period_ns=1_000_000):
+class _Discard:
+    def put(self, payload):
+        pass
+
+
+def _send(proxy, sink, seq, period_ns=1_000_000, both=False):
+    """The leader's message of tick seq; both: after the follower's, as in a long run (the proxy
+    judges a lockstep message's time against the other direction's, netem/proxy.py _plausible)."""
+    outlets = {"d2": sink, "d1": _Discard() if both else sink}
+    if both:
+        back = wire.StateMessage("r1", "follower", seq, seq * period_ns, time.time_ns(), (0.0, 0.0), (0.0, 0.0))
+        proxy.on_message("follower", transport.Received("k", wire.encode(back), time.time_ns()), outlets)
     msg = wire.StateMessage("r1", "leader", seq, seq * period_ns, time.time_ns(), (0.1 * seq, 0.0), (0.0, 0.0))
-    proxy.on_message("leader", transport.Received("k", wire.encode(msg), time.time_ns()), {"d2": sink, "d1": sink})
+    proxy.on_message("leader", transport.Received("k", wire.encode(msg), time.time_ns()), outlets)
 
 
 def test_fifo_under_fast_profile_changes(tmp_path):
@@ -81,9 +95,15 @@ def test_a_message_processed_after_a_change_keeps_the_profile_it_arrived_under(t
 def test_invalid_profile_is_refused_and_the_running_one_stays(tmp_path):
     proxy = _proxy(tmp_path)
     before = proxy.describe()["directions"]["d2"]["profile"]
+    reply = wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "constant:-0.1"})))
+    assert not reply["ok"] and "is negative" in reply["error"]
+    assert proxy.describe()["directions"]["d2"]["profile"] == before
+    # Beyond the bound T2: reported by the run, refused only under delay.strict.
+    proxy = _proxy(tmp_path / "strict", overrides=["delay.strict=true"])
     reply = wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "constant:2"})))
     assert not reply["ok"] and "exceeds the bound T2 = 0.4 s" in reply["error"]
-    assert proxy.describe()["directions"]["d2"]["profile"] == before
+    reply = wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "jitter=bogus:1"})))
+    assert not reply["ok"] and "unknown jitter 'bogus'" in reply["error"]
 
 
 def test_message_log_matches_what_was_forwarded(tmp_path):
@@ -99,11 +119,17 @@ def test_message_log_matches_what_was_forwarded(tmp_path):
 
 def test_realtime_holds_until_release(tmp_path):
     proxy, sink = _proxy(tmp_path, "realtime", ["delay.d2=constant:0.05"]), _Sink()
+    outlets = {"d2": sink, "d1": sink}
+    sent = time.time_ns()
     _send(proxy, sink, 0)
-    assert sink.msgs == [] and proxy.release_due({"d2": sink, "d1": sink}) is not None
-    time.sleep(0.06)
-    proxy.release_due({"d2": sink, "d1": sink})
+    due = proxy.release_due(outlets)
+    assert sink.msgs == [] and due is not None and due >= sent + 50_000_000
+    waits.until(lambda: proxy.release_due(outlets) is None and sink.msgs, 2.0, "the held message's release",
+                poll_s=0.002)
+    proxy.close()
     assert len(sink.msgs) == 1 and sink.msgs[0].release_ns == 50_000_000
+    (row,) = csv.DictReader(open(tmp_path / "messages.csv"))
+    assert int(row["release_wall_ns"]) == due <= int(row["forward_wall_ns"])   # held until due, not less
 
 
 def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_changes(tmp_path):
@@ -117,7 +143,7 @@ def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_cha
             if seq == 1500:  # a delay change keeps the loss stream and the chain's state
                 assert wire.decode_obj(proxy.control(wire.encode_obj(
                     {"op": "set", "direction": "d2", "profile": "constant:0.2"})))["ok"]
-            _send(proxy, sink, seq)
+            _send(proxy, sink, seq, both=True)
         proxy.close()
         runs.append(np.array([m.dropped for m in sink.msgs]))
     np.testing.assert_array_equal(runs[0], runs[1])
@@ -127,7 +153,7 @@ def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_cha
     np.testing.assert_array_equal(runs[0], expected)
     assert 0.05 < runs[0].mean() < 0.3
     with open(tmp_path / "p0" / "messages.csv") as fh:
-        logged = [int(r["dropped"]) for r in csv.DictReader(fh)]
+        logged = [int(r["dropped"]) for r in csv.DictReader(fh) if r["direction"] == "d2"]
     np.testing.assert_array_equal(np.array(logged, bool), runs[0])
 
 
@@ -143,3 +169,72 @@ def test_runtime_loss_and_dropout_change(tmp_path):
     bad = wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2", "profile": "loss=ge:p=0.1"})))
     assert not bad["ok"] and "ge needs r" in bad["error"]
     assert wire.decode_obj(proxy.control(wire.encode_obj({"op": "get"})))["directions"]["d2"]["loss"].startswith("bernoulli")
+
+
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):
+    from netem.proxy import main
+
+    out = tmp_path / "netem"
+    assert main(["--scenario", str(tmp_path / "missing.toml"), "--run-id", "r1", "--insecure", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("netem: error: ") and "missing.toml" in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+class _Statuses:
+    """The proxy's status inbox, filled by hand: (key, report) pairs."""
+
+    def __init__(self):
+        self.items = []
+
+    def add(self, site, report):
+        self.items.append(transport.Received(f"teleop/r1/{site}/status", wire.encode_obj(report), time.time_ns()))
+
+    def drain(self):
+        items, self.items = self.items, []
+        return items
+
+
+def test_a_site_that_said_done_is_acknowledged_only_once_all_it_sent_is_heard(tmp_path):
+    """A site closes its session only after this acknowledgement: closing drops what is still in
+    flight, and the proxy's counts must hold every message (lockstep = in-process)."""
+    proxy, sink, acks = _proxy(tmp_path), _Sink(), []
+    proxy.statuses = _Statuses()
+    inbox, keys = transport.Inbox(8), Keys("r1")
+
+    class _Acks:
+        def put(self, payload):
+            acks.append(wire.decode_obj(payload))
+
+    for k in range(3):
+        _send(proxy, sink, k)
+    proxy.statuses.add("leader", {"kind": "done", "site": "leader", "sent": 5})
+    proxy.statuses.add("leader", {"kind": "done", "site": "follower", "sent": 0})  # not its own: ignored
+    proxy.acknowledge(inbox, keys, _Acks())
+    assert acks == [] and list(proxy.owed) == ["leader"] and proxy.owed["leader"][0] == 5
+    for k in range(3, 5):
+        _send(proxy, sink, k)
+    proxy.acknowledge(inbox, keys, _Acks())
+    assert acks == [{"kind": "heard", "site": "leader", "count": 5}] and proxy.owed == {}
+
+
+def test_real_time_acknowledges_a_done_at_once_and_lockstep_gives_up_after_the_grace(tmp_path, monkeypatch):
+    """Real time drops rather than blocks, so a count may never be reached: its messages travel
+    ahead of its done, in order. Lockstep waits for them, ACK_GRACE_S at most."""
+    import netem.proxy as proxy_mod
+
+    for clock in ("realtime", "lockstep"):
+        proxy, acks = _proxy(tmp_path / clock, clock), []
+        proxy.statuses = _Statuses()
+
+        class _Acks:
+            def put(self, payload):
+                acks.append(wire.decode_obj(payload))
+
+        proxy.statuses.add("follower", {"kind": "done", "site": "follower", "sent": 3})
+        proxy.acknowledge(transport.Inbox(8), Keys("r1"), _Acks())
+        if clock == "lockstep":
+            assert acks == []
+            monkeypatch.setattr(proxy_mod, "ACK_GRACE_S", -1.0)
+            proxy.acknowledge(transport.Inbox(8), Keys("r1"), _Acks())
+        assert acks == [{"kind": "heard", "site": "follower", "count": 0}], clock

@@ -1,0 +1,105 @@
+"""The proxy's message log: one line per message (and per copy) of a run, as the proxy wrote it
+(DIR/netem/messages.csv; a restarted proxy: messages.1.csv, ...), and the same rows as one
+Parquet table (DIR/netem/messages.parquet), the form `teleop launch` keeps.
+
+The proxy writes CSV: a line costs it a formatted string, and the file is whole up to its last
+line if the proxy is killed. Once the run is assembled, `teleop launch` converts the parts into
+one Parquet table (zstd, columnar, typed: about a fifth of the CSV) and removes them. Reading it:
+
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+    log = pq.read_table("runs/demo/netem/messages.parquet")   # one row per message (and copy)
+    d2 = log.filter(pc.equal(log["direction"], "d2"))
+    imposed_ms = pc.subtract(d2["release_ns"], d2["send_t_ns"]).to_numpy() * 1e-6
+
+(the reader docs/networked.md shows, and tests/netem/test_messagelog.py runs).
+The columns are COLUMNS (their types: TYPES), and `part`: 0 for messages.csv, k for
+messages.k.csv (the proxy's k-th restart). `forward_wall_ns` is null for a message not forwarded.
+
+The conversion runs in a child process (`python -m netem.messagelog DIR`) that leaves with
+os._exit once the table is closed and in place: Arrow's thread pools, torn down at an ordinary
+interpreter exit, can abort the process then (apache/arrow#34314; seen once in ten runs when the
+proxy wrote Parquet itself), and a run must not pay for that.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+COLUMNS = ("direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns", "release_wall_ns",
+           "forward_wall_ns", "dropped", "epoch", "fate", "copy", "corrupt", "size_bytes")
+FATES = ("delivered", "lost", "queue_drop")   # netem.impair's DELIVERED, LOST, QUEUE_DROP
+TYPES = {"direction": "string", "seq": "int64", "send_t_ns": "int64", "send_wall_ns": "int64",
+         "recv_wall_ns": "int64", "release_ns": "int64", "release_wall_ns": "int64", "forward_wall_ns": "int64",
+         "dropped": "bool", "epoch": "int32", "fate": "string", "copy": "bool", "corrupt": "bool",
+         "size_bytes": "int32"}
+PARQUET = "messages.parquet"
+_PART = re.compile(r"messages(?:\.(\d+))?\.csv")
+
+
+def csv_name(part: int) -> str:
+    """The file of the proxy's part-th start (0: the first)."""
+    return "messages.csv" if part == 0 else f"messages.{part}.csv"
+
+
+def csv_parts(netem_dir: Path) -> list[tuple[int, Path]]:
+    """(part, path) of the proxy's CSV logs in netem_dir, in the order the proxy wrote them."""
+    found = [(int(m.group(1) or 0), p) for p in netem_dir.glob("messages*.csv") if (m := _PART.fullmatch(p.name))]
+    return sorted(found)
+
+
+def to_parquet(netem_dir: Path) -> str | None:
+    """Convert netem_dir's CSV logs into netem_dir/messages.parquet and remove them (None), or
+    leave them as they are and say why (the reason)."""
+    if not csv_parts(netem_dir):
+        return "no message log"
+    res = subprocess.run([sys.executable, "-m", "netem.messagelog", str(netem_dir)], stdin=subprocess.DEVNULL,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if res.returncode != 0 or not (netem_dir / PARQUET).exists():
+        return (res.stderr.strip().splitlines() or [f"exit {res.returncode}"])[-1]
+    for _, path in csv_parts(netem_dir):
+        path.unlink()
+    return None
+
+
+def _convert(netem_dir: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    types = {name: getattr(pa, kind if kind != "bool" else "bool_")() for name, kind in TYPES.items()}
+    tables = []
+    for part, path in csv_parts(netem_dir):
+        try:
+            t = pcsv.read_csv(path, convert_options=pcsv.ConvertOptions(column_types=types,
+                                                                        include_columns=list(COLUMNS)))
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        tables.append(t.append_column("part", pa.array([part] * t.num_rows, pa.int16())))
+    table = pa.concat_tables(tables)
+    tmp = netem_dir / f".{PARQUET}.partial"
+    pq.write_table(table, tmp, compression="zstd")
+    os.replace(tmp, netem_dir / PARQUET)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        sys.stderr.write("usage: python -m netem.messagelog NETEM_DIR\n")
+        os._exit(2)
+    try:
+        _convert(Path(args[0]))
+    except Exception as exc:   # reported to the launcher, which keeps the CSV
+        sys.stderr.write(f"messagelog: {exc}\n")
+        sys.stderr.flush()
+        os._exit(1)
+    sys.stderr.flush()
+    os._exit(0)   # not an interpreter exit: see the module's docstring
+
+
+if __name__ == "__main__":
+    main()

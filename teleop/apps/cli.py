@@ -1,0 +1,519 @@
+"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs and schemes.
+
+A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
+directory) exits with status 2 and one line naming the problem; nothing is written.
+"""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from teleop.config.scenario import ScenarioError
+from teleop.errors import USER_ERRORS
+from teleop.kernels import jit
+from teleop.recording import add_rerun_args
+
+
+INSECURE_WARNING = ("teleop launch: warning: --insecure: plain tcp without authentication; any process that can reach the "
+                    "endpoint can join the run, read it and drive the robot")
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario TOML file, e.g. scenarios/test_b.toml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--case", help="delay case (s0, s1, ...); default: the scenario's")
+    p.add_argument("--setting", metavar="SCHEME",
+                   help="control scheme (A, B, pd, ...: `teleop schemes`); default: the scenario's [control] scheme")
+    p.add_argument("--duration", type=float, help="simulated seconds; default: the scenario's")
+    p.add_argument("--seed", type=int, help="seed of V and, with --perturb, the initial conditions")
+
+
+def _out_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output directory (created whole or not at all)")
+    p.add_argument("--force", action="store_true", help="replace a non-empty output directory")
+
+
+def _link_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dropout", action="append", default=[], metavar="d1|d2|both:START_S:DURATION_S",
+                   help="lose every message sent in [START, START + DURATION) (repeatable; adds to [link] dropouts)")
+    p.add_argument("--loss", action="append", default=[], metavar="d1|d2|both:MODEL",
+                   help="loss model of a direction: bernoulli:p=0.05 or ge:p=0.01,r=0.3 (sets [link] loss_d1/loss_d2)")
+
+
+    p.add_argument("--netem", metavar="LINK",
+                   help="link string for both directions: a delay profile and ;-separated suffixes, e.g. "
+                        "'constant:0.05;jitter=normal:sigma=0.01;duplicate=0.01' (sets delay.d1 and delay.d2)")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse a profile that breaks Assumption 3 (delay.strict = true); default: run it and report")
+
+
+def _with_link(args, overrides: list[str]) -> list[str]:
+    """The overrides plus what --netem, --strict, --dropout and --loss say, in the scenario's terms
+    (the site processes get the same list, so every process sees the same link)."""
+    from netem.loss import parse_dropout, parse_loss
+    from teleop.config import scenario
+
+    out = list(overrides)
+    if args.netem:
+        out += [f"delay.d1={args.netem}", f"delay.d2={args.netem}"]
+    if args.strict:
+        out.append("delay.strict=true")
+    for item in args.loss:
+        which, sep, model = item.partition(":")
+        if not sep or which not in ("d1", "d2", "both"):
+            raise ScenarioError(f"--loss {item!r}: expected d1|d2|both:MODEL, e.g. d2:bernoulli:p=0.05")
+        parse_loss(model)
+        for d in (("d1", "d2") if which == "both" else (which,)):
+            out.append(f'link.loss_{d}="{model}"')
+    if args.dropout:
+        drops = [list(d) for d in scenario.load(args.scenario, out).link.dropouts]
+        for item in args.dropout:
+            which, sep, rest = item.partition(":")
+            if not sep or which not in ("d1", "d2", "both"):
+                raise ScenarioError(f"--dropout {item!r}: expected d1|d2|both:START_S:DURATION_S, e.g. d2:5:0.6")
+            start, duration = parse_dropout(rest, f"--dropout {item}")
+            drops.append([which, start, duration])
+        out.append("link.dropouts=[" + ", ".join(f'["{w}", {s!r}, {d!r}]' for w, s, d in drops) + "]")
+    return out
+
+
+def _check_memory(rs) -> None:
+    """Refuse up front a run whose trajectory cannot fit in memory (naming what it would need)."""
+    from teleop.results import trajectory
+
+    from teleop.kernels.body import BODY_WIDTH
+
+    # Per tick: both sites' rows and the assembled copy, the message bodies and releases, t.
+    rows = trajectory.width(rs.scheme, "leader") + trajectory.width(rs.scheme, "follower")
+    need = rs.n_ticks * (2 * 8 * rows + 2 * 8 * BODY_WIDTH + 2 * 8 + 8)
+    available = _available_memory()
+    if need > available:
+        raise ScenarioError(f"--duration {rs.duration_s:g} s: {rs.n_ticks} ticks would need about {_size(need)} of "
+                            f"memory; {_size(available)} is available")
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation: /proc/meminfo's MemAvailable (Linux), else
+    the free physical pages."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.1f} {unit}"
+        n /= 1024
+
+
+def _check_viewer(rerun) -> None:
+    """--rerun connect URL with nothing listening there: refused before any work."""
+    from teleop import recording
+
+    if rerun.mode == "connect" and not recording.viewer_listening(rerun.url):
+        raise ScenarioError(f"--rerun connect {rerun.url}: no viewer listening there (start one with `rerun`, "
+                            "or record with --rerun save)")
+
+
+def cmd_simulate(args) -> int:
+    from teleop.config import scenario, system
+    from teleop.results.outputs import check_target
+    from teleop.results.report import write_run
+
+    sc = scenario.load(args.scenario, _with_link(args, args.overrides))
+    rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
+    _check_memory(rs)
+    system.link(rs)  # validate the profiles before any work
+    check_target(args.out, args.force)
+    _check_viewer(args.rerun)
+    from teleop.runners import inprocess as runner
+
+    _compiling(args)
+    t0 = time.perf_counter()
+    result = runner.simulate(rs, args.run_id)
+    elapsed = time.perf_counter() - t0
+
+    def also(stage):
+        if args.figures:
+            from teleop.results import figures
+
+            figures.link_figure(result.link_series, stage / "link.png", f"{sc.name} {rs.case} setting {rs.setting}")
+        if args.rerun.mode != "off":
+            from teleop import recording
+
+            recording.record_simulation(args.rerun, rs, result.trajectory, result.metrics.get("events", []), stage,
+                                        link=result.link_series)
+    write_run(args.out, result.spec, result.trajectory, result.metrics, args.force, extra={"wall_s": elapsed},
+              also=also, figures=args.figures)
+    m = result.metrics
+    print(f"{sc.name} {rs.case} setting {rs.setting}: {rs.duration_s:g} s simulated in {elapsed:.2f} s | "
+          f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
+          f"e_ω {m['rms_e_w']:.4f}" + _certificate_note(m["link"]) + f" -> {args.out}")
+    return 0
+
+
+def _certificate_note(link: dict) -> str:
+    """The summary line's word on Assumption 3: nothing when it holds in both directions."""
+    broken = [f"{d} (t = {v['assumption3']['first_violation_t_s']:.3f} s: max d {v['assumption3']['max_delay_s']:.3g} s, "
+              f"max |ḋ| {v['assumption3']['max_rate']:.3g})" for d, v in link.items() if not v["assumption3"]["holds"]]
+    return (" | Assumption 3 broken in " + ", ".join(broken)
+            + ": the stability certificate (35) does not cover this run") if broken else ""
+
+
+def cmd_sweep(args) -> int:
+    from teleop.config import scenario, system
+    from teleop.results.outputs import check_target
+    from teleop.studies.sweep import run_sweep
+
+    sc = scenario.load(args.scenario, args.overrides)
+    check_target(args.out, args.force)
+    for case in sc.cases:   # one run at a time per worker: the longest must fit
+        _check_memory(system.spec(sc, case, None, None, args.duration))
+    _compiling(args)
+    run_sweep(args.scenario, args.overrides, args.out, seeds=args.seeds, jobs=args.jobs, duration_s=args.duration,
+              force=args.force, cluster=args.cluster)
+    return 0
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM as Ctrl-C: the cluster is shut down on the way out; the rows written stay."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+
+
+def cmd_study(args) -> int:
+    from teleop.studies import engine, spec
+
+    _interrupt_on_sigterm()
+    study = spec.load(args.study)
+    _compiling(args)
+    outcome = engine.run_study(study, args.out, resume=args.resume, cluster=args.cluster, workers=args.workers,
+                               force=args.force)
+    print(f"study {study.name}: {len(outcome.rows)} rows ({outcome.ran} run now, {outcome.skipped} already done, "
+          f"{outcome.failed} failed) -> {args.out}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from teleop.config import scenario, stability
+
+    sc = scenario.load(args.scenario, args.overrides)
+    cases = [args.case] if args.case else list(sc.cases)
+    settings = [args.setting] if args.setting else ["A", "B", "pd"]
+    for setting in settings:
+        if setting not in ("A", "B", "pd"):
+            raise ScenarioError(f"--setting {setting}: the conditions (35) are the paper's scheme's: A, B or pd")
+    for case in cases:
+        sc.bounds(case)
+    print(stability.format_table(sc, cases, settings))
+    from teleop.config import system
+
+    for case in cases:
+        rs = system.spec(sc, case, settings[0])
+        for d, a3 in system.assumption3(rs).items():
+            if not a3["holds"]:
+                print(f"{case} {d}: the delay profile breaks Assumption 3 (0 ≤ d ≤ T, |ḋ| ≤ μ = {sc.delay.mu:g}) from "
+                      f"t = {a3['first_violation_t_s']:.3f} s (max d {a3['max_delay_s']:.3g} s, max |ḋ| "
+                      f"{a3['max_rate']:.3g}): the stability certificate (35) does not cover a run on it")
+    return 0
+
+
+def cmd_schemes(args) -> int:
+    from teleop import schemes
+
+    known = schemes.available()
+    width = max(len(n) for n in known)
+    for name, scheme in known.items():
+        where = f"[schemes.{scheme.table}]" if scheme.table else "the paper's tables"
+        print(f"{name:<{width}}  {scheme.summary} ({where})")
+    return 0
+
+
+def cmd_launch(args) -> int:
+    from teleop.apps.launch import launch
+    from teleop.config import scenario, system
+
+    overrides = _with_link(args, args.overrides)
+    sc = scenario.load(args.scenario, overrides)
+    rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
+    _check_memory(rs)
+    _check_viewer(args.rerun)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    _compiling(args)
+    m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
+               secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure)
+    line = (f"{sc.name} {rs.case} setting {rs.setting} ({args.clock}{', direct' if args.direct else ''}): "
+            f"{rs.duration_s:g} s in {m['wall_s']:.1f} s | RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  "
+            f"e_v {m['rms_e_v']:.4f}  e_ω {m['rms_e_w']:.4f}")
+    if m["timing"]:
+        lt = {s: m["timing"][s]["tick_lateness_ms"]["p99"] for s in ("leader", "follower")}
+        de = {d: m["link"][d]["delay_error_ms"]["p99"] for d in ("d1", "d2")}
+        line += f" | lateness p99 {lt['leader']:.2f}/{lt['follower']:.2f} ms, delay error p99 {de['d1']:.2f}/{de['d2']:.2f} ms"
+    print(line + _certificate_note(m["link"]) + f" -> {args.out}")
+    return 0
+
+
+# How long `teleop netem` waits for the router (TLS handshake included) and then for the proxy's
+# answer: a proxy on a loaded host (seen here: a CPU 5-70 times slower than on a quiet day) took
+# more than 3 s for either. An unreachable router is reported after this long.
+OPERATOR_WAIT_S = 10.0
+
+
+def cmd_netem(args) -> int:
+    from teleop.net import security, transport, wire
+    from teleop.net.keys import OPERATOR, Keys
+    from teleop.net.linkfile import read_link
+
+    if args.run is not None:   # a local launch's directory: its link.json says where and with what
+        info = read_link(args.run)
+        args.run_id = args.run_id or info.run_id
+        args.connect = args.connect or [info.endpoint]
+        if args.secure is None and not args.insecure:
+            args.secure, args.insecure = info.certs, info.certs is None
+    if not args.run_id:
+        raise ScenarioError("which run? --run DIR (a launch's output directory) or --run-id ID --connect ENDPOINT")
+    keys = Keys(args.run_id)
+    if args.action == "set" and not args.profile:
+        raise ScenarioError("netem set needs a PROFILE: an inline spec (constant:0.2;loss=bernoulli:p=0.05) or a .toml file")
+    request = {"op": "get"} if args.action == "get" else {"op": "set", "direction": args.direction,
+                                                          "profile": _link_profile(args.profile)}
+    if args.secure is None and not args.insecure:
+        raise ScenarioError("no credentials: --run DIR (a launch's own), --secure CERTDIR, or --insecure for a "
+                            "proxy on plain tcp")
+    tls = security.secured(args.secure, args.identity)
+    conf = transport.make_config("client", args.connect or [transport.DEFAULT_ENDPOINT], (),
+                                 connect_timeout_ms=int(OPERATOR_WAIT_S * 1000), tls=tls)
+    with transport.Link(conf) as link:
+        replies = link.query(keys.control, wire.encode_obj(request), timeout_s=OPERATOR_WAIT_S)
+    if not replies:
+        raise NetemError(f"no proxy answered for run '{args.run_id}' at {', '.join(args.connect or [transport.DEFAULT_ENDPOINT])}"
+                         + (f" (a secured proxy answers the {OPERATOR} identity only; this is "
+                            f"'{args.identity}')" if tls and args.identity != OPERATOR else ""))
+    reply = wire.decode_obj(replies[0])
+    if not reply.get("ok"):
+        raise NetemError(f"refused: {reply.get('error')}")
+    for name, d in reply["directions"].items():
+        extra = f"; {d['impairments']}" if d.get("impairments") else ""
+        print(f"{name}: {d['profile']}{extra} (epoch {d['epoch']}, bound {d['bound_s']:g} s; sent {d['sent']}, "
+              f"delivered {d['delivered']}, dropped {d['dropped']})")
+    return 0
+
+
+def _link_profile(profile: str) -> str:
+    """PROFILE as the proxy takes it: an inline spec as it is, or a TOML profile file turned into one
+    (keys delay, loss, dropouts; the proxy validates the result against its bounds)."""
+    import tomllib
+
+    path = Path(profile)
+    if not profile.endswith(".toml"):
+        return profile
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(f"profile file {path}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"profile file {path}: not valid TOML ({exc})") from None
+    unknown = set(data) - {"delay", "loss", "dropouts", "impairments", "about"}
+    if unknown:
+        raise ScenarioError(f"profile file {path}: unknown key '{sorted(unknown)[0]}' (delay, loss, dropouts, impairments, about)")
+    parts = []
+    for key in ("delay", "loss", "impairments"):
+        if key in data:
+            if not isinstance(data[key], str):
+                raise ScenarioError(f"profile file {path}: {key} must be a string, e.g. constant:0.2")
+            parts.append(f"loss={data[key]}" if key == "loss" else data[key])
+    for i, item in enumerate(data.get("dropouts", [])):
+        if (not isinstance(item, list) or len(item) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in item)):
+            raise ScenarioError(f"profile file {path}: dropouts[{i}] must be [start_s, duration_s]")
+        parts.append(f"dropout={item[0]}:{item[1]}")
+    if not parts:
+        raise ScenarioError(f"profile file {path}: sets nothing (delay, loss, dropouts, impairments)")
+    return ";".join(parts)
+
+
+class NetemError(RuntimeError):
+    pass
+
+
+def cmd_assemble(args) -> int:
+    from teleop.results.assemble import assemble_dir
+
+    m, problems = assemble_dir(args.dir, args.scenario)
+    print(f"{m['scenario']} {m['case']} setting {m['setting']} ({m['clock']}): {m['duration']:g} s | "
+          f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
+          f"e_ω {m['rms_e_w']:.4f} -> {args.dir}")
+    for problem in problems:
+        print(f"teleop assemble: incomplete run: {problem}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def cmd_certs(args) -> int:
+    from teleop.net import certs
+
+    written = certs.create(args.dir, args.names or certs.IDENTITIES, days=args.days, new_ca=args.new_ca,
+                           extra_sans=args.san, bundles=args.bundles)
+    for path in written:
+        if not path.name.endswith("-key.pem"):
+            print(certs.describe(path))
+    print(f"-> {args.dir} (keys mode 0600; ca-key.pem issues certificates: keep it off the hosts that run the processes)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="teleop", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="run one scenario in-process")
+    _scenario_args(p)
+    _run_args(p)
+    _link_args(p)
+    p.add_argument("--run-id", default="simulate",
+                   help="the run id; with rate= it sets the messages' wire size (a lockstep launch with the same id "
+                        "imposes the same); default simulate")
+    _out_args(p)
+    p.add_argument("--figures", action="store_true",
+                   help="also draw evolution.png (Figures 5-6), weights.png (Figure 7) and path.png")
+    add_rerun_args(p, default="off")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("sweep", help="Test C: every case and setting over several seeds")
+    _scenario_args(p)
+    _out_args(p)
+    p.add_argument("--seeds", type=int, help="initial conditions and V seeds per case; default [sweep] seeds")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--duration", type=float, help="simulated seconds per run; default: the scenario's")
+    p.add_argument("--cluster", metavar="tcp://HOST:8786", help="a running Dask scheduler instead of --jobs local workers")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("study", help="a parameter study: every point of the study file's axes, one Dask task each "
+                                     "(docs/studies.md)")
+    p.add_argument("study", type=Path, help="study TOML file, e.g. scenarios/studies/delay_bound.toml")
+    p.add_argument("--out", type=Path, required=True,
+                   help="study directory: results.parquet (written as runs finish), study.png, summary.md")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true", help="finish the study in --out: runs already there are skipped")
+    group.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--cluster", metavar="tcp://HOST:8786",
+                   help="submit to this running Dask scheduler; default: a local cluster on this machine")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: one per core); with --cluster, wait for N to join")
+    p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("launch", help="the networked co-simulation: proxy, leader and follower processes")
+    _scenario_args(p)
+    _run_args(p)
+    _link_args(p)
+    _out_args(p)
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--direct", action="store_true", help="no proxy: the sites talk to each other")
+    p.add_argument("--run-id", help="run id (namespaces every key); default: generated")
+    sec = p.add_mutually_exclusive_group()
+    sec.add_argument("--secure", type=Path, metavar="CERTDIR",
+                     help="use the certificates of CERTDIR (teleop certs) instead of the run's own; by default a "
+                          "fresh authority and one certificate per process in OUT/certs: mutual TLS on every "
+                          "link, access rules in the router")
+    sec.add_argument("--insecure", action="store_true",
+                     help="plain tcp, no authentication: any process on this machine can join and drive the run")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="real time: every process under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or "
+                        "ulimit -r >= N); default: the normal scheduler")
+    add_rerun_args(p, default="save")
+    p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("netem", help="read or change the running proxy's delay profile")
+    # get and set as sub-commands: an optional positional PROFILE after the options
+    # (`set --run-id ID constant:0.2`) is not parsed by argparse otherwise.
+    actions = p.add_subparsers(dest="action", required=True)
+    for action in ("get", "set"):
+        q = actions.add_parser(action, help="the running profiles" if action == "get" else "a new profile")
+        if action == "set":
+            q.add_argument("profile", help="an inline profile, e.g. constant:0.2 or \"constant:0.2;loss=bernoulli:p=0.05;dropout=30:0.6\", or a .toml profile file (scenarios/profiles/)")
+            q.add_argument("--direction", choices=("d1", "d2", "both"), default="both")
+        q.add_argument("--run", type=Path, metavar="DIR",
+                       help="a local launch's output directory, running or done: its DIR/link.json gives the run id, "
+                            "the endpoint and the operator's certificate")
+        q.add_argument("--run-id")
+        q.add_argument("--connect", action="append", default=[], help="the proxy's endpoint")
+        sec = q.add_mutually_exclusive_group()
+        sec.add_argument("--secure", type=Path, metavar="CERTDIR", help="a secured proxy: TLS with a certificate from CERTDIR")
+        sec.add_argument("--insecure", action="store_true", help="a proxy on plain tcp (teleop launch --insecure)")
+        q.add_argument("--identity", default="operator",
+                       help="whose certificate to present with --secure (default operator, the only one the proxy answers)")
+        q.set_defaults(func=cmd_netem)
+
+    p = sub.add_parser("assemble", help="metrics.json and trajectory.npz of a run whose processes ran elsewhere "
+                                        "(Docker Compose): from DIR/leader, DIR/follower, DIR/netem")
+    p.add_argument("dir", type=Path, help="run directory; the results are written into it")
+    p.add_argument("--scenario", type=Path, help="the scenario file, if not at the path the sites recorded")
+    p.set_defaults(func=cmd_assemble)
+
+    p = sub.add_parser("certs", help="a local certificate authority and a certificate per identity, for --secure")
+    p.add_argument("dir", type=Path, help="certificate directory (created; an existing authority is reused)")
+    p.add_argument("--names", nargs="+", help="identities to issue (default: leader follower netem operator)")
+    p.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
+    p.add_argument("--new-ca", action="store_true", help="replace the authority (then reissue every identity)")
+    p.add_argument("--san", action="append", default=[], metavar="HOST",
+                   help="extra DNS name or IP address in every certificate (repeatable)")
+    p.add_argument("--bundles", action="store_true",
+                   help="also DIR/NAME/ per identity with just what that process reads (ca.pem, NAME.pem, "
+                        "NAME-key.pem): one directory to mount into each container")
+    p.set_defaults(func=cmd_certs)
+
+    p = sub.add_parser("check", help="the stability conditions (35), β_m and the P+d certificate")
+    _scenario_args(p)
+    p.add_argument("--case")
+    p.add_argument("--setting", metavar="A|B|pd")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("schemes", help="the control schemes --setting can select, a line each")
+    p.set_defaults(func=cmd_schemes)
+    return parser
+
+
+def _compiling(args) -> None:
+    """The one-line notice of a first compilation, once the command's input has been checked (a
+    user mistake gets its one line of error and nothing else)."""
+    jit.announce_compilation(f"teleop {args.command}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except USER_ERRORS as exc:
+        print(f"teleop {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"teleop {args.command}: error: not enough memory for this run (a --duration too long?)", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the environment refused (a file, a directory, the disk): what and where
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"teleop {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # a run that failed (a child process, the proxy, the link): its reason
+        print(f"teleop {args.command}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"teleop {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Configuration: scenario files (`scenario`), the assembled run (`system`), the stability conditions (35) (`stability`)."""

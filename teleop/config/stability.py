@@ -1,0 +1,101 @@
+"""The stability conditions (35), the β_m condition and the P+d certificate, with their margins.
+
+From the Lyapunov–Krasovskii analysis (25)-(35), L̇ ≤ 0 when
+    α_m > λmax(Λ_m) (T2 + T1/4)              α_s > k_g λmax(Λ_s) (T1 + T2/4)
+    β_m > γ_C / α_m
+    λmin(δ_m) > η_m W_mM²/4 + ε_mM + τ̄_h      λmin(δ_s) > η_s W_sM²/4 + ε_sM + f̄_e
+and for the P+d baseline (SPEC §8, Nuño et al.)
+    4 B_m (B_s + λmin M_s) > k_g (T1 + T2)² (K_m Λ_m)(K_s Λ_s),   B = K α + Λ⁻¹.
+The damping settings: A fixed (Table 5); B = max(α_A, margin × bound); pd = B's damping with the
+networks and δ off.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from leader_site.manipulator import coriolis_matrix
+from teleop.config.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Condition:
+    name: str
+    lhs: float
+    rhs: float
+
+    @property
+    def margin(self) -> float:
+        return self.lhs - self.rhs
+
+    @property
+    def holds(self) -> bool:
+        return self.lhs > self.rhs
+
+
+def alpha_bounds(sc: Scenario, T1: float, T2: float) -> tuple[float, float]:
+    """The right-hand sides of the α conditions of (35)."""
+    lam_m = max(sc.leader_control.Lambda_m)
+    lam_s = max(sc.follower_control.Lambda_s)
+    return lam_m * (T2 + T1 / 4.0), sc.coupling.k_g * lam_s * (T1 + T2 / 4.0)
+
+
+def damping(sc: Scenario, setting: str, T1: float, T2: float) -> tuple[float, float]:
+    """(α_m, α_s) of a setting at delay bounds (T1, T2)."""
+    d = sc.damping
+    if setting == "A":
+        return d.alpha_m_A, d.alpha_s_A
+    bm, bs = alpha_bounds(sc, T1, T2)
+    return max(d.alpha_m_A, d.margin_B * bm), max(d.alpha_s_A, d.margin_B * bs)
+
+
+def coriolis_bound(sc: Scenario, n: int = 361) -> float:
+    """γ_C = sup ‖C(q, q̇)‖₂ / ‖q̇‖ over q2 (C is linear in q̇ and depends on q2 only)."""
+    worst = 0.0
+    for q2 in np.linspace(-np.pi, np.pi, n):
+        for ang in np.linspace(0.0, np.pi, 91):
+            qd = np.array([np.cos(ang), np.sin(ang)])
+            C = np.array(coriolis_matrix(sc.leader, np.array([0.0, q2]), qd))
+            worst = max(worst, float(np.linalg.norm(C, 2)))
+    return worst
+
+
+def conditions(sc: Scenario, setting: str, T1: float, T2: float) -> list[Condition]:
+    """Every condition of (35), the β_m condition and the P+d certificate at (T1, T2)."""
+    lc, fc = sc.leader_control, sc.follower_control
+    alpha_m, alpha_s = damping(sc, setting, T1, T2)
+    bm, bs = alpha_bounds(sc, T1, T2)
+    tau_h_bar = float(np.max(np.linalg.norm(sc.windows("operator")[:, 2:], axis=1), initial=0.0))
+    f_e_bar = float(np.max(np.linalg.norm(sc.windows("environment")[:, 2:], axis=1), initial=0.0))
+    cert = sc.certificate
+    B_m = min(k * alpha_m + 1.0 / lam for k, lam in zip(lc.K_m, lc.Lambda_m))
+    B_s = min(k * alpha_s + 1.0 / lam for k, lam in zip(fc.K_s, fc.Lambda_s))
+    KL_m = max(k * lam for k, lam in zip(lc.K_m, lc.Lambda_m))
+    KL_s = max(k * lam for k, lam in zip(fc.K_s, fc.Lambda_s))
+    lam_min_Ms = min(sc.follower.m, sc.follower.J)
+    return [
+        Condition("alpha_m > lmax(L_m)(T2 + T1/4)", alpha_m, bm),
+        Condition("alpha_s > k_g lmax(L_s)(T1 + T2/4)", alpha_s, bs),
+        Condition("beta_m > gamma_C / alpha_m", lc.beta_m, coriolis_bound(sc) / alpha_m),
+        Condition("lmin(delta_m) > eta_m W_mM^2/4 + eps_mM + tau_h_bar", min(lc.delta_m),
+                  lc.eta_m * cert.W_mM ** 2 / 4 + cert.eps_mM + tau_h_bar),
+        Condition("lmin(delta_s) > eta_s W_sM^2/4 + eps_sM + f_e_bar", min(fc.delta_s),
+                  fc.eta_s * cert.W_sM ** 2 / 4 + cert.eps_sM + f_e_bar),
+        Condition("P+d: 4 B_m (B_s + lmin M_s) > k_g (T1+T2)^2 (K_m L_m)(K_s L_s)",
+                  4 * B_m * (B_s + lam_min_Ms), sc.coupling.k_g * (T1 + T2) ** 2 * KL_m * KL_s),
+    ]
+
+
+def format_table(sc: Scenario, cases: list[str], settings: list[str]) -> str:
+    """The `teleop check` table: one row per case, setting and condition."""
+    lines = [f"{'case':<11}{'set':<4}{'T1':>6}{'T2':>6}{'a_m':>8}{'a_s':>8}  {'condition':<58}{'lhs':>10}{'rhs':>10}{'margin':>11}  ok"]
+    for case in cases:
+        T1, T2 = sc.bounds(case)
+        for setting in settings:
+            a_m, a_s = damping(sc, setting, T1, T2)
+            for c in conditions(sc, setting, T1, T2):
+                lines.append(f"{case:<11}{setting:<4}{T1:>6.3g}{T2:>6.3g}{a_m:>8.4g}{a_s:>8.4g}  {c.name:<58}"
+                             f"{c.lhs:>10.4g}{c.rhs:>10.4g}{c.margin:>+11.4g}  {'yes' if c.holds else 'NO'}")
+    lines.append("The δ conditions are sufficient only, with the assumed bounds of [certificate]; "
+                 "the paper's δ are far lower because the networks compensate (§3).")
+    return "\n".join(lines)

@@ -1,0 +1,239 @@
+"""The teleoperation system assembled from a scenario: both sites' parameters, initial states and
+the two directions' delay profiles. The in-process runner and the networked sites build their
+sites here, so both start from the same numbers.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from functools import cached_property
+from typing import Any
+
+from follower_site.site import FollowerSiteParams
+from follower_site.skid_steer import SkidSteerParams
+from leader_site.manipulator import ManipulatorParams
+from leader_site.site import LeaderSiteParams
+from netem import profiles
+from netem.impair import Impairments, parse_impairments
+from netem.loss import LossModel, parse_link, parse_loss
+from netem.profiles import DelayProfile, ProfileError
+from teleop import schemes
+from teleop.config.scenario import Scenario, ScenarioError
+from teleop.link.supervision import SupervisionParams
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a run is: scenario, delay case, control scheme (by name: `setting`), seed, duration."""
+
+    scenario: Scenario
+    case: str
+    setting: str          # the scheme's name (teleop/schemes): A, B, pd, wave, tdpa or a plug-in's
+    seed: int
+    duration_s: float
+    perturb_initial: bool = False  # Test C: draw the initial conditions from the seed
+
+    @property
+    def scheme(self) -> schemes.Scheme:
+        return schemes.get(self.setting)
+
+    @cached_property
+    def control(self) -> schemes.SchemeSetup:
+        """The scheme's law parameters and initial controller states for this run."""
+        return self.scheme.setup(self)
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        return self.scenario.bounds(self.case)
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration_s * self.scenario.run.exchange_hz))
+
+    @property
+    def period_ns(self) -> int:
+        return int(round(1e9 / self.scenario.run.exchange_hz))
+
+
+def spec(sc: Scenario, case: str | None = None, setting: str | None = None, seed: int | None = None,
+         duration_s: float | None = None, perturb_initial: bool = False) -> RunSpec:
+    """A RunSpec with the scenario's defaults for whatever is not given, validated."""
+    case = sc.run.case if case is None else case
+    setting = sc.control.scheme if setting is None else setting
+    sc.bounds(case)
+    duration = sc.run.duration_s if duration_s is None else float(duration_s)
+    if not duration > 0:
+        raise ScenarioError(f"duration must be positive, got {duration}")
+    rs = RunSpec(sc, case, setting, sc.run.seed if seed is None else int(seed), duration, perturb_initial)
+    rs.control  # the scheme exists and its parameters are complete (ScenarioError naming what is not)
+    return rs
+
+
+@dataclass(frozen=True)
+class LeaderSetup:
+    plant: ManipulatorParams
+    site: LeaderSiteParams
+    control: Any          # the scheme's leader law parameters
+    c0: np.ndarray        # the law's initial state
+    x0: np.ndarray        # (4,) [q_m, q̇_m]
+    tau_h_windows: np.ndarray
+
+
+@dataclass(frozen=True)
+class FollowerSetup:
+    plant: SkidSteerParams
+    site: FollowerSiteParams
+    control: Any          # the scheme's follower law parameters
+    c0: np.ndarray
+    s0: np.ndarray        # (8,) [x, y, φ, v, ω, v_y, z_s]
+    f_e_windows: np.ndarray
+
+
+@dataclass(frozen=True)
+class LinkSetup:
+    d1: DelayProfile      # follower → leader
+    d2: DelayProfile      # leader → follower
+    hold_initial: bool    # receivers output the other site's initial state before the first sample
+    loss1: LossModel      # d1's losses and dropouts
+    loss2: LossModel
+    seed: int             # of the loss draws
+    impair1: Impairments = Impairments()   # d1's jitter, reorder, duplicate, corrupt, rate, slot
+    impair2: Impairments = Impairments()
+
+    def impair(self, direction: str) -> Impairments:
+        return self.impair1 if direction == "d1" else self.impair2
+
+    def loss(self, direction: str) -> LossModel:
+        return self.loss1 if direction == "d1" else self.loss2
+
+    def delay(self, direction: str) -> DelayProfile:
+        return self.d1 if direction == "d1" else self.d2
+
+
+def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ini = rs.scenario.initial
+    q_m = np.array(ini.q_m)
+    z_s = np.array(ini.z_s)
+    v_s = np.array(ini.v_s)
+    if rs.perturb_initial:
+        sw = rs.scenario.sweep
+        rng = np.random.default_rng([rs.seed, 0x1C])
+        q_m = q_m + rng.uniform(-sw.q_spread, sw.q_spread, 2)
+        v_s = rs.scenario.coupling.k_g * q_m + rng.uniform(-sw.v_spread, sw.v_spread, 2)
+        z_s = v_s.copy()
+    return q_m, z_s, v_s
+
+
+def leader(rs: RunSpec) -> LeaderSetup:
+    sc, ctl = rs.scenario, rs.control
+    q_m, _, _ = _initial(rs)
+    x0 = np.concatenate([q_m, np.array(sc.initial.qd_m)])
+    return LeaderSetup(sc.leader, LeaderSiteParams(k_g=sc.coupling.k_g), ctl.leader_params,
+                       ctl.leader_state.copy(), x0, sc.windows("operator"))
+
+
+def follower(rs: RunSpec) -> FollowerSetup:
+    sc, ctl = rs.scenario, rs.control
+    _, z_s, v_s = _initial(rs)
+    s0 = np.array([0.0, 0.0, 0.0, v_s[0], v_s[1], 0.0, z_s[0], z_s[1]])
+    return FollowerSetup(sc.follower, FollowerSiteParams(gamma_s=sc.follower_control.gamma_s, k_g=sc.coupling.k_g),
+                         ctl.follower_params, ctl.follower_state.copy(), s0, sc.windows("environment"))
+
+
+def _inline(rs: RunSpec, direction: str):
+    """(delay, loss, impairments) of the direction's inline link string, None where it says nothing."""
+    d = rs.scenario.delay
+    inline = d.d1 if direction == "d1" else d.d2
+    if not inline:
+        return None, None, None
+    return parse_link(inline, direction, rs.duration_s)
+
+
+def delay_profile(rs: RunSpec, direction: str) -> DelayProfile:
+    """The scenario's profile for 'd1' or 'd2'. Checked against Assumption 3 at the case bounds
+    under delay.strict (else reported: assumption3); a negative delay is refused always."""
+    d = rs.scenario.delay
+    T = rs.bounds[0] if direction == "d1" else rs.bounds[1]
+    prof = _inline(rs, direction)[0]
+    if prof is None and (d.shape == "constant" or T == 0.0):
+        prof = profiles.constant(T)
+    elif prof is None:
+        phase = d.phase_d1_rad if direction == "d1" else d.phase_d2_rad
+        prof = profiles.sine(d.mean_fraction * T, d.amp_fraction * T, d.period_s, phase)
+    if d.strict:
+        prof.validate(direction, T, d.mu, rs.duration_s)
+    else:
+        if not 0.0 <= d.mu < 1.0:
+            raise ProfileError(f"{direction}: the rate bound μ = {d.mu} must satisfy 0 ≤ μ < 1")
+        prof.check_causal(direction, rs.duration_s)
+    return prof
+
+
+def loss_model(rs: RunSpec, direction: str) -> LossModel:
+    """The scenario's loss model for 'd1' or 'd2' with its dropout windows: [link] loss_d*, or the
+    inline link string's loss= when it has one."""
+    lk = rs.scenario.link
+    spec = lk.loss_d1 if direction == "d1" else lk.loss_d2
+    inline = _inline(rs, direction)[1]
+    try:
+        model = inline if inline is not None else parse_loss(spec)
+    except ProfileError as exc:
+        raise ScenarioError(f"{rs.scenario.source}: [link] loss_{direction}: {exc}") from None
+    return model.with_dropouts((s, d) for which, s, d in lk.dropouts if which in (direction, "both"))
+
+
+def impairments(rs: RunSpec, direction: str) -> Impairments:
+    """The direction's impairments: the inline link string's when it names any, else [link] impair_d*."""
+    inline = _inline(rs, direction)[2]
+    if inline is not None:
+        return inline
+    lk = rs.scenario.link
+    spec = lk.impair_d1 if direction == "d1" else lk.impair_d2
+    try:
+        return parse_impairments(spec)
+    except ProfileError as exc:
+        raise ScenarioError(f"{rs.scenario.source}: [link] impair_{direction}: {exc}") from None
+
+
+def link(rs: RunSpec) -> LinkSetup:
+    return LinkSetup(delay_profile(rs, "d1"), delay_profile(rs, "d2"), rs.scenario.delay.history == "initial",
+                     loss_model(rs, "d1"), loss_model(rs, "d2"), rs.seed,
+                     impairments(rs, "d1"), impairments(rs, "d2"))
+
+
+def longest_delay_s(rs: RunSpec, ls: LinkSetup, direction: str, message_bytes: int) -> float:
+    """The longest delay the direction's link may impose on a message of at most message_bytes [s]:
+    its bound T or its profile's maximum, whichever is larger, plus what the impairments add
+    (jitter to a 1e-9 tail, a full rate queue, the longest slot). What a receiver and the proxy
+    accept as plausible (teleop/net/security.py)."""
+    T = rs.bounds[0] if direction == "d1" else rs.bounds[1]
+    peak = ls.delay(direction).assumption3(T, rs.scenario.delay.mu, rs.duration_s)["max_delay_s"]
+    return max(T, peak) + ls.impair(direction).max_extra_s(message_bytes)
+
+
+def assumption3(rs: RunSpec, ls: LinkSetup | None = None) -> dict[str, dict]:
+    """Per direction, where and how much its delay profile breaks Assumption 3 at the case bounds
+    (DelayProfile.assumption3). Jitter is not in it: a random delay has no rate bound."""
+    ls = ls or link(rs)
+    return {d: ls.delay(d).assumption3(T, rs.scenario.delay.mu, rs.duration_s)
+            for d, T in zip(("d1", "d2"), rs.bounds)}
+
+
+def supervision(rs: RunSpec, site: str) -> SupervisionParams:
+    """The link supervisor of 'leader' (watching d1) or 'follower' (watching d2)."""
+    sv, k_g = rs.scenario.supervision, rs.scenario.coupling.k_g
+    T1, T2 = rs.bounds
+    decel = np.array([sv.decel_v_mps2, sv.decel_w_radps2])
+    leader_site = site == "leader"
+    return SupervisionParams(
+        bridge_after=sv.bridge_after_s, stop_after=sv.stop_after_s, resume_after=sv.resume_after_s,
+        recover_after=sv.recover_after_s,
+        # The leader's remote is z_s (velocity units); the follower's is q_m, scaled by k_g.
+        rate=decel if leader_site else decel / k_g,
+        stop_to_zero=0.0 if leader_site else 1.0,
+        hold_damping=sv.hold_damping_Nms if leader_site else 0.0,
+        brake_gain=0.0 if leader_site else sv.brake_gain_per_s,
+        jerk=sv.kf_jerk_follower if leader_site else sv.kf_jerk_leader,
+        sigma_pos=sv.kf_sigma_pos, sigma_vel=sv.kf_sigma_vel,
+        period=rs.period_ns * 1e-9, first_due=T1 if leader_site else T2)

@@ -1,0 +1,1 @@
+"""Numba set-up (`jit.kernel`) and the numerics both sites share (`signals`, `flnn`)."""

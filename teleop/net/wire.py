@@ -1,0 +1,500 @@
+"""Wire format of the state exchange and of the control plane (the one module that speaks msgpack).
+
+State message, one per exchange tick and direction, encoded as a msgpack array in a fixed order
+(positional: about 100 bytes, no key strings to parse, and "missing or extra field" becomes a
+length check). Item 0 is the protocol version, checked first, so a future layout is reported as
+"version", not as a schema error; the fields follow in the order of `STATE_FIELDS`, the one
+description of the message: the dataclass `StateMessage`, its checks, `encode`, `encode_state`'s
+and `decode`'s fast paths and decode's field-by-field checks are all derived from it, so a new
+field is one entry there. The table (rendered from it):
+
+{table}
+
+The array is followed by a 4-byte trailer, the CRC-32 (zlib, big-endian) of the bytes before it:
+what a link layer's frame check does, so that bits flipped on the way (netem's corrupt=P, or a
+real link) are rejected as "checksum" instead of read as another number. The checksum is no
+authentication (TLS and access control are): anyone can compute one.
+
+Strictness on the wire: integers must be msgpack ints (a bool is not an int), floats must be
+msgpack floats (an int in a float field is rejected: our encoder never writes one, so it means
+a foreign or buggy sender; a float32 cannot be told apart after unpacking and widens exactly, so
+it passes), all floats finite, all integers in [0, 2**63). Floats are written as
+float64 and round-trip bit-exactly (-0.0 and subnormals included). In Python, `StateMessage`
+accepts any real number for pos/vel and stores it as float.
+
+Control-plane objects are a msgpack array [version, map]: the map has str keys at every level
+and holds only nil, bool, int, finite float, str, bin, arrays and maps.
+
+Every rejection raises `WireError` whose `reason` is one of `REASONS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import re
+import zlib
+from typing import Any, NamedTuple
+
+import msgpack
+import numpy as np
+
+PROTOCOL_VERSION = 2  # 2: the scheme fields wave, force, energy (teleop/kernels/body.py)
+MAX_PAYLOAD_BYTES = 512  # a state message with a 64-char run id is < 200 bytes
+MAX_OBJ_BYTES = 8192  # control-plane objects: status reports, profile changes
+MAX_OBJ_DEPTH = 8  # nesting of arrays and maps in a control-plane object
+SENDERS = ("leader", "follower")
+
+REASONS = (
+    "oversize",  # payload longer than the limit (checked before unpacking)
+    "checksum",  # the CRC-32 trailer does not match the bytes (bits flipped on the way)
+    "malformed",  # not msgpack, truncated, or trailing bytes
+    "version",  # protocol version missing or different
+    "schema",  # not an array/map of the expected layout, or wrong map keys
+    "type",  # a field of the wrong type
+    "shape",  # pos or vel not of length 2
+    "range",  # integer out of [0, 2**63)
+    "nonfinite",  # NaN or infinite float
+    "dropped",  # drop notice carrying a state or no release time
+    "run_id",  # message of another run
+    "sender",  # unknown or unexpected sender
+    "future",  # well formed, but its time is ahead of the receiver's clock by more than the run allows
+)
+
+
+class Field(NamedTuple):
+    """One field of the state message. kind: "str"; "sender" (a str of SENDERS); "uint" (int in
+    [0, 2**63)); "uint?" (the same, or nil); "pair" (two finite floats); "float" (a finite
+    float); "flag" (a bool)."""
+
+    name: str
+    kind: str
+    default: Any
+    doc: str
+
+
+_REQUIRED = dataclasses.MISSING
+# The state message, items 1.. of the array (item 0 is PROTOCOL_VERSION).
+STATE_FIELDS = (
+    Field("run_id", "str", _REQUIRED, "run the message belongs to"),
+    Field("sender", "sender", _REQUIRED, '"leader" | "follower" (the site that sampled the state)'),
+    Field("seq", "uint", _REQUIRED, "sender's exchange tick index"),
+    Field("t_ns", "uint", _REQUIRED, "simulation time of the sample [ns]"),
+    Field("wall_ns", "uint", _REQUIRED, "sender wall clock at send, time.time_ns() [ns]"),
+    Field("pos", "pair", _REQUIRED, "leader: q_m [rad]; follower: z_s [m/s, rad/s]"),
+    Field("vel", "pair", _REQUIRED, "leader: qdot_m [rad/s]; follower: zdot_s [m/s^2, rad/s^2]"),
+    Field("release_ns", "uint?", None, "delivery time scheduled by the proxy [sim ns]; nil from a site"),
+    Field("epoch", "uint", 0, "proxy delay-profile epoch; 0 from a site"),
+    Field("dropped", "flag", False, "drop notice from the proxy: seq was lost, pos/vel are zeros"),
+    Field("wave", "pair", (0.0, 0.0), "the scheme's wave variable (wave variables); zeros otherwise"),
+    Field("force", "pair", (0.0, 0.0), "follower: the force at its channel port [N, N m]; leader: zeros"),
+    Field("energy", "float", 0.0, "sender's cumulative energy into the channel at its port [J]"),
+)
+# Rules across fields: (reason, detail, a Python expression over the field names that must hold).
+STATE_RULES = (
+    ("dropped", "a drop notice has zero pos/vel and a release time",
+     "dropped is False or (release_ns is not None and not (any(pos) or any(vel)))"),
+)
+
+_N_FIELDS = 1 + len(STATE_FIELDS)
+_INT_LIMIT = 2**63  # integers are int64 on the wire, non-negative
+_UNPACK_ERRORS = (ValueError, TypeError)  # msgpack's Format/Extra/Stack errors are ValueErrors
+# One packer, reused: the same bytes as packb without building a Packer per call (its pack runs
+# under the GIL, so threads cannot interleave in its buffer).
+_packb = msgpack.Packer(use_bin_type=True, autoreset=True).pack
+_isfinite = math.isfinite
+_crc32 = zlib.crc32
+CHECKSUM_BYTES = 4
+
+
+def seal(body: bytes) -> bytes:
+    """body followed by its CRC-32 trailer: a state message as it goes on the wire."""
+    return body + _crc32(body).to_bytes(CHECKSUM_BYTES, "big")
+
+
+def _unseal(data: bytes) -> bytes:
+    """The body of a sealed payload (size and CRC-32 checked), for unpacking."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError("type", f"payload must be bytes, got {type(data).__name__}")
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise WireError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
+    body = bytes(data[:-CHECKSUM_BYTES])
+    if len(data) < CHECKSUM_BYTES or _crc32(body) != int.from_bytes(data[-CHECKSUM_BYTES:], "big"):
+        raise WireError("checksum", f"CRC-32 of {len(data)} bytes does not match")
+    return body
+_WIRE_TYPE = {"str": "str", "sender": "str", "uint": "int", "uint?": "int or nil", "pair": "array", "float": "float",
+              "flag": "bool"}
+_PY_TYPE = {"str": str, "sender": str, "uint": int, "uint?": int | None, "pair": tuple[float, float], "float": float,
+            "flag": bool}
+
+
+class WireError(ValueError):
+    """A message rejected by the wire format; `reason` is one of `REASONS`."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+def _table() -> str:
+    rows = [f"    {'idx':<5}{'field':<12}{'kind':<8}meaning", f"    {0:<5}{'version':<12}{'int':<8}PROTOCOL_VERSION"]
+    rows += [f"    {i:<5}{f.name:<12}{f.kind:<8}{f.doc}" for i, f in enumerate(STATE_FIELDS, 1)]
+    return "\n".join(rows)
+
+
+__doc__ = __doc__.format(table=_table())
+
+
+# --- checks of one field, from its kind ---------------------------------------------------------
+# Python values (the constructor): normalize int-likes and reals, or raise.
+
+
+def _as_int(value: Any, name: str) -> int:
+    """A non-negative int64 from an int-like value (bool rejected)."""
+    if type(value) is not int:  # fast path for the common case first
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise WireError("type", f"{name} must be an int, got {type(value).__name__}")
+        value = int(value)
+    if not 0 <= value < _INT_LIMIT:
+        raise WireError("range", f"{name}={value} outside [0, 2**63)")
+    return value
+
+
+def _as_pair(value: Any, name: str) -> tuple[float, float]:
+    """Two finite floats from a length-2 sequence of reals (bools rejected)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise WireError("type", f"{name} must be a sequence of 2 floats")
+    if len(value) != 2:
+        raise WireError("shape", f"{name} has length {len(value)}, expected 2")
+    a, b = value
+    for x in (a, b):
+        if type(x) is not float and (isinstance(x, bool) or not isinstance(x, numbers.Real)):
+            raise WireError("type", f"{name} items must be floats, got {type(x).__name__}")
+    a, b = float(a), float(b)
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise WireError("nonfinite", f"{name}=({a}, {b})")
+    return a, b
+
+
+def _normalized(f: Field, value: Any) -> Any:
+    if f.kind in ("str", "sender"):
+        if not isinstance(value, str):
+            raise WireError("type", f"{f.name} must be a str")
+        if f.kind == "sender" and value not in SENDERS:
+            raise WireError("sender", f"unknown sender {value!r}")
+        return value
+    if f.kind == "flag":
+        if not isinstance(value, bool):
+            raise WireError("type", f"{f.name} must be a bool")
+        return value
+    if f.kind == "uint?" and value is None:
+        return None
+    if f.kind in ("uint", "uint?"):
+        return _as_int(value, f.name)
+    if f.kind == "float":
+        if type(value) is not float and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
+            raise WireError("type", f"{f.name} must be a float, got {type(value).__name__}")
+        if not math.isfinite(value):
+            raise WireError("nonfinite", f"{f.name}={value}")
+        return float(value)
+    return _as_pair(value, f.name)
+
+
+# Wire values (decode's slow path): msgpack types exactly, then the values.
+
+
+def _wire_type_ok(f: Field, value: Any) -> bool:
+    if f.kind in ("str", "sender"):
+        return type(value) is str
+    if f.kind == "flag":
+        return type(value) is bool
+    if f.kind == "uint?" and value is None:
+        return True
+    if f.kind in ("uint", "uint?"):
+        return type(value) is int
+    if f.kind == "float":
+        return type(value) is float
+    if type(value) is not list:
+        return False
+    if len(value) != 2:
+        raise WireError("shape", f"{f.name} has length {len(value)}, expected 2")
+    if type(value[0]) is not float or type(value[1]) is not float:
+        raise WireError("type", f"{f.name} items must be floats")
+    return True
+
+
+def _check_wire_value(f: Field, value: Any) -> None:
+    if f.kind == "sender" and value not in SENDERS:
+        raise WireError("sender", f"unknown sender {value!r}")
+    if f.kind in ("uint", "uint?") and value is not None and not 0 <= value < _INT_LIMIT:
+        raise WireError("range", f"{f.name}={value} outside [0, 2**63)")
+    if f.kind == "float" and not _isfinite(value):
+        raise WireError("nonfinite", f"{f.name}={value}")
+    if f.kind == "pair" and not (_isfinite(value[0]) and _isfinite(value[1])):
+        raise WireError("nonfinite", f"{f.name}=({value[0]}, {value[1]})")
+
+
+# Fast paths: one combined test per message, written out as Python source from the kinds.
+
+
+def _fast_test(f: Field, x: str, parts: tuple[str, str] | None = None) -> str:
+    """A Python expression true iff the (wire-typed) value in variable x is valid for f; a pair
+    comes as a list x, or as two floats `parts` (encode_state's arguments)."""
+    uint = f"type({x}) is int and 0 <= {x} < _INT_LIMIT"
+    if f.kind == "str":
+        return f"type({x}) is str"
+    if f.kind == "sender":
+        return f"type({x}) is str and {x} in SENDERS"
+    if f.kind == "uint":
+        return uint
+    if f.kind == "uint?":
+        return f"({x} is None or ({uint}))"
+    if f.kind == "flag":
+        return f"({x} is False or {x} is True)"
+    if f.kind == "float":
+        return f"type({x}) is float and _isfinite({x})"
+    a, b = parts or (f"{x}[0]", f"{x}[1]")
+    shape = "" if parts else f"type({x}) is list and len({x}) == 2 and "
+    return f"{shape}type({a}) is float and type({b}) is float and _isfinite({a}) and _isfinite({b})"
+
+
+def _generate() -> str:
+    """The source of encode, encode_state, decode, _message and the rules' tests (_RULES)."""
+    names = [f.name for f in STATE_FIELDS]
+    rules = " and ".join(f"({expr})" for _, _, expr in STATE_RULES) or "True"
+    # encode_state: pairs as two floats each; a site's own message takes the fast path.
+    # Its floats: each must be a float, and all finite, tested at once on their sum (NaN and ±inf
+    # propagate through it; a finite sum that overflows only sends a valid message the slow way).
+    args, values, tests, floats = [], [], [], []
+    for f in STATE_FIELDS:
+        if f.kind == "pair":
+            a, b = f"{f.name}0", f"{f.name}1"
+            args += [a, b] if f.default is _REQUIRED else [f"{a}={f.default[0]!r}", f"{b}={f.default[1]!r}"]
+            values.append(f"({a}, {b})")
+            floats += [a, b]
+        else:
+            args.append(f.name if f.default is _REQUIRED else f"{f.name}={f.default!r}")
+            values.append(f.name)
+            if f.kind == "float":
+                floats.append(f.name)
+            else:
+                tests.append(_fast_test(f, f.name))
+    tests += [f"type({x}) is float" for x in floats] + [f"_isfinite({' + '.join(floats)})"]
+    # The rule reads the pair names: in encode_state they are tuples of the arguments.
+    pair_binds = "".join(f"    {f.name} = ({f.name}0, {f.name}1)\n" for f in STATE_FIELDS if f.kind == "pair")
+    wire_names = [f"f_{n}" for n in names]
+    wire_rule = re.sub(rf"\b({'|'.join(names)})\b", r"f_\1", rules)
+    decode_tests = [_fast_test(f, f"f_{f.name}") for f in STATE_FIELDS]
+    return f"""
+def encode(msg):
+    data = seal(_packb([PROTOCOL_VERSION, {", ".join(f"msg.{n}" for n in names)}]))
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise WireError("oversize", f"{{len(data)}} bytes > {{MAX_PAYLOAD_BYTES}}")
+    return data
+
+
+def encode_state({", ".join(args)}):
+{pair_binds}    if ({" and ".join(tests)} and {rules}):
+        data = seal(_packb([PROTOCOL_VERSION, {", ".join(n for n in names)}]))
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise WireError("oversize", f"{{len(data)}} bytes > {{MAX_PAYLOAD_BYTES}}")
+        return data
+    return encode(StateMessage({", ".join(values)}))
+
+
+def decode(data, *, run_id, sender):
+    items = _unpack(_unseal(data), MAX_PAYLOAD_BYTES)
+    if type(items) is list and len(items) == _N_FIELDS:
+        f_version, {", ".join(wire_names)} = items
+        if (type(f_version) is int and f_version == PROTOCOL_VERSION and {" and ".join(decode_tests)}
+                and f_run_id == run_id and f_sender == sender and {wire_rule}):
+            return _message({", ".join(wire_names)})
+    return _decode_slowly(items, run_id, sender)
+
+
+def _message({", ".join(wire_names)}):
+    msg = object.__new__(StateMessage)
+    msg.__dict__.update({", ".join(f"{n}=({w}[0], {w}[1])" if f.kind == "pair" else f"{n}={w}"
+                                   for n, w, f in zip(names, wire_names, STATE_FIELDS))})
+    return msg
+
+""" + "".join(f"""
+def _rule_{i}({", ".join(names)}):
+    return {expr}
+""" for i, (_, _, expr) in enumerate(STATE_RULES)) + f"""
+_RULES = ({"".join(f"_rule_{i}, " for i in range(len(STATE_RULES)))})
+"""
+
+
+def _post_init(self) -> None:
+    put = object.__setattr__  # frozen: normalize in place once
+    for f in STATE_FIELDS:
+        put(self, f.name, _normalized(f, getattr(self, f.name)))
+    for (reason, detail, _), holds in zip(STATE_RULES, _RULES):
+        if not holds(*(getattr(self, f.name) for f in STATE_FIELDS)):
+            raise WireError(reason, detail)
+
+
+StateMessage = dataclasses.make_dataclass(
+    "StateMessage", [(f.name, _PY_TYPE[f.kind]) if f.default is _REQUIRED else (f.name, _PY_TYPE[f.kind], f.default)
+                     for f in STATE_FIELDS],
+    frozen=True, namespace={"__post_init__": _post_init, "__module__": __name__})
+StateMessage.__doc__ = """One timestamped state sample of a site, as sent and as delivered (STATE_FIELDS).
+
+Construction validates every field (raising `WireError`), so an existing message always
+encodes and decodes back to an equal one."""
+
+exec(compile(_generate(), f"<{__name__} generated from STATE_FIELDS>", "exec"), globals())
+encode.__doc__ = """The msgpack bytes of `msg` (at most MAX_PAYLOAD_BYTES, else WireError "oversize")."""
+encode_state.__doc__ = """encode(StateMessage(...)) of these fields without building the message: the per-tick path
+of the sites and the proxy, a pair passed as two floats (pos0, pos1, ...). Python ints and finite
+floats of our own take the fast path; anything else goes through StateMessage, which normalizes
+or raises exactly as it does."""
+decode.__doc__ = """The state message in `data`, which must belong to `run_id` and come from `sender`.
+
+Raises WireError on any defect; checks run from the cheapest and most structural (size,
+msgpack, version, layout, types) to the contextual (run id, sender). A valid message of the
+expected run and sender passes one combined test; anything else is examined field by field
+for the reason."""
+
+
+def _int_bytes(v):
+    """msgpack's size of non-negative integers v (array): 1, 2, 3, 5 or 9 bytes."""
+    return np.where(v < 128, 1, np.where(v < 256, 2, np.where(v < 65536, 3, np.where(v < 2**32, 5, 9))))
+
+
+def state_sizes(run_id: str, sender: str, seq, t_ns) -> "np.ndarray":
+    """Wire sizes [bytes] of the state messages (seq, t_ns arrays) a site sends: what the proxy's
+    rate= model serialises. The sender's wall clock (time.time_ns(), past 2**32) always takes 9;
+    every float takes 9 whatever its value."""
+    seq, t_ns = np.asarray(seq, dtype=np.int64), np.asarray(t_ns, dtype=np.int64)
+    base = len(encode_state(run_id, sender, 0, 0, 2**62, 0.0, 0.0, 0.0, 0.0))
+    return base + (_int_bytes(seq) - 1) + (_int_bytes(t_ns) - 1)
+
+
+def _unpack(data: bytes, limit: int) -> Any:
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError("type", f"payload must be bytes, got {type(data).__name__}")
+    if len(data) > limit:
+        raise WireError("oversize", f"{len(data)} bytes > {limit}")
+    try:
+        return msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except _UNPACK_ERRORS as exc:
+        raise WireError("malformed", type(exc).__name__) from None
+
+
+def _check_version(items: Any) -> None:
+    if not isinstance(items, list) or not items:
+        raise WireError("schema", "not a non-empty msgpack array")
+    version = items[0]
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise WireError("version", f"got {version!r}, expected {PROTOCOL_VERSION}")
+
+
+def _decode_slowly(items, run_id: str, sender: str):
+    """decode's checks one by one, in order: the first defect found is the reason raised."""
+    _check_version(items)
+    if len(items) != _N_FIELDS:
+        raise WireError("schema", f"{len(items)} fields, expected {_N_FIELDS}")
+    values = items[1:]
+    for f, value in zip(STATE_FIELDS, values):   # wire types (a pair's shape and items too)
+        if not _wire_type_ok(f, value):
+            raise WireError("type", f"{f.name} must be {_WIRE_TYPE[f.kind]}")
+    for f, value in zip(STATE_FIELDS, values):   # the values, as StateMessage checks them
+        _check_wire_value(f, value)
+    for (reason, detail, _), holds in zip(STATE_RULES, _RULES):
+        if not holds(*values):
+            raise WireError(reason, detail)
+    msg = dict(zip((f.name for f in STATE_FIELDS), values))
+    if msg["run_id"] != run_id:
+        raise WireError("run_id", f"message of run {msg['run_id']!r}")
+    if msg["sender"] != sender:
+        raise WireError("sender", f"from {msg['sender']!r}, expected {sender!r}")
+    return _message(*values)
+
+
+class RejectCounter:
+    """Decodes the state messages of one (run, sender) stream, counting rejections by reason.
+
+    The control loop calls `try_decode` and never sees an exception. Not thread-safe: use one
+    per consuming thread.
+    """
+
+    def __init__(self, *, run_id: str, sender: str) -> None:
+        self.run_id = run_id
+        self.sender = sender
+        self.accepted = 0
+        self._rejected = dict.fromkeys(REASONS, 0)
+
+    def try_decode(self, data: bytes) -> StateMessage | None:
+        """The decoded message, or None (counted under its reason) if `data` is rejected."""
+        try:
+            msg = decode(data, run_id=self.run_id, sender=self.sender)
+        except WireError as exc:
+            self._rejected[exc.reason] += 1
+            return None
+        self.accepted += 1
+        return msg
+
+    def reject(self, reason: str) -> None:
+        """Count a message that decoded but that the receiver refuses (reason in REASONS, e.g. future)."""
+        self._rejected[reason] += 1
+        self.accepted -= 1
+
+    @property
+    def rejected(self) -> int:
+        """Total number of rejected payloads."""
+        return sum(self._rejected.values())
+
+    def counts(self) -> dict[str, int]:
+        """Rejections per reason, every reason present (stable keys for status reports)."""
+        return dict(self._rejected)
+
+
+def _check_obj(value: Any, depth: int) -> None:
+    """Raise WireError unless `value` is a control-plane value (see module doc)."""
+    if value is None or isinstance(value, (bool, str, bytes)):
+        return
+    if isinstance(value, int):
+        if not -_INT_LIMIT <= value < _INT_LIMIT:
+            raise WireError("range", f"int {value} outside int64")
+        return
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise WireError("nonfinite", repr(value))
+        return
+    if depth >= MAX_OBJ_DEPTH:
+        raise WireError("schema", f"nested deeper than {MAX_OBJ_DEPTH}")
+    if type(value) in (list, tuple):  # exact: msgpack.ExtType is a namedtuple
+        for item in value:
+            _check_obj(item, depth + 1)
+    elif type(value) is dict:
+        for key, item in value.items():
+            if type(key) is not str:
+                raise WireError("schema", f"map key {key!r} is not a str")
+            _check_obj(item, depth + 1)
+    else:
+        raise WireError("type", f"{type(value).__name__} is not a control-plane type")
+
+
+def encode_obj(obj: dict[str, Any]) -> bytes:
+    """The msgpack bytes of a control-plane map (WireError if invalid or > MAX_OBJ_BYTES)."""
+    if not isinstance(obj, dict):
+        raise WireError("schema", "a control-plane object is a dict")
+    _check_obj(obj, 1)
+    data = msgpack.packb([PROTOCOL_VERSION, obj], use_bin_type=True)
+    if len(data) > MAX_OBJ_BYTES:
+        raise WireError("oversize", f"{len(data)} bytes > {MAX_OBJ_BYTES}")
+    return data
+
+
+def decode_obj(data: bytes) -> dict[str, Any]:
+    """The control-plane map in `data` (arrays come back as lists); WireError on any defect."""
+    items = _unpack(data, MAX_OBJ_BYTES)
+    _check_version(items)
+    if len(items) != 2 or not isinstance(items[1], dict):
+        raise WireError("schema", "expected [version, map]")
+    _check_obj(items[1], 1)
+    return items[1]

@@ -1,0 +1,68 @@
+"""Rerun recordings of a run: the one package that speaks Rerun (the control code never imports it).
+
+Every process of a run logs into ONE recording: application id `teleop`, recording id = the run
+id. The leader, the follower and the proxy each open their own stream (`python -m leader_site`,
+`follower_site`, `netem`), `teleop launch` merges their files, `teleop simulate` logs the whole
+run from its trajectory after the run, through the same code (`SiteLog.columns`, one block
+of named columns).
+
+Sinks: `--rerun save|connect [URL]|spawn|off`, the same flag in every program (`sink.py`).
+
+Timelines: `sim_time` (duration, the tick time t_j = j·period, exact in ns) on everything;
+`wall_time` (timestamp) where it differs: the wall clock at which a site committed each row (the
+end of its tick) and at which the proxy forwarded each message.
+
+Entities. A site's row columns (trajectory.columns(scheme, site)) are grouped into a
+few Scalars entities, one per plot (GROUPS; the link columns, trajectory.LINK_FIELDS, into
+/<site>/link; any other column into /<site>/other, so a new column is recorded without a change
+here); SeriesLines names every series ("q_m 1", "u_s ω", ...), `series_of` says which series of
+which entity holds a column, and the blueprint's views pick series from these entities.
+
+| path                                   | what                                                     |
+|----------------------------------------|----------------------------------------------------------|
+| /leader/coordination                   | q_m, then k_g q_m and z_s(t − d1) as the controller used it (used1; else e_m + k_g q_m, (8)) |
+| /leader/torques, /leader/errors        | τ_m, τ_K, τ_nn, τ_δ, τ_damp, τ_h; q̇_m, e_m, r_m, ‖Ŵ_m‖   |
+| /follower/coordination                 | v_s, z_s, then k_g q_m(t − d2) as the controller used it (used2; else e_s + z_s, (9)) |
+| /follower/forces, errors, motion       | u_s and its parts, f_e; e_s, r_s, ż_s, ‖Ŵ_s‖; pose, v_y, μ_c, μ_v |
+| /<site>/link                           | d_k, age_k, link_k (code), used_k, due_k                 |
+| /<site>/link_state                     | the link monitor's state (StateChange, at each change)   |
+| /<site>/events                         | text log: link transitions, the end of the run           |
+| /leader/arm/links                      | the 2-DOF arm in 3D (links and joints), 20 Hz            |
+| /follower/top/robot, /follower/top/trail | top view: body with a nose (the heading) and the lateral-slip arrow; its trail; 20 Hz (2D views draw y down: y and φ are logged negated) |
+| /link/d1|d2/delay                      | `teleop simulate`: imposed and achieved delay of each message received (teleop/results/realised.py) |
+| /netem/d1|d2/{imposed,achieved,dropped}| per message: imposed delay, achieved delay (real time only), drops so far |
+| /netem/events                          | profile changes                                          |
+
+Per-weight values of Ŵ_m, Ŵ_s are not in the rows (only their norms W_m_norm, W_s_norm), so only
+the norms are logged.
+
+Cost: the sites hand over their rows in blocks (the row recorder's FLUSH_ROWS) and a block goes
+out as one `send_columns` chunk per entity, one chunk per tick (`SiteLog.step`), so no tick
+waits for a whole block: a chunk costs ~0.1-0.2 ms whatever its length. `make bench` prints what
+this adds to a site's per-tick CPU time. Nothing here may raise into a control loop: a failure
+warns once and turns the recording off. The SDK's batcher writes to the file every 200 ms, so a
+killed process's file holds all but its last moments (readable, without footer); close() (in the
+sites' `finally`, so also on SIGTERM) writes the footer.
+"""
+
+from teleop.recording.blueprint import make_blueprint
+from teleop.recording.netemlog import NetemLog
+from teleop.recording.runs import merge, record_run, record_simulation, rerun_cli
+from teleop.recording.sink import (
+                                   APP_ID,
+                                   DEFAULT_URL,
+                                   FILE_NAME,
+                                   MODES,
+                                   RerunSink,
+                                   add_rerun_args,
+                                   for_children,
+                                   has_display,
+                                   resolve,
+                                   viewer_listening,
+)
+from teleop.recording.sitelog import Geometry, SiteLog
+from teleop.recording.stream import Recording, open_recording
+
+__all__ = ["APP_ID", "DEFAULT_URL", "FILE_NAME", "MODES", "Geometry", "NetemLog", "Recording", "RerunSink", "SiteLog",
+           "add_rerun_args", "for_children", "has_display", "make_blueprint", "merge", "open_recording",
+           "record_run", "record_simulation", "rerun_cli", "resolve", "viewer_listening"]

@@ -1,0 +1,72 @@
+"""What the proxy logs: per message of each direction, the imposed and achieved delay and the
+drops so far, buffered and sent every NETEM_FLUSH messages."""
+
+import time
+
+import numpy as np
+
+from teleop.recording.stream import Recording
+
+NETEM_FLUSH = 1000          # proxy messages buffered per direction before they are sent
+
+
+class NetemLog:
+    """Per message of each direction: imposed delay (release − send, simulation time), achieved
+    delay (forward − send, wall clock; real time only: in lockstep the release is virtual and
+    the message is forwarded at once), drops so far. Buffered, sent every NETEM_FLUSH messages."""
+
+    FIELDS = 4  # send_t_ns, imposed_ns, achieved_ns (or -1), dropped (0/1)
+
+    def __init__(self, rec: Recording, realtime: bool):
+        self.rec, self.realtime = rec, realtime
+        self.buf = {d: np.empty((NETEM_FLUSH, self.FIELDS), dtype=np.int64) for d in ("d1", "d2")}
+        self.wall = {d: np.empty(NETEM_FLUSH, dtype=np.int64) for d in ("d1", "d2")}
+        self.n = {"d1": 0, "d2": 0}
+        self.dropped = {"d1": 0, "d2": 0}
+        self.latest_t_ns = 0     # the newest send time seen: when a profile change takes effect
+        rr = rec.rr
+        for d in ("d1", "d2"):
+            rec.guard(rec.static, f"/netem/{d}/imposed", rr.SeriesLines(names=[f"{d} imposed"]))
+            rec.guard(rec.static, f"/netem/{d}/achieved", rr.SeriesLines(names=[f"{d} achieved"]))
+            rec.guard(rec.static, f"/netem/{d}/dropped", rr.SeriesLines(names=[f"{d} dropped (count)"]))
+
+    def message(self, direction: str, send_t_ns: int, send_wall_ns: int, release_ns: int,
+                forward_wall_ns: int | None, dropped: bool) -> None:
+        k = self.n[direction]
+        row = self.buf[direction][k]
+        self.latest_t_ns = max(self.latest_t_ns, send_t_ns)
+        row[0] = send_t_ns
+        row[1] = release_ns - send_t_ns
+        row[2] = forward_wall_ns - send_wall_ns if (self.realtime and forward_wall_ns and not dropped) else -1
+        row[3] = 1 if dropped else 0
+        self.wall[direction][k] = forward_wall_ns or send_wall_ns
+        self.n[direction] = k + 1
+        if k + 1 == NETEM_FLUSH:
+            self.flush(direction)
+
+    def flush(self, direction: str | None = None) -> None:
+        for d in ([direction] if direction else ["d1", "d2"]):
+            if self.n[d]:
+                self.rec.guard(self._send, d, self.buf[d][:self.n[d]], self.wall[d][:self.n[d]])
+                self.n[d] = 0
+
+    def _send(self, d: str, rows: np.ndarray, wall: np.ndarray) -> None:
+        rec = self.rec
+        order = np.argsort(rows[:, 0], kind="stable")
+        rows, wall = rows[order], wall[order]
+        times = rec._times(rows[:, 0], wall)
+        rec.scalars(f"/netem/{d}/imposed", times, rows[:, 1] * 1e-9)
+        drops = self.dropped[d] + np.cumsum(rows[:, 3])
+        self.dropped[d] = int(drops[-1])
+        rec.scalars(f"/netem/{d}/dropped", times, drops.astype(np.float64))
+        ok = np.flatnonzero(rows[:, 2] >= 0)
+        if ok.size:
+            rec.scalars(f"/netem/{d}/achieved", rec._times(rows[ok, 0], wall[ok]), rows[ok, 2] * 1e-9)
+
+    def event(self, text: str) -> None:
+        """A line in /netem/events, at the newest message's simulation time (safe from any thread)."""
+        self.rec.event(self.latest_t_ns * 1e-9, time.time_ns(), "netem", text)
+
+    def close(self) -> None:
+        self.flush()
+        self.rec.close()

@@ -1,0 +1,169 @@
+"""What a site logs: its rows, block by block, as a few Scalars entities, the link monitor's state
+changes, and two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its trail)."""
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from leader_site.kinematics import arm_points, link_lengths
+from teleop.config import system
+from teleop.link.supervision import STATES
+from teleop.recording.entities import column_groups, series_names
+from teleop.recording.stream import Recording, offsets
+from teleop.results import trajectory
+
+VIEW_HZ = 20.0              # the arm drawing, the robot's top view and its trail
+SLIP_ARROW_S = 2.0          # the lateral-slip arrow is v_y times this long [s]
+NOSE = 0.6                  # the body outline's front point sits this far (× a) ahead: the heading
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """What the drawings need, from the scenario's plant parameters."""
+
+    k_g: float
+    L1_m: float      # leader link 1 (θ3 = L1 l2 m2, θ5 = l2 m2 g)
+    l2_m: float      # leader link 2 to its centre of mass (θ2 = m2 l2²)
+    half_length_m: float  # follower wheel offsets a, b: the body box
+    half_width_m: float
+
+    @classmethod
+    def of(cls, rs) -> "Geometry":
+        lp, fp = system.leader(rs).plant, system.follower(rs).plant
+        L1, l2 = link_lengths(lp.theta2, lp.theta3, lp.theta5, fp.g)
+        return cls(rs.scenario.coupling.k_g, L1, l2, fp.a, fp.b)
+
+
+_DONE = object()
+
+
+class SiteLog:
+    """A site's rows, block by block, into /<site>/... (the networked sites hand over each block
+    of rows as they write it; `teleop simulate` hands over its whole trajectory).
+
+    In a control loop a block is not sent at once (two dozen chunks, a few ms, would make one
+    tick late every block): `rows` queues it and `step`, called once per tick, sends one chunk."""
+
+    def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int):
+        self.rec, self.site, self.column_spec = rec, site, tuple(columns)
+        self.geo, self.period_ns = geometry, period_ns
+        self.link = next((n for n, _ in self.column_spec if n.startswith("link")), None)
+        self.used = next((n for n, _ in self.column_spec if n.startswith("used")), None)
+        self.prev_state = None
+        self.every = max(1, round(1e9 / (VIEW_HZ * period_ns)))
+        self.pending: deque = deque()   # generators, one per queued block: each next() sends one chunk
+        self.groups = column_groups(site, self.column_spec)
+        self.names = series_names(site, self.column_spec)
+        rec.logs.append(self)
+        rec.guard(self._statics)
+
+    def _statics(self) -> None:
+        rr, s = self.rec.rr, self.site
+        for path, names in self.names.items():
+            self.rec.static(path, rr.SeriesLines(names=names))
+        if s == "leader":
+            # negative radii: UI points (the same thickness at any zoom)
+            self.rec.static("/leader/arm/base", rr.LineStrips3D([[[0, 0, -0.1], [0, 0, 0]]], colors=[[120, 120, 120]],
+                                                                radii=[-2.0]))
+            self.rec.static("/leader/arm/links", rr.LineStrips3D.from_fields(radii=[-2.5], colors=[[230, 160, 40]]))
+            self.rec.static("/leader/arm/links", rr.Points3D.from_fields(radii=[-5.0], colors=[[240, 240, 240]]))
+        else:
+            self.rec.static("/follower/top/robot", rr.LineStrips2D.from_fields(colors=[[230, 160, 40]], radii=[-1.5]))
+            self.rec.static("/follower/top/robot", rr.Arrows2D.from_fields(colors=[[80, 200, 255]], radii=[-1.5]))
+            self.rec.static("/follower/top/trail", rr.Points2D.from_fields(colors=[[150, 150, 150]], radii=[-1.0]))
+
+    def rows(self, first: int, block: np.ndarray, wall_ns: np.ndarray | None = None) -> None:
+        """The recorder's sink: block (n, width) of rows first..first+n-1 (copied: the recorder
+        reuses its buffer), queued for `step`."""
+        if self.rec.ok:
+            cols = trajectory.split(block.copy(), self.column_spec)
+            self.pending.append(self._sends(first, cols, None if wall_ns is None else wall_ns.copy()))
+
+    def step(self) -> None:
+        """Send one queued chunk, if any (once per tick)."""
+        if self.pending and self.rec.ok:
+            self.rec.guard(self._advance)
+
+    def _advance(self) -> None:
+        if next(self.pending[0], _DONE) is _DONE:
+            self.pending.popleft()
+
+    def drain(self) -> None:
+        """Send everything queued."""
+        while self.pending and self.rec.ok:
+            self.rec.guard(self._advance)
+
+    def columns(self, first: int, cols: dict[str, np.ndarray], wall_ns: np.ndarray | None = None) -> None:
+        """Rows first..first+n-1 as named columns (trajectory.split of the rows), sent now."""
+        self.pending.append(self._sends(first, cols, wall_ns))
+        self.drain()
+
+    def _sends(self, first: int, cols: dict[str, np.ndarray], wall_ns):
+        """Send the block's chunks, yielding after each."""
+        rec, s = self.rec, self.site
+        n = len(next(iter(cols.values())))
+        if n == 0:
+            return
+        j = np.arange(first, first + n, dtype=np.int64)
+        times = rec._times(j * self.period_ns, wall_ns)
+        k_g = self.geo.k_g
+        for path, group in self.groups:
+            parts = [cols[name].reshape(n, width) for name, width in group]
+            if path.endswith("/coordination"):
+                if s == "leader":
+                    z = cols[self.used][:, :2] if self.used else cols["e_m"] + k_g * cols["q_m"]   # (8)
+                    parts += [k_g * cols["q_m"], z]
+                else:
+                    parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
+            rec.scalars(path, times, np.concatenate(parts, axis=1))
+            yield
+        if self.link:
+            self._link_state(j, wall_ns, cols[self.link])
+            yield
+        pick = np.flatnonzero(j % self.every == 0)
+        if pick.size:
+            sub = rec._times(j[pick] * self.period_ns, None if wall_ns is None else wall_ns[pick])
+            if s == "leader":
+                self._arm(sub, cols["q_m"][pick])
+            else:
+                self._top(sub, cols["pose"][pick], cols["v_y"][pick])
+
+    def _link_state(self, j: np.ndarray, wall_ns, code: np.ndarray) -> None:
+        """Only the transitions: a StateChange where the code differs from the row before."""
+        c = np.where(np.isfinite(code) & (code >= 0) & (code < 64), code, -1).astype(np.int64)
+        change = np.flatnonzero(np.diff(c, prepend=-2 if self.prev_state is None else self.prev_state))
+        self.prev_state = int(c[-1])
+        if change.size:
+            names = [STATES[k] if 0 <= k < len(STATES) else "" for k in c[change]]
+            times = self.rec._times(j[change] * self.period_ns, None if wall_ns is None else wall_ns[change])
+            self.rec.columns(f"/{self.site}/link_state", times, self.rec.rr.StateChange.columns(state=names))
+
+    def _arm(self, times, q: np.ndarray) -> None:
+        """One chunk: the links as a line strip and the joints as points, one entity."""
+        rec, rr, n = self.rec, self.rec.rr, len(q)
+        p = arm_points(q, self.geo.L1_m, self.geo.l2_m)
+        rec.send("/leader/arm/links", times, [(rr.LineStrips3D.descriptor_strips(), rec.strips(p), offsets(n, 1)),
+                                              (rr.Points3D.descriptor_positions(), rec.points(p.reshape(-1, 3)),
+                                               offsets(n, 3))])
+
+    def _top(self, times, pose: np.ndarray, v_y: np.ndarray) -> None:
+        rr = self.rec.rr
+        """Two chunks: the robot (its body box with a nose at the front: the heading; the lateral
+        slip arrow) and its trail (its own entity: the view shows its whole history)."""
+        x, y, phi = pose[:, 0], -pose[:, 1], -pose[:, 2]     # screen y points down: mirror y
+        c, s = np.cos(phi), np.sin(phi)
+        a, b = self.geo.half_length_m, self.geo.half_width_m
+        outline = np.array([[a, b], [-a, b], [-a, -b], [a, -b], [a + NOSE * a, 0.0], [a, b]])
+        box = np.empty((len(x), len(outline), 2))
+        box[:, :, 0] = x[:, None] + outline[:, 0] * c[:, None] - outline[:, 1] * s[:, None]
+        box[:, :, 1] = y[:, None] + outline[:, 0] * s[:, None] + outline[:, 1] * c[:, None]
+        rec, one = self.rec, offsets(len(x), 1)
+        centre = rec.points(np.stack([x, y], axis=1))
+        # lateral slip along the body's y axis: (−sin φ, cos φ) in the world, (sin φ', −cos φ') on
+        # the mirrored screen (φ' = −φ)
+        slip = SLIP_ARROW_S * v_y[:, None] * np.stack([s, -c], axis=1)
+        rec.send("/follower/top/robot", times, [(rr.LineStrips2D.descriptor_strips(), rec.strips(box), one),
+                                                (rr.Arrows2D.descriptor_origins(), centre, one),
+                                                (rr.Arrows2D.descriptor_vectors(), rec.points(slip), one)])
+        rec.send("/follower/top/trail", times, [(rr.Points2D.descriptor_positions(), centre, one)])

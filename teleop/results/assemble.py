@@ -1,0 +1,153 @@
+"""A run's results from its processes' outputs: metrics.json, trajectory.npz and the figures.
+
+The processes of a networked run (the proxy and the two sites, started by `teleop launch` or by
+Docker Compose) each leave their own outputs in DIR/leader, DIR/follower and DIR/netem: rows.f64,
+arrivals.i64, timing.f64, events.jsonl, meta.json. This module joins them into the run's
+metrics (the simulation's keys plus `link`, `timing` and `processes`) and its aligned trajectory.
+"""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from teleop.config import system
+from teleop.link import supervision
+from teleop.results import realised, trajectory
+from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
+from teleop.results.outputs import write_json, write_npz
+from teleop.results.report import run_metadata
+
+
+def _percentiles(x: np.ndarray) -> dict[str, float]:
+    if x.size == 0:
+        return {"p50": None, "p99": None, "max": None}
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
+
+
+def _load_rows(d: Path, width: int) -> np.ndarray:
+    return np.fromfile(d / "rows.f64", dtype=np.float64).reshape(-1, width)
+
+
+def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> tuple[dict, dict]:
+    """Per direction: counts, the delay error, Assumption 3 and the realised link (teleop/results/realised.py);
+    and the series of the link figure."""
+    out = {}
+    ls = system.link(rs)
+    a3 = system.assumption3(rs, ls)
+    log = None if direct else realised.read_proxy_log(stage)
+    series = {}
+    for direction, receiver, sender in (("d1", "leader", "follower"), ("d2", "follower", "leader")):
+        rmeta = json.loads((stage / receiver / "meta.json").read_text())
+        smeta = json.loads((stage / sender / "meta.json").read_text())
+        arr = np.fromfile(stage / receiver / "arrivals.i64", dtype=np.int64).reshape(-1, 4)
+        achieved_ms = (arr[:, 2] - arr[:, 1]) * 1e-6
+        error_ms = achieved_ms - arr[:, 3] * 1e-6
+        out[direction] = {"sent": smeta["sent"], "delivered": rmeta["delivered"],
+                          "dropped": rmeta["drop_notices"] if not direct else 0,
+                          "rejected": rmeta["rejected"] + rmeta["stale"],
+                          "delay_error_ms": _percentiles(error_ms), "assumption3": a3[direction],
+                          "realised": None}
+        if log is not None:
+            out[direction]["realised"], series[direction] = realised.networked(rs, ls, direction, log[direction], arr,
+                                                                               rmeta, clock)
+    return out, series
+
+
+def timing_metrics(stage: Path, period_s: float) -> dict:
+    out = {}
+    for site in ("leader", "follower"):
+        meta = json.loads((stage / site / "meta.json").read_text())
+        late_ms = np.fromfile(stage / site / "timing.f64", dtype=np.float64) * 1e-6
+        out[site] = {"tick_lateness_ms": _percentiles(late_ms),
+                     "overruns": int(np.sum(late_ms > period_s * 1e3)),
+                     "drift_ms": None if meta["drift_ns"] is None else meta["drift_ns"] * 1e-6,
+                     "scheduling": meta.get("scheduling", "normal")}
+    return out
+
+
+def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processes: dict[str, dict],
+             wall_s: float | None) -> dict:
+    """metrics.json, trajectory.npz and the figures of the run whose processes wrote their outputs in
+    stage/leader, stage/follower (and stage/netem). processes: name -> {exit, cpu_s, max_rss_mb} (None
+    where unknown, as when the processes ran elsewhere: see assemble_dir)."""
+    rows_m = _load_rows(stage / "leader", trajectory.width(rs.scheme, "leader"))
+    rows_f = _load_rows(stage / "follower", trajectory.width(rs.scheme, "follower"))
+    n = min(len(rows_m), len(rows_f))
+    t = np.arange(n) * (rs.period_ns * 1e-9)
+    traj = trajectory.assemble(rs.scheme, t, rows_m[:n], rows_f[:n])
+    events = supervision.ordered([json.loads(line) for site in ("leader", "follower")
+                                  for line in (stage / site / "events.jsonl").read_text().splitlines()])
+    link, series = link_metrics(stage, direct, rs, clock)
+    metrics = {**run_metadata(rs), **figure8(traj, rs.scenario.coupling.k_g),
+               **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9),
+               "events": [{k: e[k] for k in ("t", "site", "from", "to", "reason")} for e in events],
+               "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=clock == "lockstep"),
+               "clock": clock,
+               "direct": direct, "wall_s": wall_s,
+               "link": link,
+               "timing": timing_metrics(stage, rs.period_ns * 1e-9) if clock == "realtime" else None,
+               "processes": processes}
+    write_json(stage / "metrics.json", metrics)
+    # A networked run's trajectory is compressed (its disk: docs/performance.md), on a thread
+    # while the figures render (zlib releases the GIL).
+    from teleop.results import figures
+
+    title = f"{rs.scenario.name} {rs.case} setting {rs.setting} ({clock})"
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        written = pool.submit(write_npz, stage / "trajectory.npz", traj, compress=True)
+        figures.run_figures(traj, stage, title, rs.scenario.coupling.k_g)
+        if series:
+            figures.link_figure(series, stage / "link.png", title)
+        written.result()   # (raises what the writer raised)
+    return metrics
+
+
+class AssembleError(ValueError):
+    """A run directory that cannot be assembled (a site's meta.json missing, or the sites disagree)."""
+
+
+def assemble_dir(run_dir: Path, scenario_path: Path | None = None) -> tuple[dict, list[str]]:
+    """Assemble, in place, a run whose processes ran elsewhere (Docker Compose, two hosts) and left
+    their outputs in run_dir/leader, run_dir/follower (and run_dir/netem).
+
+    The run is rebuilt from the sites' meta.json ("spec"), which must agree; `scenario_path`
+    overrides the scenario file they name (relative to their working directory). CPU and memory
+    figures are null: nobody measured them here. Returns the metrics and what makes the run
+    incomplete (a site that did not complete, or fewer rows than ticks); empty when it is whole.
+    """
+    from teleop.config import scenario
+
+    metas = {}
+    for site in ("leader", "follower"):
+        path = run_dir / site / "meta.json"
+        try:
+            metas[site] = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise AssembleError(f"{path}: {exc}") from None
+        if "spec" not in metas[site]:
+            raise AssembleError(f"{path}: no 'spec' (written by an older site)")
+    for key in ("spec", "run_id", "clock"):
+        if metas["leader"][key] != metas["follower"][key]:
+            raise AssembleError(f"the sites ran different runs: {key} {metas['leader'][key]!r} (leader) "
+                                f"vs {metas['follower'][key]!r} (follower)")
+    missing = [site for site in ("leader", "follower") if not (run_dir / site / "rows.f64").exists()]
+    if missing:
+        done = " (teleop launch assembled it and removed them: trajectory.npz holds the rows)" \
+            if (run_dir / "trajectory.npz").exists() else ""
+        raise AssembleError(f"{run_dir}: no rows.f64 in {' and '.join(missing)}{done}")
+    spec, clock = metas["leader"]["spec"], metas["leader"]["clock"]
+    sc = scenario.load(scenario_path or Path(spec["scenario"]), spec["overrides"])
+    rs = system.spec(sc, spec["case"], spec["setting"], spec["seed"], spec["duration_s"])
+    names = ("leader", "follower") if spec["direct"] else ("netem", "leader", "follower")
+    processes = {name: {"exit": None, "cpu_s": None, "max_rss_mb": None,
+                        "outcome": metas[name]["outcome"] if name in metas else None} for name in names}
+    metrics = assemble(run_dir, rs, clock, spec["direct"], processes, None)
+    problems = [f"{site}: {m['outcome']}, {m['rows']} of {rs.n_ticks} ticks" for site, m in metas.items()
+                if m["outcome"] != "completed" or m["rows"] != rs.n_ticks]
+    return metrics, problems
+
+

@@ -1,0 +1,174 @@
+"""Imposed against realised, per direction: what the link was asked to do and what it did.
+
+    imposed_delay_ms   quantiles of the delay the link imposed on the messages the receiver got
+    achieved_delay_ms  quantiles of the delay achieved at the receiver: in real time its receive
+                       wall clock minus the sender's; in virtual time (simulate, lockstep) the
+                       first exchange tick at or after the release minus the send time
+    ks_distance        Kolmogorov–Smirnov distance between those two samples (0: the same)
+    loss               rate and mean burst length of the loss model's losses (dropout windows
+                       aside) against the model's expectation (None where it has no closed form)
+    counts             sent, lost, queue_drops, corrupted (forwarded with a flipped bit: the
+                       receiver's checksum rejects them, its meta.json counts them by reason),
+                       duplicated (uncorrupted copies forwarded: the receiver ignores them),
+                       reordered (delivered older than the sample held: not used)
+
+The self-check netem lacks (measured studies report netem's realised jitter below the one asked).
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from netem import loss as lossmod
+from netem import messagelog
+
+QUANTILES = (0.05, 0.5, 0.95, 0.99)
+
+
+def quantiles_ms(x_s: np.ndarray) -> dict:
+    x = np.asarray(x_s, dtype=np.float64) * 1e3
+    if x.size == 0:
+        return {"n": 0, **{f"p{round(q * 100)}": None for q in QUANTILES}, "mean": None, "max": None}
+    values = np.quantile(x, QUANTILES)   # one partition for all of them
+    return {"n": int(x.size), **{f"p{round(q * 100)}": float(v) for q, v in zip(QUANTILES, values)},
+            "mean": float(np.mean(x)), "max": float(np.max(x))}
+
+
+def _cdf_at_own(s: np.ndarray) -> np.ndarray:
+    """For sorted s, the count of values <= s[i] at each i (searchsorted(s, s, "right"), in one pass)."""
+    last = np.flatnonzero(np.concatenate([s[1:] != s[:-1], [True]]))   # the last index of each run of equals
+    return np.repeat(last + 1, np.diff(last, prepend=-1))
+
+
+def ks_distance(a: np.ndarray, b: np.ndarray) -> float | None:
+    """sup |F_a − F_b| of the two empirical distributions (attained at a sample point of either)."""
+    a, b = np.sort(np.asarray(a, dtype=np.float64)), np.sort(np.asarray(b, dtype=np.float64))
+    if a.size == 0 or b.size == 0:
+        return None
+    at_a = np.abs(_cdf_at_own(a) / a.size - np.searchsorted(b, a, "right") / b.size)
+    at_b = np.abs(np.searchsorted(a, b, "right") / a.size - _cdf_at_own(b) / b.size)
+    return float(max(np.max(at_a), np.max(at_b)))
+
+
+def mean_burst(lost: np.ndarray) -> float | None:
+    """Mean length of the runs of consecutive losses (None without losses)."""
+    lost = np.asarray(lost, dtype=bool)
+    if not lost.any():
+        return None
+    edges = np.diff(np.concatenate([[0], lost.astype(np.int8), [0]]))
+    return float(np.sum(lost) / np.sum(edges == 1))
+
+
+def expected_loss(model: lossmod.LossModel) -> tuple[float, float | None]:
+    """(loss rate, mean burst length) of the model in steady state (dropouts aside). Bernoulli: p and
+    1/(1 − p); Gilbert–Elliott: π_bad = p/(p + r), rate π_good·good + π_bad·bad, and for the
+    simple Gilbert model (good = 0, bad = 1) bursts of mean 1/r; otherwise no closed form (None)."""
+    if model.code == lossmod.BERNOULLI:
+        p = model.params[0]
+        return p, (1.0 / (1.0 - p) if p < 1.0 else None)
+    if model.code == lossmod.GILBERT_ELLIOTT:
+        p, r, good, bad = model.params
+        if p + r == 0:
+            return good, None
+        pi_bad = p / (p + r)
+        return (1 - pi_bad) * good + pi_bad * bad, (1.0 / r if good == 0.0 and bad == 1.0 and r > 0 else None)
+    return 0.0, None
+
+
+def outside_dropouts(model: lossmod.LossModel, send_s: np.ndarray) -> np.ndarray:
+    """Messages sent outside every dropout window (those the loss model alone decides)."""
+    keep = np.ones(send_s.shape, dtype=bool)
+    for start, duration in model.dropouts:
+        keep &= ~((send_s >= start) & (send_s < start + duration))
+    return keep
+
+
+def report(imposed_s, achieved_s, lost_by_model, model: lossmod.LossModel, counts: dict) -> dict:
+    """lost_by_model: in seq order, the loss model's decisions on the messages sent outside dropouts."""
+    rate, burst = expected_loss(model)
+    lost = np.asarray(lost_by_model, dtype=bool)
+    return {"imposed_delay_ms": quantiles_ms(imposed_s), "achieved_delay_ms": quantiles_ms(achieved_s),
+            "ks_distance": ks_distance(imposed_s, achieved_s),
+            "loss": {"rate": float(np.mean(lost)) if lost.size else None, "expected_rate": rate,
+                     "mean_burst": mean_burst(lost), "expected_mean_burst": burst},
+            "counts": counts}
+
+
+def virtual_achieved_s(seq: np.ndarray, release_ns: np.ndarray, period_ns: int) -> np.ndarray:
+    """Virtual time: a message released at r is used at the first tick at or after r."""
+    send = seq * period_ns
+    used = -(-release_ns // period_ns) * period_ns
+    return (used - send) * 1e-9
+
+
+def simulated(rs, link, direction: str, imposed, reordered: int) -> tuple[dict, tuple]:
+    """(report, series (send time, imposed, achieved) [s] for the figure)""" + """ The report of an in-process run (teleop.runners.inprocess.Imposed of the direction)."""
+    seq = np.arange(imposed.release_ns.size, dtype=np.int64)
+    ok = ~imposed.unusable & (imposed.release_ns <= (rs.n_ticks - 1) * rs.period_ns)   # due within the run
+    rel = imposed.release_ns[ok]
+    model = link.loss(direction)
+    keep = outside_dropouts(model, seq * rs.period_ns * 1e-9)
+    imposed_s, achieved_s = (rel - seq[ok] * rs.period_ns) * 1e-9, virtual_achieved_s(seq[ok], rel, rs.period_ns)
+    return (report(imposed_s, achieved_s, imposed.lost_by_model[keep], model, imposed.counts(reordered)),
+            (seq[ok] * rs.period_ns * 1e-9, imposed_s, achieved_s))
+
+
+def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
+    """The proxy's message logs of a run (restarts included), per direction: seq, send_t_ns, fate
+    (netem.impair's codes), copy, corrupt; None without a proxy. Its CSV parts as the proxy wrote
+    them, else the Parquet table `teleop launch` made of them (netem/messagelog.py)."""
+    dirs = sorted(d for d in stage.glob("netem*") if d.is_dir())
+    if not any(messagelog.csv_parts(d) or (d / messagelog.PARQUET).exists() for d in dirs):
+        return None
+    fates = {name: code for code, name in enumerate(messagelog.FATES)}
+    rows: dict[str, list] = {"d1": [], "d2": []}
+    for d in dirs:
+        parts = messagelog.csv_parts(d)
+        for _, path in parts:
+            with open(path, newline="") as fh:
+                for r in csv.DictReader(fh):
+                    rows[r["direction"]].append((int(r["seq"]), int(r["send_t_ns"]), fates[r["fate"]], int(r["copy"]),
+                                                 int(r["corrupt"])))
+        if not parts and (d / messagelog.PARQUET).exists():
+            import pyarrow.parquet as pq
+
+            t = pq.read_table(d / messagelog.PARQUET, columns=["direction", "seq", "send_t_ns", "fate", "copy",
+                                                                "corrupt"]).to_pydict()
+            rows_of = zip(t["direction"], t["seq"], t["send_t_ns"], t["fate"], t["copy"], t["corrupt"])
+            for direction, seq, send, fate, copy, corrupt in rows_of:
+                rows[direction].append((seq, send, fates[fate], int(copy), int(corrupt)))
+    out = {}
+    for d, rs in rows.items():
+        a = np.array(rs, dtype=np.int64).reshape(-1, 5)
+        out[d] = {"seq": a[:, 0], "send_t_ns": a[:, 1], "fate": a[:, 2], "copy": a[:, 3], "corrupt": a[:, 4]}
+    return out
+
+
+def networked(rs, link, direction: str, log: dict[str, np.ndarray], arrivals: np.ndarray, receiver_meta: dict,
+              clock: str) -> dict:
+    """The report of a networked run from the proxy's log of the direction and the receiver's
+    arrivals.i64 rows [seq, send wall, receive wall, imposed delay] and meta.json. The delays are
+    those of the messages due within the run (a site stops at its last tick: what it drained
+    beyond depends on timing); the counts are the proxy's (every message), but `reordered`, which
+    only the receiver knows."""
+    model = link.loss(direction)
+    first = log["copy"] == 0
+    seq, fate = log["seq"][first], log["fate"][first]
+    idx = np.argsort(seq, kind="stable")
+    seq, fate = seq[idx], fate[idx]
+    keep = outside_dropouts(model, seq * rs.period_ns * 1e-9)
+    due = arrivals[:, 0] * rs.period_ns + arrivals[:, 3] <= (rs.n_ticks - 1) * rs.period_ns
+    arrivals = arrivals[due]
+    imposed_s = arrivals[:, 3] * 1e-9
+    if clock == "lockstep":
+        achieved_s = virtual_achieved_s(arrivals[:, 0], arrivals[:, 0] * rs.period_ns + arrivals[:, 3], rs.period_ns)
+    else:
+        achieved_s = (arrivals[:, 2] - arrivals[:, 1]) * 1e-9
+    forwarded = log["fate"] == 0
+    counts = {"sent": int(seq.size), "lost": int(np.sum(fate == 1)), "queue_drops": int(np.sum(log["fate"] == 2)),
+              "corrupted": int(np.sum(forwarded & (log["corrupt"] == 1))),
+              "duplicated": int(np.sum(forwarded & (log["copy"] == 1) & (log["corrupt"] == 0))),
+              "reordered": int(receiver_meta.get("reordered", 0))}
+    return (report(imposed_s, achieved_s, (fate == 1)[keep], model, counts),
+            (arrivals[:, 0] * rs.period_ns * 1e-9, imposed_s, achieved_s))

@@ -1,0 +1,1 @@
+"""The in-process runner (`inprocess`) and the Test C sweep (`sweep`)."""

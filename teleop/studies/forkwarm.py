@@ -1,0 +1,24 @@
+"""Imported by a local cluster's forkserver before it forks any worker (teleop.studies.tasks):
+runs the pickled RunSpec named by $TELEOP_STUDY_WARM for a few milliseconds, so that every kernel
+is loaded once in the forkserver and inherited by each forked worker. Best effort: a warm-up that
+fails leaves the workers to load the kernels themselves (their first task's warm-up)."""
+
+import os
+import pickle
+
+from teleop.studies import tasks
+
+
+def _warm() -> None:
+    path = os.environ.get(tasks.WARM_ENV)
+    if not path:
+        return
+    try:
+        with open(path, "rb") as fh:
+            rs = pickle.load(fh)
+        tasks.warm_up(rs)
+    except Exception:  # noqa: BLE001  the workers warm up themselves instead
+        pass
+
+
+_warm()

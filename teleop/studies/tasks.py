@@ -1,0 +1,216 @@
+"""Runs as Dask tasks (the only dask.distributed user): the cluster, one task per run, the rows.
+
+By default a LocalCluster on this machine: one worker process per core, one thread each (a run is
+one compiled call holding its core). `--cluster tcp://HOST:8786` submits to a running scheduler
+instead (`dask scheduler` and `dask worker`, or the Compose profile `study`); its workers need only
+the project installed. Each worker process loads the compiled kernels once (the warm-up, also done
+by a worker's first task if it joined late) and keeps them for every run it is given; the Numba
+cache on disk (teleop.kernels.jit) means "load", not "compile", after the first time on a host.
+
+A task returns its row, never raises: a run that fails is a row with its error and no metrics.
+"""
+
+import dataclasses
+import logging
+import os
+import pickle
+import socket
+import tempfile
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from teleop.config.system import RunSpec
+from teleop.results.report import run_metadata
+
+_warm = False
+WARM_DURATION_S = 0.01   # the warm-up run: long enough to call every kernel
+
+
+class ClusterError(ValueError):
+    """No Dask scheduler at the address, or no worker joined it."""
+
+
+def warm_up(rs: RunSpec) -> str:
+    """Load (or compile) every kernel in this worker process, once; returns the worker's name."""
+    global _warm
+    if not _warm:
+        from teleop.runners import inprocess as runner
+
+        runner.simulate(dataclasses.replace(rs, duration_s=WARM_DURATION_S))
+        _warm = True
+    return worker_name()
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _metric(metrics: dict, name: str):
+    value = metrics
+    for part in name.split("."):
+        value = value[part]
+    return None if value is None else float(value)
+
+
+def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[str, ...]) -> dict:
+    """One run: its row (axis values, metadata, metrics, wall time, worker, error)."""
+    from teleop.results.metrics import stopping
+    from teleop.runners import inprocess as runner
+
+    warm_up(rs)
+    row = {"run": index, "run_id": run_id, **point}
+    for key, value in run_metadata(rs).items():
+        row.setdefault(key, value)
+    t0 = time.perf_counter()
+    try:
+        result = runner.simulate(rs)
+        found = {**result.metrics, **stopping(result.trajectory, rs.period_ns * 1e-9)}
+        for name in metrics:
+            row.setdefault(name, _metric(found, name))
+        row["error"] = None
+    except Exception as exc:  # the study goes on; the row says why this run failed
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - t0
+    row["worker"] = worker_name()
+    return row
+
+
+WARM_ENV = "TELEOP_STUDY_WARM"
+CONNECT_S = 8.0   # how long --cluster waits for its scheduler
+
+
+def _fork_warm(rs: RunSpec | None) -> str | None:
+    """Local workers are forked from a forkserver that has imported the project and run `rs`
+    briefly (teleop.studies.forkwarm), so each starts with the kernels loaded instead of importing
+    and loading them itself. The forkserver starts with the first cluster of a process; later ones
+    reuse it. Returns the warm-up file, to remove once the cluster is up."""
+    import dask
+    from distributed.utils import get_mp_context
+
+    dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+    ctx = get_mp_context()
+    if rs is None:
+        return None
+    fd, path = tempfile.mkstemp(prefix="teleop-warm-", suffix=".pickle")
+    with os.fdopen(fd, "wb") as fh:
+        pickle.dump(dataclasses.replace(rs, duration_s=WARM_DURATION_S), fh)
+    os.environ[WARM_ENV] = path
+    ctx.set_forkserver_preload(["distributed", "numpy", "teleop.studies.tasks", "teleop.studies.forkwarm"])
+    return path
+
+
+def _versions(message: str) -> str:
+    """Dask's version-mismatch table as one line (a Python patch release apart is harmless: the
+    runs are pickled by protocol, the kernels compiled where they run)."""
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in message.splitlines()
+            if line.strip().startswith("|")]
+    if len(rows) < 2:
+        return _first_line(Exception(message))
+    head = rows[0]
+    return "versions differ: " + "; ".join(
+        f"{row[0]} " + ", ".join(f"{h.lower()} {v}" for h, v in zip(head[1:], row[1:]) if v != "None")
+        for row in rows[1:])
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+@contextmanager
+def connect(address: str | None, workers: int | None, warm: RunSpec | None = None,
+            join_timeout_s: float = 60.0) -> Iterator:
+    """A Dask Client: to the scheduler at `address`, or to a new LocalCluster of `workers`
+    processes (default: one per core), forked from a process that has loaded the kernels on `warm`."""
+    from dask.distributed import Client, LocalCluster
+
+    if workers is not None and workers < 1:
+        raise ClusterError(f"--workers must be ≥ 1, got {workers}")
+    if address is None:
+        path = _fork_warm(warm)
+        try:
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0",
+                                   # a worker whose heartbeat meets the scheduler's shutdown logs a
+                                   # traceback at ERROR; a run's own failure is its row's error
+                                   silence_logs=logging.CRITICAL)
+        finally:
+            os.environ.pop(WARM_ENV, None)
+            if path:
+                Path(path).unlink(missing_ok=True)
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            cluster.close()
+        return
+    # A scheduler that is starting (a Compose one just `up`: Docker's proxy accepts and closes
+    # before it listens) is waited for, up to CONNECT_S.
+    deadline = time.monotonic() + CONNECT_S
+    while True:
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                client = Client(address, timeout="3s")
+            break
+        except ValueError as exc:
+            raise ClusterError(f"--cluster {address}: {_first_line(exc)}") from None
+        except (OSError, TimeoutError) as exc:
+            if time.monotonic() > deadline:
+                raise ClusterError(f"--cluster {address}: no Dask scheduler reachable ({_first_line(exc)})") from None
+            time.sleep(0.5)
+    for w in caught:
+        print(f"--cluster {address}: note: {_versions(str(w.message))}", file=sys.stderr)
+    try:
+        try:
+            client.wait_for_workers(workers or 1, timeout=join_timeout_s)
+        except (TimeoutError, OSError) as exc:
+            raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
+                               f"within {join_timeout_s:g} s ({_first_line(exc)})") from None
+        yield client
+    finally:
+        client.close()
+
+
+def warm_workers(client, rs: RunSpec) -> int:
+    """The kernels loaded in every worker, all at once, before the first run (so that a run's
+    wall time is its own); the number of workers."""
+    return len(client.run(warm_up, rs))
+
+
+def execute(client, runs, metrics: tuple[str, ...], axis_cells) -> Iterator[dict]:
+    """Submit one task per run; yield rows as they finish. axis_cells(run) gives the run's axis columns."""
+    from dask.distributed import as_completed
+
+    futures = [client.submit(run_task, run.index, run.run_id, axis_cells(run), run.spec, metrics,
+                             key=f"run-{run.index}-{run.run_id}", pure=False) for run in runs]
+    of = {fut.key: run for fut, run in zip(futures, runs)}
+    # with_results: each result comes with its completion, no second round trip to fetch it
+    for fut, result in as_completed(futures, with_results=True, raise_errors=False):
+        run = of[fut.key]
+        if fut.status == "error":   # the worker died under it, or the task could not be sent
+            exc = result[1] if isinstance(result, tuple) else result
+            yield {"run": run.index, "run_id": run.run_id, **axis_cells(run), **run_metadata(run.spec),
+                   "error": f"{type(exc).__name__}: {_first_line(exc)}", "wall_s": None, "worker": None}
+        else:
+            yield result
+        fut.release()
+
+
+def _empty(i: int) -> int:
+    return i
+
+
+def empty_task_wall(client, n: int) -> float:
+    """Wall seconds per empty task submitted and gathered one by one as they complete, as runs are."""
+    from dask.distributed import as_completed
+
+    client.gather(client.map(_empty, range(-50, 0), pure=False))   # every worker up and connected
+    t0 = time.perf_counter()
+    for fut in as_completed(client.map(_empty, range(n), pure=False)):
+        fut.result()
+    return (time.perf_counter() - t0) / n

@@ -1,0 +1,80 @@
+"""The Compose profile `study` end to end: a scheduler and two workers in containers of the one
+image, a study submitted from the host with --cluster, every row that of the in-process runner."""
+
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from teleop.config import scenario, system
+from teleop.runners import inprocess as runner
+from teleop.studies import table
+
+pytestmark = pytest.mark.e2e
+
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = f"""[study]
+scenario = "{ROOT / 'scenarios' / 'test_b.toml'}"
+duration_s = 2
+metrics = ["rms_e_w", "rms_qdot_m"]
+
+[axes]
+setting = ["A", "B"]
+seed = [1, 2, 3]
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_scheduler(port: int, workers: int, timeout_s: float = 120.0) -> None:
+    """Until the scheduler behind the published port answers and `workers` have joined it (Docker's
+    proxy accepts connections on the port before the scheduler in the container is up)."""
+    from dask.distributed import Client
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with Client(f"tcp://127.0.0.1:{port}", timeout="5s") as client:
+                client.wait_for_workers(workers, timeout=timeout_s)
+            return
+        except OSError:
+            assert time.monotonic() < deadline, f"no scheduler behind port {port} after {timeout_s:g} s"
+            time.sleep(0.5)
+
+
+def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, timings):
+    port = _free_port()
+    d = deploy(study_port=port)
+    try:
+        t0 = time.monotonic()
+        d.compose("--profile", "study", "up", "-d", "--scale", "worker=2", "scheduler", "worker")
+        _wait_scheduler(port, 2)
+        timings("compose --profile study up -d to the scheduler and 2 workers ready", time.monotonic() - t0)
+        path = tmp_path / "study.toml"
+        path.write_text(STUDY)
+        out = tmp_path / "out"
+        t0 = time.monotonic()
+        proc = subprocess.run([str(Path(sys.executable).parent / "teleop"), "study", str(path), "--out", str(out),
+                               "--cluster", f"tcp://127.0.0.1:{port}", "--workers", "2"],
+                              capture_output=True, text=True, timeout=600)
+        timings("teleop study --cluster (6 runs of 2 s)", time.monotonic() - t0)
+        assert proc.returncode == 0, f"{proc.stderr[-3000:]}\n{d.logs()}"
+        assert "Traceback" not in proc.stderr and "Mismatched versions" not in proc.stderr, proc.stderr[-3000:]
+        rows = table.read(out / table.RESULTS)
+        assert len(rows) == 6 and all(r["error"] is None for r in rows)
+        workers = {r["worker"].split(":")[0] for r in rows}
+        containers = {c["id"][:12] for c in d.containers() if c["service"] == "worker"}
+        assert len(containers) == 2 and workers <= containers, (workers, containers)   # hostname = container id
+        sc = scenario.load(ROOT / "scenarios" / "test_b.toml")
+        for r in rows:
+            m = runner.simulate(system.spec(sc, None, r["setting"], r["seed"], 2.0)).metrics
+            assert (r["rms_e_w"], r["rms_qdot_m"]) == (m["rms_e_w"], m["rms_qdot_m"]), r
+    finally:
+        d.compose("--profile", "study", "down", "-v", "--remove-orphans", "--timeout", "10", check=False)

@@ -1,0 +1,56 @@
+"""Reading an .rrd back (tests only): scalars by entity, entity paths, whether the footer is there."""
+
+from pathlib import Path
+
+import numpy as np
+
+
+def read_scalars(path: Path) -> tuple[list[str], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """(recording ids, {entity: (sim_time [ns] (n,), values (n, k))}) of every Scalars entity in
+    an .rrd, sorted by sim_time. Works on a file without footer (a killed process's) too."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a killed process's file: "no footer"
+        reader = RrdReader(path)
+    ids = [r.recording_id for r in reader.recordings()]
+    parts: dict[str, list] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if "Scalars:scalars" not in names or "sim_time" not in names:
+            continue
+        t = batch.column("sim_time").cast("int64").to_numpy()
+        v = batch.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False).reshape(len(t), -1)
+        parts.setdefault(chunk.entity_path, []).append((t, v))
+    out = {}
+    for entity, ps in parts.items():
+        t = np.concatenate([p[0] for p in ps])
+        v = np.concatenate([p[1] for p in ps])
+        order = np.argsort(t, kind="stable")
+        out[entity] = (t[order], v[order])
+    return ids, out
+
+
+def entity_paths(path: Path) -> set[str]:
+    """Every entity path in an .rrd."""
+    from rerun.chunk import RrdReader
+
+    return {chunk.entity_path for chunk in RrdReader(path).stream()}
+
+
+def has_footer(path: Path) -> bool:
+    """Was the file closed properly (footer and manifest written)?"""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            RrdReader(path).store()
+        except (RuntimeError, ValueError):
+            return False
+    return True

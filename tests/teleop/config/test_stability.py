@@ -1,0 +1,44 @@
+"""The delay-based damping of Test B and the conditions (35)."""
+
+import pytest
+
+from teleop.config import stability
+
+
+@pytest.mark.parametrize("case, alpha_m, alpha_s", [
+    ("s0", 0.25, 0.125),
+    ("s1", 1.1 * (0.8 + 0.1 / 4), 1.1 * (0.1 + 0.8 / 4)),
+    ("s2", 1.1 * (0.4 + 0.8 / 4), 1.1 * (0.8 + 0.4 / 4)),
+])
+def test_test_b_damping_table_6(test_b, case, alpha_m, alpha_s):
+    T1, T2 = test_b.bounds(case)
+    assert stability.damping(test_b, "B", T1, T2) == pytest.approx((alpha_m, alpha_s))
+    assert stability.damping(test_b, "A", T1, T2) == (0.25, 0.125)
+
+
+@pytest.mark.parametrize("case, alpha_m, alpha_s", [
+    ("s1", 1.1 * (0.2 + 0.25 / 4), 1.1 * (0.25 + 0.05)),
+    ("s3", 1.1 * (0.5 + 0.1875), 1.1 * (0.75 + 0.125)),
+    ("s6", 1.1 * (1.0 + 1.15 / 4), 1.1 * (1.15 + 0.25)),
+])
+def test_test_b_damping_table_7(test_c, case, alpha_m, alpha_s):
+    assert stability.damping(test_c, "B", *test_c.bounds(case)) == pytest.approx((alpha_m, alpha_s))
+
+
+def test_setting_b_meets_the_alpha_and_beta_conditions_and_a_does_not(test_c):
+    for case in ("s1", "s3", "s6"):
+        T1, T2 = test_c.bounds(case)
+        b = {c.name.split(" >")[0]: c for c in stability.conditions(test_c, "B", T1, T2)}
+        a = {c.name.split(" >")[0]: c for c in stability.conditions(test_c, "A", T1, T2)}
+        assert b["alpha_m"].holds and b["alpha_s"].holds and b["beta_m"].holds
+        assert not (a["alpha_m"].holds and a["alpha_s"].holds)
+
+
+def test_coriolis_bound_is_about_theta3(test_b):
+    assert stability.coriolis_bound(test_b) == pytest.approx(test_b.leader.theta3, rel=0.05)
+
+
+def test_pd_certificate_margin_sign(test_c):
+    cert = stability.conditions(test_c, "pd", *test_c.bounds("s6"))[-1]
+    assert cert.name.startswith("P+d")
+    assert cert.margin == pytest.approx(cert.lhs - cert.rhs)

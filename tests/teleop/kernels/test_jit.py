@@ -1,0 +1,61 @@
+"""The kernel cache: keyed by the sources, shared by every checkout of the same sources."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from teleop.kernels import jit
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+
+def _run_in(tree: Path, cache_home: Path) -> tuple[str, int, int]:
+    """Compile-or-load one kernel from the sources in `tree`; (cache dir, cache hits, misses)."""
+    code = (
+        "import numpy as np\n"
+        "from teleop.config import scenario, system\n"
+        "from leader_site import manipulator\n"
+        "from teleop.kernels import jit\n"
+        f"sc = scenario.load({str(tree / 'scenarios' / 'test_b.toml')!r}, [])\n"
+        "p = sc.leader\n"
+        "manipulator.kinetic_energy(p, np.zeros(2), np.ones(2))\n"
+        "s = manipulator.kinetic_energy.stats\n"
+        "print(jit.cache_dir(), sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n"
+    )
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(cache_home), "XDG_CACHE_HOME": str(cache_home),
+           "PYTHONPATH": str(tree)}
+    out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    where, hits, misses = out.stdout.split()
+    return where, int(hits), int(misses)
+
+
+def _copy_sources(dst: Path) -> Path:
+    for pkg in (*jit.PACKAGES, "scenarios"):
+        shutil.copytree(ROOT / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    return dst
+
+
+def test_a_second_checkout_of_the_same_sources_reuses_the_compiled_kernels(tmp_path):
+    cache = tmp_path / "cache"
+    a = _copy_sources(tmp_path / "a")
+    b = _copy_sources(tmp_path / "b")
+    dir_a, hits_a, misses_a = _run_in(a, cache)
+    dir_b, hits_b, misses_b = _run_in(b, cache)
+    assert dir_a == dir_b
+    assert (hits_a, misses_a) == (0, 1)        # compiled in the first checkout
+    assert (hits_b, misses_b) == (1, 0)        # loaded in the second one
+
+
+def test_changed_kernel_sources_get_a_cache_of_their_own(tmp_path):
+    cache = tmp_path / "cache"
+    a = _copy_sources(tmp_path / "a")
+    b = _copy_sources(tmp_path / "b")
+    ss = b / "follower_site" / "skid_steer.py"
+    ss.write_text(ss.read_text() + "\n# changed\n")
+    dir_a, _, _ = _run_in(a, cache)
+    dir_b, hits_b, misses_b = _run_in(b, cache)
+    assert dir_a != dir_b
+    assert (hits_b, misses_b) == (0, 1)
