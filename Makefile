@@ -1,6 +1,7 @@
 # Quick start: `make demo` runs the main job, `make test` runs the whole suite.
-# The interpreter: the newest supported one present (pyproject.toml's requires-python), or PYTHON=.
-SUPPORTED_PYTHONS := 3.13 3.12 3.11
+# The interpreter: Python 3.11 (the product's, and the one its images run: Debian bookworm's), else
+# the next supported one present (pyproject.toml's requires-python: 3.11-3.13), or PYTHON=.
+SUPPORTED_PYTHONS := 3.11 3.12 3.13
 # pythonX.Y on PATH, else a pyenv installation of it (whose shim runs only where pyenv selects it).
 ifeq ($(origin PYTHON), undefined)
 PYTHON := $(shell for v in $(SUPPORTED_PYTHONS); do for p in python$$v $${PYENV_ROOT:-$$HOME/.pyenv}/versions/$$v.*/bin/python$$v; do \

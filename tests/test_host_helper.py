@@ -1,5 +1,5 @@
-"""tests/helpers/host.py: a real-time attempt is retried; three failures fail, unless the host was
-starved in every one (its CPU stolen, or slow: skipped as inconclusive)."""
+"""tests/helpers/host.py: a real-time attempt is retried; three failures fail; two failures on a
+starved host (its CPU stolen, or slow) are inconclusive: skipped."""
 
 import host
 import pytest
@@ -49,28 +49,41 @@ def test_a_passing_retry_returns_its_value(monkeypatch):
 
 
 def test_three_failures_on_a_quiet_host_fail(monkeypatch):
-    monkeypatch.setattr(host, "_cpu_ticks", _ticks([0, 0.3, 0, 0.3, 0, 0.01]))   # starved, starved, quiet
+    monkeypatch.setattr(host, "_cpu_ticks", _ticks([0, 0.01, 0, 0.01, 0, 0.01]))
     with pytest.raises(AssertionError, match="attempt 2 late"):
         host.retried(_failing)
 
 
-def test_three_failures_on_a_starved_host_are_inconclusive(monkeypatch):
-    monkeypatch.setattr(host, "_cpu_ticks", _ticks([0, 0.3, 0, 0.2, 0, 0.15]))
-    with pytest.raises(pytest.skip.Exception, match="inconclusive.*30.0% of the CPU stolen.*20.0%.*15.0%"):
+def test_two_failures_on_a_starved_host_are_inconclusive(monkeypatch):
+    calls = []
+
+    def failing(k):
+        calls.append(k)
+        _failing(k)
+
+    monkeypatch.setattr(host, "_cpu_ticks", _ticks([0, 0.3, 0, 0.2]))
+    with pytest.raises(pytest.skip.Exception, match="inconclusive: 2 .*30.0% of the CPU stolen.*20.0%"):
+        host.retried(failing)
+    assert calls == [0, 1]
+
+
+def test_a_quiet_failure_then_starved_ones_fail(monkeypatch):
+    monkeypatch.setattr(host, "_cpu_ticks", _ticks([0, 0.01, 0, 0.3, 0, 0.3]))   # quiet, starved, starved
+    with pytest.raises(AssertionError, match="attempt 2 late"):
         host.retried(_failing)
 
 
-def test_three_failures_on_a_slow_cpu_are_inconclusive(monkeypatch):
+def test_two_failures_on_a_slow_cpu_are_inconclusive(monkeypatch):
     """Steal the hypervisor does not report: the CPU runs slower (before, after each attempt)."""
     r = host.REFERENCE_NS
-    monkeypatch.setattr(host, "_loop_ns", _speeds([3 * r, 5 * r, 2 * r, 2 * r, 4 * r, 6 * r]))
-    with pytest.raises(pytest.skip.Exception, match="inconclusive.*4.0x slower.*2.0x slower.*5.0x slower"):
+    monkeypatch.setattr(host, "_loop_ns", _speeds([3 * r, 5 * r, 2 * r, 2 * r]))
+    with pytest.raises(pytest.skip.Exception, match="inconclusive.*4.0x slower.*2.0x slower"):
         host.retried(_failing)
 
 
 def test_one_attempt_at_full_speed_makes_the_failures_count(monkeypatch):
     r = host.REFERENCE_NS
-    monkeypatch.setattr(host, "_loop_ns", _speeds([3 * r, 5 * r, r, 1.5 * r, 4 * r, 6 * r]))
+    monkeypatch.setattr(host, "_loop_ns", _speeds([r, 1.5 * r, 3 * r, 5 * r, 4 * r, 6 * r]))
     with pytest.raises(AssertionError, match="attempt 2 late"):
         host.retried(_failing)
 

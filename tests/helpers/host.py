@@ -8,11 +8,12 @@ slower than on a quiet day, steal 0.3 %, a whole 100 s in-process run 4.5 times 
 
 `retried` runs a real-time attempt up to three times and says what the host gave each failed
 one: its steal and its speed (SPEED_PROBE's time per iteration, before and after the attempt,
-against REFERENCE_NS). Three failures in a row fail, unless the host was starved during every
-one of them (steal at least STARVED, or a CPU at least SLOW times slower than the reference):
-then the test is skipped as inconclusive (a real-time run says nothing about our code on a
-machine that had no real time to give), with the figures in the skip's reason (`pytest -ra`
-lists it). On a quiet host a failure fails.
+against REFERENCE_NS). Three failures fail. Two failures in a row on a starved host (steal at
+least STARVED, or a CPU at least SLOW times slower than the reference, in both) skip the test as
+inconclusive (a real-time run says nothing about our code on a machine that had no real time to
+give; a third attempt on such a host would cost a run and say no more), with the figures in the
+skip's reason (`pytest -ra` lists it). A failure on a host that was not starved counts: only a
+later pass saves the test.
 """
 
 import statistics
@@ -93,10 +94,11 @@ class Host:
         return f"{self.steal.share:.1%} of the CPU stolen, the CPU {self.slowdown:.1f}x slower than the reference"
 
 
-def retried(attempt, attempts: int = 3):
+def retried(attempt, attempts: int = 3, inconclusive_after: int = 2):
     """attempt(k) for k = 0, 1, ... until one passes (an AssertionError fails the attempt); the
-    last failure is raised, or the test skipped if every attempt was starved (Host.starved). Each
-    failed attempt's host figures go to stderr (the test's report)."""
+    last failure is raised, or the test skipped once `inconclusive_after` attempts have failed,
+    every one on a starved host (Host.starved). Each failed attempt's host figures go to stderr
+    (the test's report)."""
     failed = []
     for k in range(attempts):
         host = Host()
@@ -107,9 +109,9 @@ def retried(attempt, attempts: int = 3):
             failed.append(host)
             print(f"real-time attempt {k + 1} of {attempts} failed, {host} meanwhile: "
                   f"{str(exc).splitlines()[0][:200]}", file=sys.stderr)
+            if len(failed) >= inconclusive_after and all(h.starved for h in failed):
+                pytest.skip(f"inconclusive: {len(failed)} real-time attempts failed while the host was starved "
+                            f"({'; '.join(map(str, failed))}; last failure: {str(exc).splitlines()[0][:120]})")
             if k == attempts - 1:
-                if all(h.starved for h in failed):
-                    pytest.skip(f"inconclusive: {attempts} real-time attempts failed while the host was starved "
-                                f"({'; '.join(map(str, failed))}; last failure: {str(exc).splitlines()[0][:120]})")
                 raise
         time.sleep(RETRY_PAUSE_S)
