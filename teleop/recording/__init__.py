@@ -12,33 +12,33 @@ Timelines: `sim_time` (duration, the tick time t_j = j·period, exact in ns) on 
 `wall_time` (timestamp) where it differs: the wall clock at which a site committed each row (the
 end of its tick) and at which the proxy forwarded each message.
 
-Entities. A site's row columns (trajectory.columns(scheme, site)) are grouped into a
-few Scalars entities, one per plot (GROUPS; the link columns, trajectory.LINK_FIELDS, into
-/<site>/link; any other column into /<site>/other, so a new column is recorded without a change
-here); SeriesLines names every series ("q_m 1", "u_s ω", ...), `series_of` says which series of
-which entity holds a column, and the blueprint's views pick series from these entities.
+Entities. A site's row columns (trajectory.columns(scheme, site)) are one Scalars entity,
+/<site>/series, in row order, then the derived series of the paper's comparison (entities.py:
+one entity per plot cost every row a row id and timestamps per entity, a third of the file).
+SeriesLines names every series ("q_m 1", "u_s ω", ...), `series_of` says which series holds a
+column, and each of the blueprint's plots shows its series of it (visible_series; a column that
+no plot names, a scheme's own signal, is plotted under "other columns").
 
 | path                                   | what                                                     |
 |----------------------------------------|----------------------------------------------------------|
-| /leader/coordination                   | q_m, then k_g q_m and z_s(t − d1) as the controller used it (used1; else e_m + k_g q_m, (8)) |
-| /leader/torques, /leader/errors        | τ_m, τ_K, τ_nn, τ_δ, τ_damp, τ_h; q̇_m, e_m, r_m, ‖Ŵ_m‖   |
-| /follower/coordination                 | v_s, z_s, then k_g q_m(t − d2) as the controller used it (used2; else e_s + z_s, (9)) |
-| /follower/forces, errors, motion       | u_s and its parts, f_e; e_s, r_s, ż_s, ‖Ŵ_s‖; pose, v_y, μ_c, μ_v |
-| /<site>/link                           | d_k, age_k, link_k (code), used_k, due_k                 |
+| /leader/series                         | the leader's row: q_m, q̇_m, τ_m and its parts τ_K, τ_nn, τ_δ, τ_damp, τ_h, e_m, r_m, ‖Ŵ_m‖, the channel, d1, age1, link1 (code), used1, due1, E_obs1; then k_g q_m and z_s(t − d1) as the controller used it (used1; else e_m + k_g q_m, (8)) |
+| /follower/series                       | the follower's row: pose, v_s, v_y, z_s, u_s and its parts, f_e, e_s, r_s, ż_s, μ_c, μ_v, ‖Ŵ_s‖, the channel, d2, age2, link2, used2, due2, E_obs2; then k_g q_m(t − d2) as the controller used it (used2; else e_s + z_s, (9)) |
 | /<site>/link_state                     | the link monitor's state (StateChange, at each change)   |
 | /<site>/events                         | text log: link transitions, the end of the run           |
 | /leader/arm/links                      | the 2-DOF arm in 3D (links and joints), 20 Hz            |
 | /follower/top/robot, /follower/top/trail | top view: body with a nose (the heading) and the lateral-slip arrow; its trail; 20 Hz (2D views draw y down: y and φ are logged negated) |
 | /link/d1|d2/delay                      | `teleop simulate`: imposed and achieved delay of each message received (teleop/results/realised.py) |
-| /netem/d1|d2/{imposed,achieved,dropped}| per message: imposed delay, achieved delay (real time only), drops so far |
+| /netem/d1|d2/messages                  | per message: imposed delay, drops so far                 |
+| /netem/d1|d2/achieved                  | per delivered message: achieved delay (real time only)   |
 | /netem/events                          | profile changes                                          |
 
 Per-weight values of Ŵ_m, Ŵ_s are not in the rows (only their norms W_m_norm, W_s_norm), so only
 the norms are logged.
 
 Cost: the sites hand over their rows in blocks (the row recorder's FLUSH_ROWS) and a block goes
-out as one `send_columns` chunk per entity, one chunk per tick (`SiteLog.step`), so no tick
-waits for a whole block: a chunk costs ~0.1-0.2 ms whatever its length. `make bench` prints what
+out as a few `send_columns` chunks (its rows, the link state's changes, the drawing), one chunk per
+tick (`SiteLog.step`), so no tick waits for a whole block: a chunk costs ~0.1-0.2 ms whatever its
+length. `make bench` prints what
 this adds to a site's per-tick CPU time. Nothing here may raise into a control loop: a failure
 warns once and turns the recording off. The SDK's batcher writes to the file every 200 ms, so a
 killed process's file holds all but its last moments (readable, without footer); close() (in the

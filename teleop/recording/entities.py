@@ -17,12 +17,16 @@ def _series_names(site: str, name: str, width: int) -> list[str]:
     return [f"{name} {i}" for i in range(width)]
 
 
-# Entities of a site's row columns: one per plot, so a block costs a handful of chunks (a chunk
-# costs ~0.1-0.2 ms whatever its length: one entity per column would be two dozen per block).
-# The link columns (trajectory.LINK_FIELDS) go to "link"; "channel" holds the site's channel port
-# and the channel energy it observes (teleop/link/exchange.py); a column in none of these (a
-# scheme's own signals) goes to "other", so a new column is recorded without a change here.
-GROUPS = {
+# A site's row columns are one Scalars entity, /<site>/series: every column in row order, then
+# the derived series (DERIVED). Each entity costs every row its row id and timestamps (16 + 8,
+# + 8 in real time, bytes): one entity per plot (eleven per-tick entities, 2026-12-15) made a 5 s
+# recording 3.64 MB where one entity per site makes it 2.43, and cost a chunk per entity per
+# block. The viewer's plots pick their series from it (visible_series, blueprint.py): PLOTS
+# names them; the link columns (trajectory.LINK_FIELDS) and the channel (the site's channel
+# port and the channel energy it observes, teleop/link/exchange.py) have plots of their own, and
+# a column in none of these (a scheme's own signals) is plotted under "other", so a new column is
+# recorded without a change here.
+PLOTS = {
     "leader": (("coordination", ("q_m",)),
                ("torques", ("tau_m", "tau_K", "tau_nn", "tau_delta", "tau_damp", "tau_h")),
                ("errors", ("e_m", "r_m", "qdot_m", "W_m_norm")),
@@ -33,43 +37,46 @@ GROUPS = {
                  ("motion", ("pose", "v_y", "mu_c", "mu_v")),
                  ("channel", ("v_ch_s", "f_ch_s", "wave_s", "E_obs2"))),
 }
-# Series appended to the coordination entity (computed from the row): the paper's comparison.
+# Series appended to the site's entity (computed from the row): the paper's comparison, in the
+# coordination plot.
 DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2", "z_s(t−d1) 1", "z_s(t−d1) 2"),
            "follower": ("k_g q_m(t−d2) v", "k_g q_m(t−d2) ω")}
+DERIVED_OWNER = "derived"
+# The proxy's per-message series, an entity per direction: the imposed delay [s] and the drops so
+# far; the achieved delay (real time, delivered messages only) is an entity of its own beside it.
+NETEM_SERIES = ("imposed", "dropped (count)")
 
 
-def column_groups(site: str, columns) -> list[tuple[str, list[tuple[str, int]]]]:
-    """[(entity path, [(column, width), ...]), ...] of a site's row columns."""
-    link = {n for fields in trajectory.LINK_FIELDS.values() for n, _ in fields}
-    named = {n: g for g, names in GROUPS[site] for n in names}
-    out: dict[str, list] = {g: [] for g, _ in GROUPS[site]}
-    for name, width in columns:
-        group = "link" if name in link else named.get(name, "other")
-        out.setdefault(group, []).append((name, width))
-    return [(f"/{site}/{g}", cols) for g, cols in out.items() if cols]
+def path(site: str) -> str:
+    """The entity of a site's row columns."""
+    return f"/{site}/series"
+
+
+def netem_path(direction: str, achieved: bool = False) -> str:
+    return f"/netem/{direction}/achieved" if achieved else f"/netem/{direction}/messages"
 
 
 def series_of(site: str, columns) -> dict[str, tuple[str, slice]]:
     """Where each row column is recorded: {column: (entity path, its series in that entity)}."""
-    out = {}
-    for path, cols in column_groups(site, columns):
-        i = 0
-        for name, width in cols:
-            out[name] = (path, slice(i, i + width))
-            i += width
+    out, i = {}, 0
+    for name, width in columns:
+        out[name] = (path(site), slice(i, i + width))
+        i += width
     return out
 
 
-def series_names(site: str, columns) -> dict[str, list[str]]:
-    """{entity path: the names of its series} (SeriesLines)."""
-    return {path: [n for name, width in cols for n in _series_names(site, name, width)]
-            + (list(DERIVED[site]) if path.endswith("/coordination") else []) for path, cols in column_groups(site, columns)}
+def series_names(site: str, columns) -> list[str]:
+    """The names of the site entity's series (SeriesLines), in order."""
+    return [n for name, width in columns for n in _series_names(site, name, width)] + list(DERIVED[site])
 
 
-def series_owners(site: str, columns) -> dict[str, list[str]]:
-    """{entity path: the row column (or "derived") each of its series comes from}."""
-    out = {}
-    for path, cols in column_groups(site, columns):
-        owners = [name for name, width in cols for _ in range(width)]
-        out[path] = owners + (["derived"] * len(DERIVED[site]) if path.endswith("/coordination") else [])
-    return out
+def series_owners(site: str, columns) -> list[str]:
+    """The row column (or DERIVED_OWNER) each series of the site's entity comes from."""
+    return [name for name, width in columns for _ in range(width)] + [DERIVED_OWNER] * len(DERIVED[site])
+
+
+def other_columns(site: str, columns) -> list[str]:
+    """The row columns in no plot of PLOTS and not the link's (trajectory.LINK_FIELDS)."""
+    link = {n for fields in trajectory.LINK_FIELDS.values() for n, _ in fields}
+    named = {n for _, names in PLOTS[site] for n in names}
+    return [name for name, _ in columns if name not in named and name not in link]

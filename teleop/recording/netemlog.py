@@ -1,10 +1,12 @@
-"""What the proxy logs: per message of each direction, the imposed and achieved delay and the
-drops so far, buffered and sent every NETEM_FLUSH messages."""
+"""What the proxy logs: per message of each direction, the imposed delay and the drops so far (one
+entity, entities.netem_path) and the achieved delay (its own: real time, delivered messages
+only), buffered and sent every NETEM_FLUSH messages."""
 
 import time
 
 import numpy as np
 
+from teleop.recording import entities
 from teleop.recording.stream import Recording
 
 NETEM_FLUSH = 1000          # proxy messages buffered per direction before they are sent
@@ -26,9 +28,8 @@ class NetemLog:
         self.latest_t_ns = 0     # the newest send time seen: when a profile change takes effect
         rr = rec.rr
         for d in ("d1", "d2"):
-            rec.guard(rec.static, f"/netem/{d}/imposed", rr.SeriesLines(names=[f"{d} imposed"]))
-            rec.guard(rec.static, f"/netem/{d}/achieved", rr.SeriesLines(names=[f"{d} achieved"]))
-            rec.guard(rec.static, f"/netem/{d}/dropped", rr.SeriesLines(names=[f"{d} dropped (count)"]))
+            rec.guard(rec.static, entities.netem_path(d), rr.SeriesLines(names=[f"{d} {n}" for n in entities.NETEM_SERIES]))
+            rec.guard(rec.static, entities.netem_path(d, achieved=True), rr.SeriesLines(names=[f"{d} achieved"]))
 
     def message(self, direction: str, send_t_ns: int, send_wall_ns: int, release_ns: int,
                 forward_wall_ns: int | None, dropped: bool) -> None:
@@ -55,13 +56,12 @@ class NetemLog:
         order = np.argsort(rows[:, 0], kind="stable")
         rows, wall = rows[order], wall[order]
         times = rec._times(rows[:, 0], wall)
-        rec.scalars(f"/netem/{d}/imposed", times, rows[:, 1] * 1e-9)
         drops = self.dropped[d] + np.cumsum(rows[:, 3])
         self.dropped[d] = int(drops[-1])
-        rec.scalars(f"/netem/{d}/dropped", times, drops.astype(np.float64))
+        rec.scalars(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops]))   # NETEM_SERIES
         ok = np.flatnonzero(rows[:, 2] >= 0)
         if ok.size:
-            rec.scalars(f"/netem/{d}/achieved", rec._times(rows[ok, 0], wall[ok]), rows[ok, 2] * 1e-9)
+            rec.scalars(entities.netem_path(d, achieved=True), rec._times(rows[ok, 0], wall[ok]), rows[ok, 2] * 1e-9)
 
     def event(self, text: str) -> None:
         """A line in /netem/events, at the newest message's simulation time (safe from any thread)."""

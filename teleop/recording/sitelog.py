@@ -1,5 +1,6 @@
-"""What a site logs: its rows, block by block, as a few Scalars entities, the link monitor's state
-changes, and two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its trail)."""
+"""What a site logs: its rows, block by block, as one Scalars entity (entities.path), the link
+monitor's state changes, and two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its
+trail)."""
 
 from collections import deque
 from dataclasses import dataclass
@@ -9,7 +10,7 @@ import numpy as np
 from leader_site.kinematics import arm_points, link_lengths
 from teleop.config import system
 from teleop.link.supervision import STATES
-from teleop.recording.entities import column_groups, series_names
+from teleop.recording import entities
 from teleop.recording.stream import Recording, offsets
 from teleop.results import trajectory
 
@@ -42,8 +43,8 @@ class SiteLog:
     """A site's rows, block by block, into /<site>/... (the networked sites hand over each block
     of rows as they write it; `teleop simulate` hands over its whole trajectory).
 
-    In a control loop a block is not sent at once (two dozen chunks, a few ms, would make one
-    tick late every block): `rows` queues it and `step`, called once per tick, sends one chunk."""
+    In a control loop a block is not sent at once (its chunks, a few ms, would make one tick late
+    every block): `rows` queues it and `step`, called once per tick, sends one chunk."""
 
     def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int):
         self.rec, self.site, self.column_spec = rec, site, tuple(columns)
@@ -53,15 +54,13 @@ class SiteLog:
         self.prev_state = None
         self.every = max(1, round(1e9 / (VIEW_HZ * period_ns)))
         self.pending: deque = deque()   # generators, one per queued block: each next() sends one chunk
-        self.groups = column_groups(site, self.column_spec)
-        self.names = series_names(site, self.column_spec)
+        self.path = entities.path(site)
         rec.logs.append(self)
         rec.guard(self._statics)
 
     def _statics(self) -> None:
         rr, s = self.rec.rr, self.site
-        for path, names in self.names.items():
-            self.rec.static(path, rr.SeriesLines(names=names))
+        self.rec.static(self.path, rr.SeriesLines(names=entities.series_names(s, self.column_spec)))
         if s == "leader":
             # negative radii: UI points (the same thickness at any zoom)
             self.rec.static("/leader/arm/base", rr.LineStrips3D([[[0, 0, -0.1], [0, 0, 0]]], colors=[[120, 120, 120]],
@@ -108,16 +107,14 @@ class SiteLog:
         j = np.arange(first, first + n, dtype=np.int64)
         times = rec._times(j * self.period_ns, wall_ns)
         k_g = self.geo.k_g
-        for path, group in self.groups:
-            parts = [cols[name].reshape(n, width) for name, width in group]
-            if path.endswith("/coordination"):
-                if s == "leader":
-                    z = cols[self.used][:, :2] if self.used else cols["e_m"] + k_g * cols["q_m"]   # (8)
-                    parts += [k_g * cols["q_m"], z]
-                else:
-                    parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
-            rec.scalars(path, times, np.concatenate(parts, axis=1))
-            yield
+        parts = [cols[name].reshape(n, width) for name, width in self.column_spec]
+        if s == "leader":   # entities.DERIVED
+            z = cols[self.used][:, :2] if self.used else cols["e_m"] + k_g * cols["q_m"]   # (8)
+            parts += [k_g * cols["q_m"], z]
+        else:
+            parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
+        rec.scalars(self.path, times, np.concatenate(parts, axis=1))
+        yield
         if self.link:
             self._link_state(j, wall_ns, cols[self.link])
             yield

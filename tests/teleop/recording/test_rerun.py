@@ -74,18 +74,23 @@ def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
             t_ns, values = series[path]
             np.testing.assert_array_equal(t_ns[:n], np.arange(n) * 1_000_000, err_msg=name)
             np.testing.assert_array_equal(values[:n, cols], traj[name].reshape(n, width), err_msg=name)
-    # The coordination plots: k_g q_m against the z_s the leader used, which is what makes e_m (8).
-    _, coord = series["/leader/coordination"]
-    np.testing.assert_allclose(coord[:n, 4:6] - coord[:n, 2:4], traj["e_m"], atol=1e-12)
+    # One entity per site: the row, then the derived series of the coordination plots: k_g q_m
+    # against the z_s the leader used, which is what makes e_m (8).
+    assert {p for p in series if p.startswith(("/leader/", "/follower/"))} == {entities.path("leader"), entities.path("follower")}
+    _, leader = series[entities.path("leader")]
+    width = trajectory.width(PAPER, "leader")
+    assert leader.shape[1] == width + len(entities.DERIVED["leader"])
+    np.testing.assert_allclose(leader[:n, width + 2:width + 4] - leader[:n, width:width + 2], traj["e_m"], atol=1e-12)
     # The proxy: every message it logged (launch keeps the log as Parquet), with the same send time and imposed delay.
     logged = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()
     assert not list((out / "netem").glob("*.csv"))   # one copy
     for d in ("d1", "d2"):
         mine = sorted((r["send_t_ns"], r["release_ns"] - r["send_t_ns"]) for r in logged if r["direction"] == d)
-        t_ns, imposed = series[f"/netem/{d}/imposed"]
-        assert len(mine) > 0
+        t_ns, values = series[entities.netem_path(d)]
+        assert len(mine) > 0 and values.shape[1] == len(entities.NETEM_SERIES)
         np.testing.assert_array_equal(t_ns, [m[0] for m in mine])
-        np.testing.assert_allclose(imposed[:, 0], [m[1] * 1e-9 for m in mine], rtol=1e-12)
+        np.testing.assert_allclose(values[:, 0], [m[1] * 1e-9 for m in mine], rtol=1e-12)   # imposed
+        np.testing.assert_array_equal(values[:, 1], 0)   # dropped so far: this run drops nothing
 
 
 def test_simulate_records_the_same_series_as_the_networked_run(tmp_path):
@@ -137,14 +142,14 @@ def test_sigterm_leaves_complete_recordings_and_sigkill_readable_ones(tmp_path):
     meta = json.loads((tmp_path / "leader" / "meta.json").read_text())
     assert meta["outcome"] == "terminated"
     _, series = rrd_read.read_scalars(leader)
-    assert len(series["/leader/coordination"][0]) == meta["rows"] == _rows(tmp_path / "leader" / "rows.f64",
+    assert len(series[entities.path("leader")][0]) == meta["rows"] == _rows(tmp_path / "leader" / "rows.f64",
                                                                             trajectory.width(PAPER, "leader"))
     assert rrd_read.has_footer(tmp_path / "netem" / recording.FILE_NAME)
     # SIGKILL: no footer, but every block handed over before the kill is there.
     follower = tmp_path / "follower" / recording.FILE_NAME
     assert not rrd_read.has_footer(follower)
     _, series = rrd_read.read_scalars(follower)
-    assert len(series["/follower/motion"][0]) >= 1000
+    assert len(series[entities.path("follower")][0]) >= 1000
 
 
 def test_unreachable_viewer_falls_back_to_saving_without_delaying_the_run(tmp_path, capsys):
