@@ -61,18 +61,20 @@ def rerun_cli() -> str | None:
 
 
 def merge(parts: list[Path], out: Path) -> bool:
-    """Merge the processes' files into one (`rerun rrd merge`: same application and recording id,
-    so one recording; blueprint kept). False (warned) if nothing to merge or the merge failed."""
+    """Merge the processes' files into one (`rerun rrd optimize`: same application and recording id,
+    so one recording; blueprint kept; small chunks, such as the link events' of a run whose link
+    came and went, compacted: a 100 s real-time recording with 3 700 events 66.6 -> 59.7 MB).
+    False (warned) if nothing to merge or the merge failed."""
     parts = [p for p in parts if p.exists() and p.stat().st_size > 0]
     exe = rerun_cli()
     if not parts or exe is None:
         return False
-    res = subprocess.run([exe, "rrd", "merge", *map(str, parts), "-o", str(out)],
+    res = subprocess.run([exe, "rrd", "optimize", *map(str, parts), "-o", str(out)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env={**os.environ, "RERUN_APP_ONLY": "true"})
     if res.returncode != 0:
         tail = res.stderr.strip().splitlines()[-1:] or [""]
-        warn("launch", f"rerun rrd merge failed ({tail[0]}); the per-process recordings are kept")
+        warn("launch", f"rerun rrd optimize failed ({tail[0]}); the per-process recordings are kept")
         out.unlink(missing_ok=True)
         return False
     return True
