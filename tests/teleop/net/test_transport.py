@@ -24,6 +24,7 @@ from teleop.net import transport
 from teleop.net.transport import (
     Inbox,
     Link,
+    Outlet,
     Received,
     TransportError,
     make_config,
@@ -54,6 +55,28 @@ def expect(inbox: Inbox, n: int) -> list[bytes]:
     """The first `n` payloads of `inbox`, failing if they do not all arrive in time."""
     assert inbox.wait_for(lambda: len(inbox) >= n, WAIT_S), f"{len(inbox)} of {n} payloads"
     return [item.payload for item in inbox.drain()]
+
+
+def routed(out: Outlet, *inboxes: Inbox) -> None:
+    """Publish probes on `out` until every inbox in `inboxes` gets one, then empty them.
+
+    `wait_matched` holds once *one* subscriber matches; a second one declared through the router
+    may still be on its way. A fence after the probes, reliable and in order, is the last of
+    them: once each inbox has it, nothing of the probes is left in flight.
+    """
+    deadline = time.monotonic() + WAIT_S
+    pending = list(inboxes)
+    while pending:
+        assert time.monotonic() < deadline, f"{len(pending)} of {len(inboxes)} routes never came up"
+        out.put(b"probe")
+        pending = [i for i in pending if not i.wait_for(lambda i=i: len(i) > 0, 0.02)]
+    out.put(b"fence")
+    for inbox in inboxes:
+        while True:
+            item = inbox.get(timeout_s=WAIT_S)
+            assert item is not None, "the fence never came"
+            if item.payload == b"fence":
+                break
 
 
 CHILD = textwrap.dedent(
@@ -206,8 +229,9 @@ def test_router_session_routes_and_also_subscribes_and_publishes() -> None:
         leader_out = leader.publisher(K.raw("leader"))
         follower_out = follower.publisher(K.raw("follower"))
         follower_sees_raw = follower.subscribe(K.raw("leader"))  # routed too, untouched by hub
-        assert leader_out.wait_matched(WAIT_S) and to_follower.wait_matched(WAIT_S)
-        assert follower_out.wait_matched(WAIT_S)
+        routed(leader_out, hub_in, follower_sees_raw)
+        routed(follower_out, hub_in)
+        routed(to_follower, follower_in)
 
         for i in range(20):
             leader_out.put(b"%d" % i)
