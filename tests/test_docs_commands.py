@@ -29,13 +29,14 @@ import os
 import re
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+
+from teleop.apps.launch import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION = "2"
@@ -94,7 +95,7 @@ class Workspace:
 
     def rerun_url(self) -> str:
         if self.viewer is None:
-            port = _free_port()
+            port = free_port()
             self.viewer = subprocess.Popen(
                 [sys.executable, "-c", "import sys, time, rerun as rr; rr.init('docs-viewer'); "
                  f"rr.serve_grpc(grpc_port={port}); print('up', flush=True); time.sleep(3600)"],
@@ -138,12 +139,6 @@ class Workspace:
         if self.viewer is not None:
             self.viewer.kill()
             self.viewer.wait()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def teleop(*args: str, cwd: Path = ROOT, env: dict | None = None) -> subprocess.CompletedProcess:

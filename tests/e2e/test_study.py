@@ -1,7 +1,6 @@
 """The Compose profile `study` end to end: a scheduler and two workers in containers of the one
 image, a study submitted from the host with --cluster, every row that of the in-process runner."""
 
-import socket
 import subprocess
 import sys
 import time
@@ -9,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from teleop.apps.launch import free_port
 from teleop.config import scenario, system
 from teleop.runners import inprocess as runner
 from teleop.studies import table
@@ -25,12 +25,6 @@ metrics = ["rms_e_w", "rms_qdot_m"]
 setting = ["A", "B"]
 seed = [1, 2, 3]
 """
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait_scheduler(port: int, workers: int, timeout_s: float = 120.0) -> None:
@@ -50,7 +44,7 @@ def _wait_scheduler(port: int, workers: int, timeout_s: float = 120.0) -> None:
 
 
 def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, timings):
-    port = _free_port()
+    port = free_port()
     d = deploy(study_port=port)
     try:
         t0 = time.monotonic()

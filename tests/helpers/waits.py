@@ -5,6 +5,7 @@ appearing); the conditions below read what the processes themselves write as thi
 """
 
 import json
+import socket
 import time
 from pathlib import Path
 
@@ -24,6 +25,18 @@ def until(condition, timeout_s: float, what: str, poll_s: float = 0.02, procs=()
         if time.monotonic() >= deadline:
             raise AssertionError(f"{what}: not within {timeout_s:g} s")
         time.sleep(poll_s)
+
+
+def wait_listening(port: int, timeout_s: float = 60.0) -> None:
+    """Until a process listens on 127.0.0.1:port (a scheduler starting on a loaded host takes seconds)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout_s:g} s"
+            time.sleep(0.1)
 
 
 def recorded_s(rows: Path, width: int, period_s: float = 1e-3) -> float:

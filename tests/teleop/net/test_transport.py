@@ -10,7 +10,6 @@ import os
 import pathlib
 import re
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -20,6 +19,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from teleop.apps.launch import free_port
 from teleop.net import transport
 from teleop.net.transport import (
     Inbox,
@@ -38,9 +38,7 @@ WAIT_S = 2.0  # generous bound for events that take milliseconds
 
 
 def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def router(endpoint: str) -> Link:

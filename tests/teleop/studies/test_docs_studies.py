@@ -9,14 +9,13 @@ none of this handles fails the test."""
 import json
 import re
 import shlex
-import socket
 import subprocess
 import sys
-import time
 import tomllib
 from pathlib import Path
 
 import pytest
+from cluster import dask_cluster
 
 from teleop.studies import spec, table
 
@@ -55,35 +54,11 @@ def _cut(study: Path, tmp: Path) -> Path:
     return out
 
 
-def _wait_listening(port: int, timeout_s: float = 60.0) -> None:
-    """Until a process listens on 127.0.0.1:port (a scheduler starting on a loaded host takes seconds)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            return
-        except OSError:
-            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout_s:g} s"
-            time.sleep(0.1)
-
-
 @pytest.fixture
 def scheduler():
     """tcp://127.0.0.1:PORT of a scheduler with one worker, both processes of this test."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    address = f"tcp://127.0.0.1:{port}"
-    dask = str(Path(sys.executable).parent / "dask")
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    _wait_listening(port)
-    procs.append(subprocess.Popen([dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard",
-                                   "--no-nanny"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    yield address
-    for p in reversed(procs):
-        p.terminate()
-        p.wait(timeout=30)
+    with dask_cluster(workers=1) as address:
+        yield address
 
 
 def test_every_command_of_the_page_runs(tmp_path, scheduler):

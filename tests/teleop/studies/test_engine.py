@@ -7,15 +7,16 @@ works as written."""
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+from cluster import dask_cluster
 
 from teleop.apps.cli import main
+from teleop.apps.launch import free_port
 from teleop.studies import engine, spec, table
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -54,24 +55,6 @@ def _comparable(rows: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k not in RUN_ONLY} for r in rows]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_listening(port: int, timeout_s: float = 60.0) -> None:
-    """Until a process listens on 127.0.0.1:port (a scheduler starting on a loaded host takes seconds)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            return
-        except OSError:
-            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout_s:g} s"
-            time.sleep(0.1)
-
-
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """The small study (3 cases × 2 settings × 2 seeds, 5 s runs) on a LocalCluster of 2 workers."""
@@ -105,31 +88,12 @@ def test_local_cluster_table_equals_teleop_simulate_bit_for_bit(small, tmp_path)
 
 def test_scheduler_and_two_worker_processes_give_the_same_table(small, tmp_path):
     path, _, local = small
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = dict(os.environ)
-    procs = [subprocess.Popen([_bin("dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
-    try:
-        _wait_listening(port)
-        for _ in range(2):
-            procs.append(subprocess.Popen([_bin("dask"), "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                           "--no-dashboard", "--no-nanny"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+    with dask_cluster(workers=2) as address:
         out = tmp_path / "remote"
         assert main(["study", str(path), "--out", str(out), "--cluster", address, "--workers", "2"]) == 0
         remote = table.read(out / table.RESULTS)
         assert _comparable(remote) == _comparable(local)
         assert len({r["worker"] for r in remote}) == 2
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
 
 def test_killed_study_is_finished_by_resume_without_running_a_run_twice(small, tmp_path):
@@ -182,7 +146,7 @@ def test_a_failing_run_is_a_row_with_its_error_and_the_study_goes_on(tmp_path):
 def test_unreachable_scheduler_is_one_line_and_exit_2(small, tmp_path):
     path = small[0]
     proc = subprocess.run([_bin("teleop"), "study", str(path), "--out", str(tmp_path / "o"),
-                           "--cluster", f"tcp://127.0.0.1:{_free_port()}"], capture_output=True, text=True, timeout=120)
+                           "--cluster", f"tcp://127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     errors = [line for line in proc.stderr.splitlines() if line.startswith("teleop study")]
     assert len(errors) == 1 and "no Dask scheduler reachable" in errors[0], proc.stderr
