@@ -463,8 +463,9 @@ def bench_tls(duration_s: float = 10.0, pairs: int = 2) -> None:
           f"p99 {a99:.0f} -> {b99:.0f} us ({b99 - a99:+.0f})")
 
 
-def _cpu_steal() -> tuple[int, int] | None:
-    """(steal, total) jiffies of all CPUs so far (/proc/stat), None where there is none."""
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) jiffies of all CPUs since boot (/proc/stat), None where there is none (the
+    bench's and the real-time tests' measure of the CPU a hypervisor took)."""
     try:
         fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:9]
     except OSError:
@@ -597,7 +598,7 @@ class _Tee(io.TextIOBase):
 
 def _run(args) -> int:
     only = set(args.only or GROUPS)
-    steal0 = _cpu_steal()
+    steal0 = cpu_ticks()
     bench_host()
     if "inprocess" in only:
         bench_inprocess(args.repeat)
@@ -623,7 +624,7 @@ def _run(args) -> int:
         bench_flood()
     if "impairments" in only:
         bench_impairments()
-    steal1 = _cpu_steal()
+    steal1 = cpu_ticks()
     if steal0 and steal1 and steal1[1] > steal0[1]:
         print(f"host: CPU steal during the bench {100 * (steal1[0] - steal0[0]) / (steal1[1] - steal0[1]):.1f} % "
               f"(time the hypervisor gave this machine's CPUs to others)")

@@ -22,6 +22,8 @@ import time
 
 import pytest
 
+from teleop.apps.bench import cpu_ticks as _cpu_ticks   # (steal, total) jiffies, None without /proc/stat
+
 RETRY_PAUSE_S = 1.0
 STARVED = 0.10   # the share of the CPU stolen in every attempt that makes their failures inconclusive
 # The speed probe: a pure-Python loop of SPEED_PROBE iterations, timed. REFERENCE_NS is its time
@@ -32,13 +34,6 @@ STARVED = 0.10   # the share of the CPU stolen in every attempt that makes their
 SPEED_PROBE = 200_000
 REFERENCE_NS = 30.0
 SLOW = 2.0
-
-
-def _cpu_ticks() -> tuple[int, int]:
-    """(steal, total) jiffies of all CPUs since boot (/proc/stat)."""
-    with open("/proc/stat") as fh:
-        fields = [int(x) for x in fh.readline().split()[1:9]]   # user nice system idle iowait irq softirq steal
-    return fields[7], sum(fields)
 
 
 def _loop_ns() -> float:
@@ -57,17 +52,14 @@ class Steal:
     """The share of CPU time stolen while the block ran (0 where /proc/stat is absent)."""
 
     def __enter__(self):
-        try:
-            self._start = _cpu_ticks()
-        except OSError:
-            self._start = None
+        self._start = _cpu_ticks()
         self.share = 0.0
         return self
 
     def __exit__(self, *exc):
-        if self._start is not None:
-            steal, total = _cpu_ticks()
-            self.share = (steal - self._start[0]) / max(1, total - self._start[1])
+        end = _cpu_ticks()
+        if self._start is not None and end is not None:
+            self.share = (end[0] - self._start[0]) / max(1, end[1] - self._start[1])
         return False
 
 
