@@ -28,6 +28,7 @@ import os
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 COLUMNS = ("direction", "seq", "send_t_ns", "send_wall_ns", "recv_wall_ns", "release_ns", "release_wall_ns",
@@ -57,10 +58,9 @@ def to_parquet(netem_dir: Path) -> str | None:
     leave them as they are and say why (the reason)."""
     if not csv_parts(netem_dir):
         return "no message log"
-    res = subprocess.run([sys.executable, "-m", "netem.messagelog", str(netem_dir)], stdin=subprocess.DEVNULL,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    if res.returncode != 0 or not (netem_dir / PARQUET).exists():
-        return (res.stderr.strip().splitlines() or [f"exit {res.returncode}"])[-1]
+    why = in_child("netem.messagelog", netem_dir)
+    if why is not None or not (netem_dir / PARQUET).exists():
+        return why or "no table written"
     for _, path in csv_parts(netem_dir):
         path.unlink()
     return None
@@ -91,19 +91,35 @@ def _convert(netem_dir: Path) -> None:
     os.replace(tmp, netem_dir / PARQUET)
 
 
-def main(argv: list[str] | None = None) -> None:
+def in_child(module: str, directory: Path) -> str | None:
+    """Run `python -m module directory`, a conversion that writes Parquet (see child_main): None
+    once it succeeded, else why not (its last line of error)."""
+    res = subprocess.run([sys.executable, "-m", module, str(directory)], stdin=subprocess.DEVNULL,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if res.returncode != 0:
+        return (res.stderr.strip().splitlines() or [f"exit {res.returncode}"])[-1]
+    return None
+
+
+def child_main(convert: Callable[[Path], None], usage: str, argv: list[str] | None = None) -> None:
+    """The main of a conversion child: convert(Path(DIR)), then os._exit (status 0; 1 with the
+    error on stderr; 2 with the usage), never an interpreter exit (see the module's docstring)."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        sys.stderr.write("usage: python -m netem.messagelog NETEM_DIR\n")
+        sys.stderr.write(f"usage: {usage}\n")
         os._exit(2)
     try:
-        _convert(Path(args[0]))
-    except Exception as exc:   # reported to the launcher, which keeps the CSV
-        sys.stderr.write(f"messagelog: {exc}\n")
+        convert(Path(args[0]))
+    except Exception as exc:   # reported to the launcher, which keeps what it had
+        sys.stderr.write(f"{usage.split()[2].rsplit('.', 1)[-1]}: {exc}\n")
         sys.stderr.flush()
         os._exit(1)
     sys.stderr.flush()
-    os._exit(0)   # not an interpreter exit: see the module's docstring
+    os._exit(0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    child_main(_convert, "python -m netem.messagelog NETEM_DIR", argv)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,7 @@ from teleop.config import system
 from teleop.net import pacing, security
 from teleop.net.keys import IDENTITIES
 from teleop.net.linkfile import write_link
-from teleop.results import trajectory
+from teleop.results import sitefiles, trajectory
 from teleop.results.assemble import assemble
 from teleop.results.outputs import check_target, failed_path, staged
 
@@ -310,7 +311,7 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     with save (the default) each writes DIR/<name>/recording.rrd and they are merged into
     DIR/recording.rrd. rt_priority: every process under SCHED_FIFO at this priority
     (teleop/net/pacing.py), refused before anything starts if the system would refuse it.
-    keep_raw: keep the processes' raw outputs (their rows.f64, recordings and the proxy's CSV log)
+    keep_raw: keep the processes' raw outputs (their rows.f64, arrivals and timing, recordings and the proxy's CSV log)
     beside what was assembled from them (by default a completed run keeps one copy of each thing:
     trajectory.npz, recording.rrd, netem/messages.parquet)."""
     check_target(out, force)
@@ -347,8 +348,7 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
             if not keep_raw:
                 for site in ("leader", "follower"):   # trajectory.npz holds them now
                     (stage / site / "rows.f64").unlink(missing_ok=True)
-                if not direct:
-                    _keep_log_as_parquet(stage / "netem")
+                _keep_as_parquet(stage, direct)
     except LaunchFailure as exc:
         raise LaunchFailure(f"{exc}; the processes' outputs are in {failed_path(out)}") from None
     return metrics
@@ -364,12 +364,17 @@ def _merge_recordings(stage: Path, keep_parts: bool) -> None:
             part.unlink()
 
 
-def _keep_log_as_parquet(netem_dir: Path) -> None:
-    """The proxy's CSV log replaced by one Parquet table (netem/messagelog.py); kept, with a
-    warning, if the conversion fails."""
-    why = messagelog.to_parquet(netem_dir)
-    if why is not None:
-        print(f"launch: warning: the message log stays CSV ({why})", file=sys.stderr, flush=True)
+def _keep_as_parquet(stage: Path, direct: bool) -> None:
+    """The proxy's CSV log and the sites' raw arrivals and timing replaced by Parquet tables
+    (netem/messagelog.py, teleop/results/sitefiles.py), both converted at once, each in its own
+    child process; what fails to convert is kept, with a warning."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        log = None if direct else pool.submit(messagelog.to_parquet, stage / "netem")
+        sites = pool.submit(sitefiles.to_parquet, stage)
+        for what, job in (("the message log stays CSV", log), ("the sites' arrivals and timing stay raw", sites)):
+            why = None if job is None else job.result()
+            if why is not None:
+                print(f"launch: warning: {what} ({why})", file=sys.stderr, flush=True)
 
 
 def _announce(progress: bool, run_id: str, endpoint: str, out: Path, direct: bool) -> None:

@@ -2,7 +2,7 @@
 
 The processes of a networked run (the proxy and the two sites, started by `teleop launch` or by
 Docker Compose) each leave their own outputs in DIR/leader, DIR/follower and DIR/netem: rows.f64,
-arrivals.i64, timing.f64, events.jsonl, meta.json. This module joins them into the run's
+arrivals.i64, timing.f64 (teleop/results/sitefiles.py), events.jsonl, meta.json. This module joins them into the run's
 metrics (the simulation's keys plus `link`, `timing` and `processes`) and its aligned trajectory.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 
 from teleop.config import system
 from teleop.link import supervision
-from teleop.results import realised, trajectory
+from teleop.results import realised, sitefiles, trajectory
 from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
 from teleop.results.outputs import write_json, write_npz
 from teleop.results.report import run_metadata
@@ -43,7 +43,7 @@ def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> t
     for direction, receiver, sender in (("d1", "leader", "follower"), ("d2", "follower", "leader")):
         rmeta = json.loads((stage / receiver / "meta.json").read_text())
         smeta = json.loads((stage / sender / "meta.json").read_text())
-        arr = np.fromfile(stage / receiver / "arrivals.i64", dtype=np.int64).reshape(-1, 4)
+        arr = sitefiles.arrivals(stage / receiver)
         achieved_ms = (arr[:, 2] - arr[:, 1]) * 1e-6
         error_ms = achieved_ms - arr[:, 3] * 1e-6
         out[direction] = {"sent": smeta["sent"], "delivered": rmeta["delivered"],
@@ -61,7 +61,7 @@ def timing_metrics(stage: Path, period_s: float) -> dict:
     out = {}
     for site in ("leader", "follower"):
         meta = json.loads((stage / site / "meta.json").read_text())
-        late_ms = np.fromfile(stage / site / "timing.f64", dtype=np.float64) * 1e-6
+        late_ms = sitefiles.lateness_ns(stage / site) * 1e-6
         out[site] = {"tick_lateness_ms": _percentiles(late_ms),
                      "overruns": int(np.sum(late_ms > period_s * 1e3)),
                      "drift_ms": None if meta["drift_ns"] is None else meta["drift_ns"] * 1e-6,

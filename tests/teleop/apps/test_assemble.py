@@ -11,6 +11,7 @@ import pytest
 from teleop.apps.cli import main
 from teleop.apps.launch import launch
 from teleop.config import scenario, system
+from teleop.results import sitefiles
 
 SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 RESULTS = ("metrics.json", "trajectory.npz", "evolution.png", "weights.png", "path.png")
@@ -55,6 +56,11 @@ def test_a_launch_keeps_one_copy_and_refuses_to_be_assembled_again(tmp_path, cap
     launch(system.spec(scenario.load(SCENARIO), "s2", "B", 3, 0.5), SCENARIO, [], "lockstep", out, direct=False,
            force=False, progress=False)
     assert not list(out.glob("*/rows.f64")) and not list(out.glob("*/recording.rrd"))
+    assert not list(out.glob("*/arrivals.i64")) and not list(out.glob("*/timing.f64"))
+    for site in ("leader", "follower"):   # the sites' arrivals kept as Parquet, every message received
+        arrivals = sitefiles.arrivals(out / site)
+        assert (out / site / "arrivals.parquet").exists() and len(arrivals) > 0
+        assert arrivals[:, 0].tolist() == list(range(len(arrivals)))   # seq: lockstep, nothing lost
     assert (out / "recording.rrd").exists() and (out / "trajectory.npz").exists()
     assert main(["assemble", str(out)]) == 2
     assert "no rows.f64 in leader and follower (teleop launch assembled it" in capsys.readouterr().err

@@ -28,6 +28,7 @@ from teleop.net import certs, wire
 from teleop.net.keys import IDENTITIES, keys
 from teleop.net.security import TlsFiles, access_control
 from teleop.net.transport import Link, TransportError, make_config
+from teleop.results import sitefiles
 from teleop.runners import inprocess as runner
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
@@ -216,7 +217,7 @@ def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir
         for t in floods:
             t.join(30)
     run = tmp_path / "run"
-    last_arrival = int(np.fromfile(run / "follower" / "arrivals.i64", dtype=np.int64).reshape(-1, 4)[:, 2].max())
+    last_arrival = int(sitefiles.arrivals(run / "follower")[:, 2].max())
     for name in ("leader", "operator", "intruder"):
         flood = report.get(name, {"puts": 0, "first_put_ns": None})  # absent: it never opened a session
         assert flood["puts"] > 100 and flood["first_put_ns"] < last_arrival, (name, flood)
