@@ -4,7 +4,8 @@ Parquet table (DIR/netem/messages.parquet), the form `teleop launch` keeps.
 
 The proxy writes CSV: a line costs it a formatted string, and the file is whole up to its last
 line if the proxy is killed. Once the run is assembled, `teleop launch` converts the parts into
-one Parquet table (zstd, columnar, typed: about a fifth of the CSV) and removes them. Reading it:
+one Parquet table (zstd, columnar, typed: about a fifth of the CSV; its rows by part, direction
+and sequence) and removes them. Reading it:
 
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
@@ -80,7 +81,12 @@ def _convert(netem_dir: Path) -> None:
         except (pa.ArrowInvalid, OSError) as exc:
             raise ValueError(f"{path}: {exc}") from None
         tables.append(t.append_column("part", pa.array([part] * t.num_rows, pa.int16())))
-    table = pa.concat_tables(tables)
+    # Sorted by part, direction, sequence and copy (a stable sort: the proxy's order among a
+    # message's copies stays): delta encoding then sees steady columns, 3.26 -> 2.51 MB for a
+    # 100 s lockstep log whose directions the proxy had interleaved. Forward order is
+    # forward_wall_ns's.
+    table = pa.concat_tables(tables).sort_by([("part", "ascending"), ("direction", "ascending"),
+                                              ("seq", "ascending"), ("copy", "ascending")])
     tmp = netem_dir / f".{PARQUET}.partial"
     # Integers delta-encoded (times and sequence numbers grow almost steadily: 40 % smaller than
     # with dictionaries, measured on a 5 s real-time log), strings by dictionary, all zstd.

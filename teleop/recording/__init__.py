@@ -28,8 +28,7 @@ no plot names, a scheme's own signal, is plotted under "other columns").
 | /leader/arm/links                      | the 2-DOF arm in 3D (links and joints), 20 Hz            |
 | /follower/top/robot, /follower/top/trail | top view: body with a nose (the heading) and the lateral-slip arrow; its trail; 20 Hz (2D views draw y down: y and φ are logged negated) |
 | /link/d1|d2/delay                      | `teleop simulate`: imposed and achieved delay of each message received (teleop/results/realised.py) |
-| /netem/d1|d2/messages                  | per message: imposed delay, drops so far                 |
-| /netem/d1|d2/achieved                  | per delivered message: achieved delay (real time only)   |
+| /netem/d1|d2/messages                  | per message: imposed delay, drops so far, achieved delay (NaN unless forwarded in real time) |
 | /netem/events                          | profile changes                                          |
 
 Per-weight values of Ŵ_m, Ŵ_s are not in the rows (only their norms W_m_norm, W_s_norm), so only

@@ -73,8 +73,7 @@ def make_blueprint(scheme):
     link = rrb.Vertical(
         rrb.StateTimelineView(name="link monitor", contents=["/leader/link_state", "/follower/link_state"]),
         ts("delay: imposed (sites, proxy), achieved (proxy)", of("leader", "d1"), of("follower", "d2"),
-           (entities.netem_path("d1"), ["imposed"]), (entities.netem_path("d2"), ["imposed"]),
-           entities.netem_path("d1", achieved=True), entities.netem_path("d2", achieved=True)),
+           (entities.netem_path("d1"), ["imposed", "achieved"]), (entities.netem_path("d2"), ["imposed", "achieved"])),
         ts("age of the sample held", of("leader", "age1"), of("follower", "age2")),
         ts("channel energy observed (< 0: the link generated energy)", of("leader", "E_obs1"),
            of("follower", "E_obs2")),

@@ -44,7 +44,7 @@ DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2", "z_s(t−d1) 1", "z_s(t−d1) 2"
 DERIVED_OWNER = "derived"
 # The proxy's per-message series, an entity per direction: the imposed delay [s] and the drops so
 # far; the achieved delay (real time, delivered messages only) is an entity of its own beside it.
-NETEM_SERIES = ("imposed", "dropped (count)")
+NETEM_SERIES = ("imposed", "dropped (count)", "achieved")   # achieved: NaN unless forwarded in real time
 
 
 def path(site: str) -> str:
@@ -52,8 +52,9 @@ def path(site: str) -> str:
     return f"/{site}/series"
 
 
-def netem_path(direction: str, achieved: bool = False) -> str:
-    return f"/netem/{direction}/achieved" if achieved else f"/netem/{direction}/messages"
+def netem_path(direction: str) -> str:
+    """The entity of the proxy's messages of a direction (NETEM_SERIES)."""
+    return f"/netem/{direction}/messages"
 
 
 def series_of(site: str, columns) -> dict[str, tuple[str, slice]]:

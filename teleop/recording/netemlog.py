@@ -1,6 +1,8 @@
-"""What the proxy logs: per message of each direction, the imposed delay and the drops so far (one
-entity, entities.netem_path) and the achieved delay (its own: real time, delivered messages
-only), buffered and sent every NETEM_FLUSH messages."""
+"""What the proxy logs: per message of each direction, the imposed delay, the drops so far and the
+achieved delay (NaN but for messages forwarded in real time), one entity per direction
+(entities.netem_path: a second entity for the achieved delay cost every message a row id and
+two timestamps more, 2.7 MB per direction in a 100 s real-time run), buffered and sent every
+NETEM_FLUSH messages."""
 
 import time
 
@@ -29,7 +31,6 @@ class NetemLog:
         rr = rec.rr
         for d in ("d1", "d2"):
             rec.guard(rec.static, entities.netem_path(d), rr.SeriesLines(names=[f"{d} {n}" for n in entities.NETEM_SERIES]))
-            rec.guard(rec.static, entities.netem_path(d, achieved=True), rr.SeriesLines(names=[f"{d} achieved"]))
 
     def message(self, direction: str, send_t_ns: int, send_wall_ns: int, release_ns: int,
                 forward_wall_ns: int | None, dropped: bool) -> None:
@@ -58,10 +59,8 @@ class NetemLog:
         times = rec._times(rows[:, 0], wall)
         drops = self.dropped[d] + np.cumsum(rows[:, 3])
         self.dropped[d] = int(drops[-1])
-        rec.scalars(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops]))   # NETEM_SERIES
-        ok = np.flatnonzero(rows[:, 2] >= 0)
-        if ok.size:
-            rec.scalars(entities.netem_path(d, achieved=True), rec._times(rows[ok, 0], wall[ok]), rows[ok, 2] * 1e-9)
+        achieved = np.where(rows[:, 2] >= 0, rows[:, 2] * 1e-9, np.nan)
+        rec.scalars(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops, achieved]))   # NETEM_SERIES
 
     def event(self, text: str) -> None:
         """A line in /netem/events, at the newest message's simulation time (safe from any thread)."""

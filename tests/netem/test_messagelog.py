@@ -37,8 +37,9 @@ def test_parts_become_one_table_read_back_as_the_csv_was(tmp_path):
     table = pq.read_table(netem / messagelog.PARQUET)
     assert table.column_names == [*messagelog.COLUMNS, "part"]
     rows = table.to_pylist()
-    assert [r["part"] for r in rows] == [0, 0, 0, 1, 1]
-    assert rows[1]["forward_wall_ns"] is None and rows[1]["dropped"] is True and rows[1]["fate"] == "lost"
+    assert [(r["part"], r["direction"], r["seq"]) for r in rows] == [(0, "d1", 0), (0, "d1", 1), (0, "d2", 0),
+                                                                   (1, "d1", 2), (1, "d2", 1)]
+    assert rows[2]["forward_wall_ns"] is None and rows[2]["dropped"] is True and rows[2]["fate"] == "lost"
     assert rows[0]["release_ns"] - rows[0]["send_t_ns"] == 400_000
     after = realised.read_proxy_log(tmp_path)
     for d in ("d1", "d2"):

@@ -91,6 +91,24 @@ def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
         np.testing.assert_array_equal(t_ns, [m[0] for m in mine])
         np.testing.assert_allclose(values[:, 0], [m[1] * 1e-9 for m in mine], rtol=1e-12)   # imposed
         np.testing.assert_array_equal(values[:, 1], 0)   # dropped so far: this run drops nothing
+        assert np.isnan(values[:, 2]).all()   # achieved: real time only
+
+
+def test_the_proxy_records_the_achieved_delay_of_what_it_forwarded_in_real_time(tmp_path):
+    """One entity per direction: imposed delay, drops so far, achieved delay (NaN if dropped)."""
+    rec = recording.open_recording(recording.RerunSink("save"), "rec-n", tmp_path, "netem")
+    log = recording.NetemLog(rec, realtime=True)
+    # (send time, send wall, release, forward wall, dropped): forwarded 30 ms late, lost, 50 ms late
+    log.message("d1", 0, 1_000, 20_000_000, 1_000 + 30_000_000, False)
+    log.message("d1", 1_000_000, 2_000, 21_000_000, None, True)
+    log.message("d1", 2_000_000, 3_000, 22_000_000, 3_000 + 50_000_000, False)
+    log.close()
+    _, series = rrd_read.read_scalars(tmp_path / recording.FILE_NAME)
+    t_ns, values = series[entities.netem_path("d1")]
+    assert t_ns.tolist() == [0, 1_000_000, 2_000_000] and values.shape == (3, len(entities.NETEM_SERIES))
+    np.testing.assert_allclose(values[:, 0], [0.02, 0.02, 0.02], rtol=1e-12)   # imposed
+    assert values[:, 1].tolist() == [0, 1, 1]                                    # dropped so far
+    np.testing.assert_allclose(values[:, 2], [0.03, np.nan, 0.05], rtol=1e-12)   # achieved
 
 
 def test_simulate_records_the_same_series_as_the_networked_run(tmp_path):
