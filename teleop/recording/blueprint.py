@@ -5,6 +5,18 @@ from teleop.recording import entities
 from teleop.results import trajectory
 
 
+# What each site's coordination plot shows (the paper's comparison): the leader's q_m, k_g q_m
+# and the z_s(t − d1) its controller used; the follower's z_s, v_s and k_g q_m(t − d2).
+COORDINATION = {"leader": ("q_m", entities.DERIVED_OWNER, *entities.COORDINATION_USED),
+                "follower": ("z_s", "v_s", entities.DERIVED_OWNER)}
+
+
+def visible_series(owners: list[str], names: list[str], picks) -> list[bool]:
+    """Which series of an entity a plot shows: those whose column (owners, entities.series_owners)
+    or whose own name (names) is among picks."""
+    return [o in picks or n in picks for o, n in zip(owners, names)]
+
+
 def make_blueprint(scheme):
     """The run's layout: a column per site (its drawing, the coordination plot, tabs of the rest)
     and one for the link (monitor states, delays, ages, events)."""
@@ -20,13 +32,14 @@ def make_blueprint(scheme):
     other = {site: entities.other_columns(site, c) for site, c in cols.items()}
 
     def ts(name, *picks):
-        """picks: entity paths (all their series) or (path, columns) pairs (only those series)."""
+        """picks: entity paths (all their series) or (path, names) pairs: only the series of those
+        columns (or DERIVED_OWNER) and those series by name."""
         contents, overrides = [], {}
         for pick in picks:
             path, cols = (pick, None) if isinstance(pick, str) else pick
             contents.append(path)
             if cols is not None and path in owners:
-                overrides[path] = rr.SeriesLines(names=names[path], visible_series=[o in cols for o in owners[path]])
+                overrides[path] = rr.SeriesLines(names=names[path], visible_series=visible_series(owners[path], names[path], cols))
         return rrb.TimeSeriesView(name=name, contents=contents, overrides=overrides or None)
 
     def of(site, *columns):
@@ -44,7 +57,7 @@ def make_blueprint(scheme):
             rrb.Spatial3DView(name="leader: the arm", origin="/leader/arm",
                               eye_controls=rrb.EyeControls3D(position=[0.45, -0.35, 0.25], look_target=[0.0, 0.0, -0.05],
                                                              eye_up=[0.0, 0.0, 1.0])),
-            ts("leader: q_m, k_g q_m against z_s(t − d1)", of("leader", "q_m", entities.DERIVED_OWNER)),
+            ts("leader: q_m, k_g q_m against z_s(t − d1)", of("leader", *COORDINATION["leader"])),
             column_shares=[1, 1.4]),
         rrb.Tabs(
             ts("τ_m and its parts", of("leader", "tau_m", "tau_K", "tau_nn", "tau_delta", "tau_damp")),
@@ -58,7 +71,7 @@ def make_blueprint(scheme):
     follower = rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial2DView(name="follower: top view (trail, body, slip)", origin="/follower/top", overrides=trail),
-            ts("follower: v_s, z_s against k_g q_m(t − d2)", of("follower", "z_s", "v_s", entities.DERIVED_OWNER)),
+            ts("follower: v_s, z_s against k_g q_m(t − d2)", of("follower", *COORDINATION["follower"])),
             column_shares=[1, 1.4]),
         rrb.Tabs(
             ts("u_s and its parts", of("follower", "u_s", "u_K", "u_nn", "u_delta", "u_damp")),

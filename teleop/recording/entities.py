@@ -38,12 +38,15 @@ PLOTS = {
                  ("channel", ("v_ch_s", "f_ch_s", "wave_s", "E_obs2"))),
 }
 # Series appended to the site's entity (computed from the row): the paper's comparison, in the
-# coordination plot.
-DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2", "z_s(t−d1) 1", "z_s(t−d1) 2"),
+# coordination plot. The z_s(t − d1) the leader's plot draws against k_g q_m is the one its
+# controller used, used1's first two series (COORDINATION_USED; a derived copy of them cost a
+# hundredth of a 100 s recording).
+DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2"),
            "follower": ("k_g q_m(t−d2) v", "k_g q_m(t−d2) ω")}
+COORDINATION_USED = tuple(_series_names("leader", "used1", 4)[:2])
 DERIVED_OWNER = "derived"
-# The proxy's per-message series, an entity per direction: the imposed delay [s] and the drops so
-# far; the achieved delay (real time, delivered messages only) is an entity of its own beside it.
+# The proxy's per-message series, an entity per direction: the imposed delay [s], the drops so
+# far and the achieved delay [s] (teleop/recording/netemlog.py).
 NETEM_SERIES = ("imposed", "dropped (count)", "achieved")   # achieved: NaN unless forwarded in real time
 
 

@@ -109,8 +109,7 @@ class SiteLog:
         k_g = self.geo.k_g
         parts = [cols[name].reshape(n, width) for name, width in self.column_spec]
         if s == "leader":   # entities.DERIVED
-            z = cols[self.used][:, :2] if self.used else cols["e_m"] + k_g * cols["q_m"]   # (8)
-            parts += [k_g * cols["q_m"], z]
+            parts.append(k_g * cols["q_m"])
         else:
             parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
         rec.scalars(self.path, times, np.concatenate(parts, axis=1))

@@ -74,13 +74,14 @@ def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
             t_ns, values = series[path]
             np.testing.assert_array_equal(t_ns[:n], np.arange(n) * 1_000_000, err_msg=name)
             np.testing.assert_array_equal(values[:n, cols], traj[name].reshape(n, width), err_msg=name)
-    # One entity per site: the row, then the derived series of the coordination plots: k_g q_m
-    # against the z_s the leader used, which is what makes e_m (8).
+    # One entity per site: the row, then the derived series of the coordination plots: k_g q_m,
+    # drawn against the z_s the leader used (used1's first series), which is what makes e_m (8).
     assert {p for p in series if p.startswith(("/leader/", "/follower/"))} == {entities.path("leader"), entities.path("follower")}
     _, leader = series[entities.path("leader")]
     width = trajectory.width(PAPER, "leader")
     assert leader.shape[1] == width + len(entities.DERIVED["leader"])
-    np.testing.assert_allclose(leader[:n, width + 2:width + 4] - leader[:n, width:width + 2], traj["e_m"], atol=1e-12)
+    used = entities.series_names("leader", trajectory.columns(PAPER, "leader")).index(entities.COORDINATION_USED[0])
+    np.testing.assert_allclose(leader[:n, used:used + 2] - leader[:n, width:width + 2], traj["e_m"], atol=1e-12)
     # The proxy: every message it logged (launch keeps the log as Parquet), with the same send time and imposed delay.
     logged = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()
     assert not list((out / "netem").glob("*.csv"))   # one copy
@@ -92,6 +93,20 @@ def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
         np.testing.assert_allclose(values[:, 0], [m[1] * 1e-9 for m in mine], rtol=1e-12)   # imposed
         np.testing.assert_array_equal(values[:, 1], 0)   # dropped so far: this run drops nothing
         assert np.isnan(values[:, 2]).all()   # achieved: real time only
+
+
+def test_the_coordination_plots_show_the_paper_s_comparison():
+    """Leader: q_m, k_g q_m and the z_s(t − d1) its controller used (used1's first series, not a
+    copy); follower: z_s, v_s and k_g q_m(t − d2)."""
+    from teleop.recording.blueprint import COORDINATION, visible_series
+
+    shown = {}
+    for site, cols in ((s, trajectory.columns(PAPER, s)) for s in ("leader", "follower")):
+        names = entities.series_names(site, cols)
+        seen = visible_series(entities.series_owners(site, cols), names, COORDINATION[site])
+        shown[site] = [n for n, v in zip(names, seen) if v]
+    assert shown["leader"] == ["q_m 1", "q_m 2", "used1: z_s 1", "used1: z_s 2", "k_g q_m 1", "k_g q_m 2"]
+    assert shown["follower"] == ["v_s v", "v_s ω", "z_s v", "z_s ω", "k_g q_m(t−d2) v", "k_g q_m(t−d2) ω"]
 
 
 def test_the_proxy_records_the_achieved_delay_of_what_it_forwarded_in_real_time(tmp_path):
