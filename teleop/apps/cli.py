@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from teleop.config.scenario import ScenarioError
+from teleop.config.scenario import ScenarioError, read_toml
 from teleop.errors import USER_ERRORS
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
@@ -318,17 +318,10 @@ def cmd_netem(args) -> int:
 def _link_profile(profile: str) -> str:
     """PROFILE as the proxy takes it: an inline spec as it is, or a TOML profile file turned into one
     (keys delay, loss, dropouts; the proxy validates the result against its bounds)."""
-    import tomllib
-
     path = Path(profile)
     if not profile.endswith(".toml"):
         return profile
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(f"profile file {path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"profile file {path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "profile file")
     unknown = set(data) - {"delay", "loss", "dropouts", "impairments", "about"}
     if unknown:
         raise ScenarioError(f"profile file {path}: unknown key '{sorted(unknown)[0]}' (delay, loss, dropouts, impairments, about)")

@@ -225,19 +225,25 @@ def coerce(value: Any, typ: Any, where: str) -> Any:
     raise TypeError(f"unsupported field type {typ} at {where}")
 
 
+def read_toml(path: Path, what: str, error: type[ValueError] = ScenarioError) -> dict[str, Any]:
+    """A TOML file's top table, or `error` in one line naming the file where it is missing,
+    unreadable or not TOML. what: the kind of file ("scenario file", "study file", ...)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML ({exc})") from None
+
+
 def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     path = path.resolve()
     if path in seen:
         raise ScenarioError(f"{path}: 'extends' forms a cycle")
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "scenario file")
     base = data.pop("extends", None)
     if base is None:
         return {"__files__": [str(path)], **data}

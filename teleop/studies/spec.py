@@ -32,7 +32,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -194,14 +193,7 @@ def _axis(key: str, raw, where: str) -> Axis:
 def load(path: str | Path) -> Study:
     """Read and check a study file (its runs are resolved by `resolve`)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file") from None
-    except OSError as exc:
-        raise StudyError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from None
+    data = scenario.read_toml(path, "study file", StudyError)
     src = str(path)
     unknown = set(data) - {"study", "axes"}
     if unknown:

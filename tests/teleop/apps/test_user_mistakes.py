@@ -50,7 +50,7 @@ def test_unreadable_files(tmp_path, capsys):
     profile = tmp_path / "p.toml"
     profile.mkdir()
     assert main(["netem", "set", str(profile), "--run-id", "x", "--insecure"]) == 2
-    _one_line_error(capsys, "profile file", "cannot read")
+    _one_line_error(capsys, "p.toml: cannot read the profile file")
     certs = tmp_path / "certs"
     certs.mkdir()
     assert main(["launch", TEST_B, "--duration", "1", "--secure", str(certs), "--out", str(tmp_path / "r")]) == 2
