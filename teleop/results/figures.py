@@ -80,21 +80,26 @@ def _weights(traj: dict[str, np.ndarray], out_dir: Path, title: str) -> Path:
     return weights
 
 
+def _spread_by_case(ax, rows: list[dict], key: str, cases: list[str], settings: list[str], label: str) -> None:
+    """One line per setting on ax: the mean of key per case, bars from its min to its max, the
+    settings side by side (label: the legend's text, with {setting})."""
+    x = np.arange(len(cases))
+    for k, setting in enumerate(settings):
+        vals = [[r[key] for r in rows if r["case"] == c and r["setting"] == setting] for c in cases]
+        mean = np.array([np.mean(v) for v in vals])
+        lo, hi = np.array([np.min(v) for v in vals]), np.array([np.max(v) for v in vals])
+        ax.errorbar(x + (k - (len(settings) - 1) / 2) * 0.08, mean, yerr=[mean - lo, hi - mean], marker="o",
+                    capsize=3, label=label.format(setting=setting))
+    ax.set_xticks(x, cases)
+
+
 def figure8(rows: list[dict], cases: list[str], settings: list[str], out_path: Path) -> None:
     """Figure 8 A-D: mean ± spread of each RMS metric per case, one line per setting."""
     labels = {"rms_qdot_m": "(A) RMS ‖q̇_m‖", "rms_zdot_s": "(B) RMS ‖ż_s‖",
               "rms_e_v": "(C) RMS e_v", "rms_e_w": "(D) RMS e_ω"}
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
-    x = np.arange(len(cases))
     for ax, key in zip(axes.flat, FIGURE8_KEYS):
-        for k, setting in enumerate(settings):
-            vals = [[r[key] for r in rows if r["case"] == c and r["setting"] == setting] for c in cases]
-            mean = np.array([np.mean(v) for v in vals])
-            lo = np.array([np.min(v) for v in vals])
-            hi = np.array([np.max(v) for v in vals])
-            ax.errorbar(x + (k - (len(settings) - 1) / 2) * 0.08, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3,
-                        label=f"Setting {setting}")
-        ax.set_xticks(x, cases)
+        _spread_by_case(ax, rows, key, cases, settings, "Setting {setting}")
         ax.set_title(labels[key])
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -135,18 +140,11 @@ def comparison(rows: list[dict], cases: list[str], settings: list[str], out_path
               "path_length_m": "path length [m]", "task_time_s": "task time [s] (95 % of the path)",
               "channel_energy_min_J": "least channel energy [J] (< 0: active)"}
     fig, axes = plt.subplots(2, 4, figsize=(18, 8))
-    x = np.arange(len(cases))
     for ax, key in zip(axes.flat, COMPARISON_KEYS):
-        for k, setting in enumerate(settings):
-            vals = [[r[key] for r in rows if r["case"] == c and r["setting"] == setting] for c in cases]
-            mean = np.array([np.mean(v) for v in vals])
-            lo, hi = np.array([np.min(v) for v in vals]), np.array([np.max(v) for v in vals])
-            ax.errorbar(x + (k - (len(settings) - 1) / 2) * 0.08, mean, yerr=[mean - lo, hi - mean], marker="o",
-                        capsize=3, label=setting)
+        _spread_by_case(ax, rows, key, cases, settings, "{setting}")
         if key == "channel_energy_min_J":
             ax.axhline(0.0, color="k", lw=0.6)
             ax.set_yscale("symlog", linthresh=1e-3)
-        ax.set_xticks(x, cases)
         ax.set_title(labels[key])
         ax.grid(alpha=0.3)
     axes.flat[-1].axis("off")
