@@ -37,10 +37,12 @@ def width(scheme, site: str) -> int:
 
 
 def split(rows: np.ndarray, columns) -> dict[str, np.ndarray]:
-    """Named views of a (n, width) record; width-1 columns become 1-D."""
+    """Named views of a (n, width) record, or of one row (width,); a width-1 column loses its
+    last axis (1-D of a record, a scalar of a row)."""
     out, i = {}, 0
     for name, width in columns:
-        out[name] = rows[:, i] if width == 1 else rows[:, i:i + width]
+        block = rows[..., i:i + width]
+        out[name] = block[..., 0] if width == 1 else block
         i += width
     return out
 

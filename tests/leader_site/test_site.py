@@ -11,6 +11,7 @@ from teleop.config import system
 from teleop.kernels.body import REMOTE_WIDTH
 from teleop.kernels.signals import window_value
 from teleop.link.exchange import ticks
+from teleop.results import trajectory
 from teleop.schemes.paper import B as PAPER
 
 H = 5e-4
@@ -24,15 +25,6 @@ def leader(test_b):
 
 
 FIELDS = site.LOG_FIELDS + ctl.SIGNALS   # the site's log, then the paper's law's signals
-
-
-def _log(log):
-    """The tick's log by field name."""
-    out, k = {}, 0
-    for name, width in FIELDS:
-        out[name] = log[k:k + width]
-        k += width
-    return out
 
 
 def _matrices(pp, q, qd):
@@ -103,9 +95,9 @@ def test_one_tick_against_its_parts(leader, adapt, hold):
     np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(W, W_ref, rtol=1e-12, atol=1e-15)
     assert np.array_equal(W, W0) != adapt                # (29) ran exactly when asked
-    for name, value in _log(log).items():
+    for name, value in trajectory.split(log, FIELDS).items():
         np.testing.assert_allclose(value, first[name], rtol=1e-12, atol=1e-15, err_msg=name)
-    assert _log(log)["tau_h"] == pytest.approx((4.0, np.pi / 4))
+    assert trajectory.split(log, FIELDS)["tau_h"] == pytest.approx((4.0, np.pi / 4))
     assert not np.allclose(x, STATE)
 
 
