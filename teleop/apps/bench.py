@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.apps.tickprofile import median_s
 from teleop.config import scenario, system
 from teleop.runners import inprocess as runner
 from teleop.results.outputs import write_text_atomic
@@ -43,20 +44,13 @@ def print_targets() -> None:
         print(f"  {figure:<{width}}  {got:>12}  {target:>14}  {verdict}")
 
 
-def _median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def bench_inprocess(repeat: int) -> None:
     sc = scenario.load(SCENARIOS / "test_b.toml")
     rs = system.spec(sc, "s2", "B")
     runner.simulate(system.spec(sc, "s2", "B", duration_s=0.1))  # load the compiled kernels
-    wall = _median_time(lambda: runner.simulate(rs), repeat)
+    wall = median_s(lambda: runner.simulate(rs), repeat)
     fine = scenario.load(SCENARIOS / "test_b.toml", [f"run.substeps={2 * sc.run.substeps}"])
     m1 = runner.simulate(rs).metrics
     m2 = runner.simulate(system.spec(fine, "s2", "B")).metrics
@@ -102,7 +96,7 @@ def bench_schemes(repeat: int) -> None:
     for name in schemes.builtin():
         runner.simulate(system.spec(sc, "s2", name, duration_s=0.1))  # load the compiled kernels
         rs = system.spec(sc, "s2", name)
-        cells.append(f"{name} {_median_time(lambda: runner.simulate(rs), repeat):.3f} s")
+        cells.append(f"{name} {median_s(lambda: runner.simulate(rs), repeat):.3f} s")
     print(f"in-process Test B s2, 100 s, by scheme (median of {repeat}): " + ", ".join(cells))
 
 

@@ -20,20 +20,22 @@ from pathlib import Path
 import numpy as np
 
 from teleop.config import scenario, system
+from teleop.results import trajectory
 from teleop.runners import inprocess as runner
 
 TEST_B = Path(__file__).resolve().parents[2] / "scenarios" / "test_b.toml"
 PROGRAMS = ("netem", "leader_site", "follower_site")
 
 
-def _median_us(fn, n: int, repeat: int = 5) -> float:
-    """Median over repeat batches of the mean time of one call [µs]."""
+def median_s(fn, repeat: int = 5, n: int = 1) -> float:
+    """The time of one call of fn [s]: the median over repeat batches of n calls of their mean
+    (the bench's timings; n > 1 for calls of microseconds)."""
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter_ns()
         for _ in range(n):
             fn()
-        times.append((time.perf_counter_ns() - t0) / n / 1e3)
+        times.append((time.perf_counter_ns() - t0) / n * 1e-9)
     return statistics.median(times)
 
 
@@ -71,8 +73,8 @@ def exchange_call_us() -> float:
     arrived, held = np.zeros((1, exchange.ARRIVED_WIDTH)), np.zeros(BODY_WIDTH)
     used, ev, row, out = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(site.width), np.empty(BODY_WIDTH)
     h, n_sub = rs.period_ns * 1e-9 / rs.scenario.run.substeps, rs.scenario.run.substeps
-    return _median_us(lambda: site.step(arrived, 0, held, 0.5, h, n_sub, True, prof, 0.1, 0.0, used, ev, row, out),
-                      20_000)
+    return 1e6 * median_s(lambda: site.step(arrived, 0, held, 0.5, h, n_sub, True, prof, 0.1, 0.0, used, ev, row, out),
+                          n=20_000)
 
 
 def wire_us() -> tuple[float, float]:
@@ -81,9 +83,9 @@ def wire_us() -> tuple[float, float]:
 
     data = wire.encode_state("bench", "leader", 7, 7_000_000, time.time_ns(), 0.1, 0.2, 0.3, 0.4, None, 0, False,
                              0.0, 0.0, 0.0, 0.0, 0.0)
-    enc = _median_us(lambda: wire.encode_state("bench", "leader", 7, 7_000_000, 1, 0.1, 0.2, 0.3, 0.4, None, 0,
-                                               False, 0.0, 0.0, 0.0, 0.0, 0.0), 20_000)
-    dec = _median_us(lambda: wire.decode(data, run_id="bench", sender="leader"), 20_000)
+    enc = 1e6 * median_s(lambda: wire.encode_state("bench", "leader", 7, 7_000_000, 1, 0.1, 0.2, 0.3, 0.4, None, 0,
+                                                   False, 0.0, 0.0, 0.0, 0.0, 0.0), n=20_000)
+    dec = 1e6 * median_s(lambda: wire.decode(data, run_id="bench", sender="leader"), n=20_000)
     return enc, dec
 
 
@@ -116,6 +118,18 @@ def _threads(pid: int) -> dict[str, tuple[str, int, int]]:
     return out
 
 
+def _recorded_s(rs, stages) -> float:
+    """Run time both sites have recorded so far in their rows.f64 (in the launch's stage)."""
+    ticks = {}
+    for stage in stages:
+        for site in ("leader", "follower"):
+            try:
+                ticks[site] = (stage / site / "rows.f64").stat().st_size // (8 * trajectory.width(rs.scheme, site))
+            except OSError:   # not yet there, or the run is over
+                pass
+    return min(ticks.get("leader", 0), ticks.get("follower", 0)) * rs.period_ns * 1e-9
+
+
 def thread_cpu(duration_s: float = 30.0, window_s: float = 15.0) -> dict[str, dict[str, tuple[float, float]]]:
     """A real-time launch of duration_s; over window_s in its middle, per process and thread
     name: (user, system) µs of CPU per tick."""
@@ -128,7 +142,12 @@ def thread_cpu(duration_s: float = 30.0, window_s: float = 15.0) -> dict[str, di
         runner_thread = threading.Thread(target=lambda: result.update(
             m=launch(rs, TEST_B, [], "realtime", out, direct=False, force=False, progress=False)))
         runner_thread.start()
-        time.sleep((duration_s - window_s) / 2 + 3.0)   # start-up (about 3 s), then the middle
+        # The window starts in the run's middle: once both sites have recorded that much (their
+        # rows.f64, flushed every second), however long the start-up took.
+        deadline = time.monotonic() + 120.0
+        while (runner_thread.is_alive() and time.monotonic() < deadline
+               and _recorded_s(rs, Path(tmp).glob(f".{out.name}.partial-*")) < (duration_s - window_s) / 2):
+            time.sleep(0.05)
         pids = _pids(Path(tmp))
         before = {name: _threads(pid) for name, pid in pids.items()}
         t0 = time.monotonic()
