@@ -346,9 +346,11 @@ class NetemError(RuntimeError):
 
 
 def cmd_assemble(args) -> int:
-    from teleop.results.assemble import assemble_dir
+    from teleop.results.assemble import assemble_dir, keep_as_parquet
 
     m, problems = assemble_dir(args.dir, args.scenario)
+    for kept in keep_as_parquet(args.dir, m["direct"]):   # rows.f64 stay: the run can be assembled again
+        print(f"teleop assemble: warning: {kept}", file=sys.stderr)
     print(f"{m['scenario']} {m['case']} setting {m['setting']} ({m['clock']}): {m['duration']:g} s | "
           f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
           f"e_ω {m['rms_e_w']:.4f} -> {args.dir}")

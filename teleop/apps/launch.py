@@ -18,19 +18,17 @@ import subprocess
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from netem import messagelog
 from teleop import recording
 from teleop.config import system
 from teleop.net import pacing, security
 from teleop.net.keys import IDENTITIES
 from teleop.net.linkfile import write_link
-from teleop.results import sitefiles, trajectory
-from teleop.results.assemble import assemble
+from teleop.results import trajectory
+from teleop.results.assemble import assemble, keep_as_parquet
 from teleop.results.outputs import check_target, failed_path, staged
 
 RUN_CERTS = "certs"       # DIR/certs: the run's own authority and certificates (secured by default)
@@ -348,7 +346,8 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
             if not keep_raw:
                 for site in ("leader", "follower"):   # trajectory.npz holds them now
                     (stage / site / "rows.f64").unlink(missing_ok=True)
-                _keep_as_parquet(stage, direct)
+                for kept in keep_as_parquet(stage, direct):
+                    print(f"launch: warning: {kept}", file=sys.stderr, flush=True)
     except LaunchFailure as exc:
         raise LaunchFailure(f"{exc}; the processes' outputs are in {failed_path(out)}") from None
     return metrics
@@ -362,19 +361,6 @@ def _merge_recordings(stage: Path, keep_parts: bool) -> None:
     if recording.merge(parts, stage / recording.FILE_NAME) and not keep_parts:
         for part in parts:
             part.unlink()
-
-
-def _keep_as_parquet(stage: Path, direct: bool) -> None:
-    """The proxy's CSV log and the sites' raw arrivals and timing replaced by Parquet tables
-    (netem/messagelog.py, teleop/results/sitefiles.py), both converted at once, each in its own
-    child process; what fails to convert is kept, with a warning."""
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        log = None if direct else pool.submit(messagelog.to_parquet, stage / "netem")
-        sites = pool.submit(sitefiles.to_parquet, stage)
-        for what, job in (("the message log stays CSV", log), ("the sites' arrivals and timing stay raw", sites)):
-            why = None if job is None else job.result()
-            if why is not None:
-                print(f"launch: warning: {what} ({why})", file=sys.stderr, flush=True)
 
 
 def _announce(progress: bool, run_id: str, endpoint: str, out: Path, direct: bool) -> None:

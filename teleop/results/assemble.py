@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from netem import messagelog
 from teleop.config import system
 from teleop.link import supervision
 from teleop.results import realised, sitefiles, trajectory
@@ -104,6 +105,20 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
             figures.link_figure(series, stage / "link.png", title)
         written.result()   # (raises what the writer raised)
     return metrics
+
+
+def keep_as_parquet(run_dir: Path, direct: bool) -> list[str]:
+    """The proxy's CSV log and the sites' raw arrivals and timing in run_dir replaced by Parquet
+    tables (netem/messagelog.py, teleop/results/sitefiles.py), both converted at once, each in its
+    own child process (the readers here take either form). What stays as it was, and why: empty
+    when everything converted."""
+    log_dir = run_dir / "netem"
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        log = pool.submit(messagelog.to_parquet, log_dir) if not direct and messagelog.csv_parts(log_dir) else None
+        sites = pool.submit(sitefiles.to_parquet, run_dir)
+        kept = [(what, job.result()) for what, job in (("the message log stays CSV", log),
+                                                       ("the sites' arrivals and timing stay raw", sites)) if job]
+    return [f"{what} ({why})" for what, why in kept if why is not None]
 
 
 class AssembleError(ValueError):

@@ -1,7 +1,6 @@
 """The Docker Compose deployment end to end: the run agrees with the in-process runner, a profile
 set at runtime reaches the follower through the proxy, and everything exits and goes away cleanly."""
 
-import csv
 import json
 import time
 from pathlib import Path
@@ -9,10 +8,13 @@ from types import SimpleNamespace
 
 import host
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import waits
 
+from netem import messagelog
 from teleop.config import scenario, system
+from teleop.results import sitefiles
 from teleop.runners import inprocess as runner
 
 pytestmark = pytest.mark.e2e
@@ -109,7 +111,7 @@ def test_runtime_profile_change_reaches_the_follower(started):
             assert d.report().returncode == 0
 
             # Arrivals at the follower: seq, send wall, receive wall, imposed delay [ns].
-            arr = np.fromfile(d.run_dir / "follower" / "arrivals.i64", dtype=np.int64).reshape(-1, 4)
+            arr = sitefiles.arrivals(d.run_dir / "follower")   # kept as Parquet by the report
             sent, achieved_ms, imposed_ms = arr[:, 1], (arr[:, 2] - arr[:, 1]) * 1e-6, arr[:, 3] * 1e-6
             before = sent < t_healthy_ns
             after = sent > t_set_ns + int((T2 + 0.1) * 1e9)  # past the bound T2: the FIFO transition is over
@@ -119,9 +121,9 @@ def test_runtime_profile_change_reaches_the_follower(started):
             assert 50.0 <= np.median(achieved_ms[after]) < 55.0, np.median(achieved_ms[after])
 
             # The proxy's log: every d2 message of the new epoch held exactly 50 ms once FIFO allows.
-            with open(d.run_dir / "netem" / "messages.csv", newline="") as fh:
-                rows = [r for r in csv.DictReader(fh) if r["direction"] == "d2" and r["epoch"] == "1"]
-            held_ms = np.array([int(r["release_ns"]) - int(r["send_t_ns"]) for r in rows]) * 1e-6
+            log = pq.read_table(d.run_dir / "netem" / messagelog.PARQUET).to_pylist()
+            rows = [r for r in log if r["direction"] == "d2" and r["epoch"] == 1]
+            held_ms = np.array([r["release_ns"] - r["send_t_ns"] for r in rows]) * 1e-6
             assert len(rows) > 1000 and np.median(held_ms) == pytest.approx(50.0, abs=1e-3)
         finally:
             d.down()   # before another attempt, if any
@@ -218,7 +220,8 @@ def test_proxy_killed_both_sites_stop_safely_and_recover_when_it_is_started_agai
                 stops = [e for e in ev if e["to"] == "safe_stop" and e["reason"] in ("remote_gone", "timeout")]
                 assert stops, (site, ev)
                 assert ("ok", "healthy") in [(e["to"], e["reason"]) for e in ev[ev.index(stops[0]):]], (site, ev)
-            assert (d.run_dir / "netem" / "messages.csv").exists() and (d.run_dir / "netem" / "messages.1.csv").exists()
+            parts = pq.read_table(d.run_dir / "netem" / messagelog.PARQUET, columns=["part"])["part"].to_pylist()
+            assert set(parts) == {0, 1}   # the proxy's log before its restart and after it, in one table
         finally:
             d.down()   # before another attempt, if any
 

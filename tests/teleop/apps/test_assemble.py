@@ -48,6 +48,14 @@ def test_assemble_equals_the_launcher(launched, tmp_path):
     a, b = np.load(run / "trajectory.npz"), np.load(out / "trajectory.npz")
     assert a.files == b.files and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a.files)
     assert all((run / name).exists() for name in RESULTS)
+    # The log and the sites' records are kept as Parquet; the rows stay, and assembling again
+    # from the converted files gives the same run.
+    assert (run / "netem" / "messages.parquet").exists() and not list(run.glob("netem/*.csv"))
+    assert not list(run.glob("*/arrivals.i64")) and not list(run.glob("*/timing.f64"))
+    assert len(list(run.glob("*/rows.f64"))) == 2
+    assert main(["assemble", str(run)]) == 0
+    again = json.loads((run / "metrics.json").read_text())
+    assert again == m
 
 
 def test_a_launch_keeps_one_copy_and_refuses_to_be_assembled_again(tmp_path, capsys):
