@@ -1,9 +1,10 @@
 """The proxy's message log: one line per message (and per copy) of a run, as the proxy wrote it
 (DIR/netem/messages.csv; a restarted proxy: messages.1.csv, ...), and the same rows as one
-Parquet table (DIR/netem/messages.parquet), the form `teleop launch` keeps.
+Parquet table (DIR/netem/messages.parquet), the form `teleop launch` and `teleop assemble` keep.
 
 The proxy writes CSV: a line costs it a formatted string, and the file is whole up to its last
-line if the proxy is killed. Once the run is assembled, `teleop launch` converts the parts into
+line if the proxy is killed. Once the run is assembled, `teleop launch` (or `teleop assemble`,
+the Compose deployment's report) converts the parts into
 one Parquet table (zstd, columnar, typed: about a fifth of the CSV; its rows by part, direction
 and sequence) and removes them. Reading it:
 

@@ -44,8 +44,6 @@ def print_targets() -> None:
         print(f"  {figure:<{width}}  {got:>12}  {target:>14}  {verdict}")
 
 
-
-
 def bench_inprocess(repeat: int) -> None:
     sc = scenario.load(SCENARIOS / "test_b.toml")
     rs = system.spec(sc, "s2", "B")

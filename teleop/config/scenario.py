@@ -237,6 +237,8 @@ def read_toml(path: Path, what: str, error: type[ValueError] = ScenarioError) ->
         raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not valid TOML (not UTF-8 text)") from None
 
 
 def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:

@@ -39,8 +39,8 @@ PLOTS = {
 }
 # Series appended to the site's entity (computed from the row): the paper's comparison, in the
 # coordination plot. The z_s(t − d1) the leader's plot draws against k_g q_m is the one its
-# controller used, used1's first two series (COORDINATION_USED; a derived copy of them cost a
-# hundredth of a 100 s recording).
+# controller used, used1's first two series (COORDINATION_USED; a derived copy of them cost
+# 0.33 MB of a 57 MB recording of 100 s).
 DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2"),
            "follower": ("k_g q_m(t−d2) v", "k_g q_m(t−d2) ω")}
 COORDINATION_USED = tuple(_series_names("leader", "used1", 4)[:2])

@@ -1,7 +1,7 @@
 """What the proxy logs: per message of each direction, the imposed delay, the drops so far and the
 achieved delay (NaN but for messages forwarded in real time), one entity per direction
 (entities.netem_path: a second entity for the achieved delay cost every message a row id and
-two timestamps more, 2.7 MB per direction in a 100 s real-time run), buffered and sent every
+two timestamps more, 1.9 MB per direction in a 100 s real-time run), buffered and sent every
 NETEM_FLUSH messages."""
 
 import time

@@ -3,7 +3,8 @@
 While it runs, a site appends to DIR/<site>/arrivals.i64 (one row per message it received:
 ARRIVAL_COLUMNS, int64) and, at its end, writes DIR/<site>/timing.f64 (each tick's lateness [ns],
 float64). Raw files cost the loop nothing but their bytes: 32 B per message and 8 B per tick, 7 MB
-for a 100 s real-time run's two sites. Once `teleop launch` has assembled a run, it keeps them as
+for a 100 s real-time run's two sites. Once `teleop launch` (or `teleop assemble`, the Compose
+deployment's report) has assembled a run, it keeps them as
 DIR/<site>/arrivals.parquet and DIR/<site>/timing.parquet (integers delta-encoded, zstd: a 10 s
 real-time run's two sites 701 -> 200 KB; docs/performance.md) and removes the raw files. `arrivals` and `lateness_ns` read
 either form:
@@ -83,12 +84,17 @@ def _convert(run_dir: Path) -> None:
             column = pa.array(late.astype(np.int64) if whole else late)
             done.append((d / RAW["timing"], d / PARQUET["timing"], pa.table({"lateness_ns": column})))
     staged = []
-    for raw, final, table in done:
-        tmp = final.with_name(f".{final.name}.partial")
-        ints = [f.name for f in table.schema if pa.types.is_integer(f.type)]
-        pq.write_table(table, tmp, compression="zstd", use_dictionary=False,
-                       column_encoding={name: "DELTA_BINARY_PACKED" for name in ints})
-        staged.append((raw, final, tmp))
+    try:
+        for raw, final, table in done:
+            tmp = final.with_name(f".{final.name}.partial")
+            staged.append((raw, final, tmp))
+            ints = [f.name for f in table.schema if pa.types.is_integer(f.type)]
+            pq.write_table(table, tmp, compression="zstd", use_dictionary=False,
+                           column_encoding={name: "DELTA_BINARY_PACKED" for name in ints})
+    except BaseException:   # nothing replaced yet: the raw files stay, the partial tables go
+        for _, _, tmp in staged:
+            tmp.unlink(missing_ok=True)
+        raise
     for raw, final, tmp in staged:
         os.replace(tmp, final)
         raw.unlink()

@@ -38,7 +38,7 @@ def width(scheme, site: str) -> int:
 
 def split(rows: np.ndarray, columns) -> dict[str, np.ndarray]:
     """Named views of a (n, width) record, or of one row (width,); a width-1 column loses its
-    last axis (1-D of a record, a scalar of a row)."""
+    last axis (1-D of a record; of a row, a 0-d view)."""
     out, i = {}, 0
     for name, width in columns:
         block = rows[..., i:i + width]

@@ -74,6 +74,9 @@ def test_bad_toml_names_the_file(tmp_path, capsys):
     bad.write_text("[run\nduration_s = 1\n")
     assert main(["check", str(bad)]) == 2
     assert f"{bad}: not valid TOML" in capsys.readouterr().err
+    bad.write_bytes(b"[run]\nname = \"\xff\"\n")   # not UTF-8
+    assert main(["check", str(bad)]) == 2
+    assert f"{bad}: not valid TOML (not UTF-8 text)" in capsys.readouterr().err
 
 
 def test_occupied_output_is_not_overwritten(tmp_path, capsys):

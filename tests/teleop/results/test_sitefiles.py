@@ -54,3 +54,21 @@ def test_the_documented_reader_runs(tmp_path):
     scope = {}
     exec(code.replace('"runs/demo/', f'"{tmp_path}/runs/demo/'), scope)
     assert scope["achieved_ms"].tolist() == pytest.approx([50e-6, 55e-6], rel=1e-12)
+
+
+def test_a_table_that_cannot_be_written_leaves_the_raw_files_and_no_partial_one(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    _raw_site(tmp_path / "leader", np.arange(8).reshape(2, 4), np.zeros(3))
+    real, calls = pq.write_table, []
+
+    def full_disk(table, where, **kw):   # the first table is written, the second fails
+        calls.append(where)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        real(table, where, **kw)
+
+    monkeypatch.setattr(pq, "write_table", full_disk)
+    with pytest.raises(OSError):
+        sitefiles._convert(tmp_path)
+    assert sorted(p.name for p in (tmp_path / "leader").iterdir()) == ["arrivals.i64", "timing.f64"]
