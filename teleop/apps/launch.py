@@ -309,9 +309,10 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     with save (the default) each writes DIR/<name>/recording.rrd and they are merged into
     DIR/recording.rrd. rt_priority: every process under SCHED_FIFO at this priority
     (teleop/net/pacing.py), refused before anything starts if the system would refuse it.
-    keep_raw: keep the processes' raw outputs (their rows.f64, arrivals and timing, recordings and the proxy's CSV log)
-    beside what was assembled from them (by default a completed run keeps one copy of each thing:
-    trajectory.npz, recording.rrd, netem/messages.parquet, <site>/arrivals.parquet and timing.parquet)."""
+    keep_raw: keep the processes' raw outputs (their rows.f64, arrivals and timing, recordings and
+    the proxy's CSV log) beside what was assembled from them (by default a completed run keeps one
+    copy of each thing: trajectory.npz, recording.rrd, netem/messages.parquet,
+    <site>/arrivals.parquet and timing.parquet)."""
     check_target(out, force)
     pacing.probe_priority(rt_priority)
     system.link(rs)

@@ -22,6 +22,7 @@ import numpy as np
 from teleop.config import scenario, system
 from teleop.results import trajectory
 from teleop.runners import inprocess as runner
+from teleop.site import loop
 
 TEST_B = Path(__file__).resolve().parents[2] / "scenarios" / "test_b.toml"
 PROGRAMS = ("netem", "leader_site", "follower_site")
@@ -120,14 +121,8 @@ def _threads(pid: int) -> dict[str, tuple[str, int, int]]:
 
 def _recorded_s(rs, stages) -> float:
     """Run time both sites have recorded so far in their rows.f64 (in the launch's stage)."""
-    ticks = {}
-    for stage in stages:
-        for site in ("leader", "follower"):
-            try:
-                ticks[site] = (stage / site / "rows.f64").stat().st_size // (8 * trajectory.width(rs.scheme, site))
-            except OSError:   # not yet there, or the run is over
-                pass
-    return min(ticks.get("leader", 0), ticks.get("follower", 0)) * rs.period_ns * 1e-9
+    return max((min(loop.recorded_s(stage / site / "rows.f64", trajectory.width(rs.scheme, site), rs.period_ns * 1e-9)
+                    for site in ("leader", "follower")) for stage in stages), default=0.0)
 
 
 def thread_cpu(duration_s: float = 30.0, window_s: float = 15.0) -> dict[str, dict[str, tuple[float, float]]]:

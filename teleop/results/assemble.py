@@ -2,8 +2,9 @@
 
 The processes of a networked run (the proxy and the two sites, started by `teleop launch` or by
 Docker Compose) each leave their own outputs in DIR/leader, DIR/follower and DIR/netem: rows.f64,
-arrivals.i64, timing.f64 (teleop/results/sitefiles.py), events.jsonl, meta.json. This module joins them into the run's
-metrics (the simulation's keys plus `link`, `timing` and `processes`) and its aligned trajectory.
+arrivals.i64, timing.f64 (teleop/results/sitefiles.py), events.jsonl, meta.json. This module joins
+them into the run's metrics (the simulation's keys plus `link`, `timing` and `processes`) and its
+aligned trajectory.
 """
 
 from __future__ import annotations

@@ -4,9 +4,9 @@ While it runs, a site appends to DIR/<site>/arrivals.i64 (one row per message it
 ARRIVAL_COLUMNS, int64) and, at its end, writes DIR/<site>/timing.f64 (each tick's lateness [ns],
 float64). Raw files cost the loop nothing but their bytes: 32 B per message and 8 B per tick, 7 MB
 for a 100 s real-time run's two sites. Once `teleop launch` (or `teleop assemble`, the Compose
-deployment's report) has assembled a run, it keeps them as
-DIR/<site>/arrivals.parquet and DIR/<site>/timing.parquet (integers delta-encoded, zstd: a 10 s
-real-time run's two sites 701 -> 200 KB; docs/performance.md) and removes the raw files. `arrivals` and `lateness_ns` read
+deployment's report) has assembled a run, it keeps them as DIR/<site>/arrivals.parquet and
+DIR/<site>/timing.parquet (integers delta-encoded, zstd: a 10 s real-time run's two sites
+701 -> 200 KB; docs/performance.md) and removes the raw files. `arrivals` and `lateness_ns` read
 either form:
 
     import pyarrow.parquet as pq
@@ -40,8 +40,7 @@ def arrivals(site_dir: Path) -> np.ndarray:
     import pyarrow.parquet as pq
 
     table = pq.read_table(site_dir / PARQUET["arrivals"], columns=list(ARRIVAL_COLUMNS))
-    return np.column_stack([table[name].to_numpy() for name in ARRIVAL_COLUMNS]).astype(np.int64, copy=False) \
-        if table.num_rows else np.empty((0, len(ARRIVAL_COLUMNS)), dtype=np.int64)
+    return np.column_stack([table[name].to_numpy() for name in ARRIVAL_COLUMNS]).astype(np.int64, copy=False)
 
 
 def lateness_ns(site_dir: Path) -> np.ndarray:

@@ -137,6 +137,15 @@ class _Counters:
     lateness_ns: list = field(default_factory=list)
 
 
+def recorded_s(rows: Path, width: int, period_s: float) -> float:
+    """Run time a site has recorded so far in its rows.f64 (`width` float64 per tick, flushed
+    every FLUSH_ROWS ticks); 0 before the file exists."""
+    try:
+        return rows.stat().st_size / (8 * width) * period_s
+    except FileNotFoundError:
+        return 0.0
+
+
 class _Recorder:
     """Rows appended to DIR/rows.f64 in blocks: a bounded buffer, a file that grows.
 

@@ -9,6 +9,8 @@ import socket
 import time
 from pathlib import Path
 
+from teleop.site import loop
+
 
 def until(condition, timeout_s: float, what: str, poll_s: float = 0.02, procs=()):
     """The first truthy value of condition(), polled every poll_s seconds. AssertionError naming
@@ -40,11 +42,8 @@ def wait_listening(port: int, timeout_s: float = 60.0) -> None:
 
 
 def recorded_s(rows: Path, width: int, period_s: float = 1e-3) -> float:
-    """Run time a site has recorded in its rows.f64 (`width` float64 per tick; flushed every 1000 ticks)."""
-    try:
-        return rows.stat().st_size / (8 * width) * period_s
-    except FileNotFoundError:
-        return 0.0
+    """Run time a site has recorded in its rows.f64 (teleop.site.loop.recorded_s; 1 kHz by default)."""
+    return loop.recorded_s(rows, width, period_s)
 
 
 def events(path: Path) -> list[dict]:
