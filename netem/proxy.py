@@ -5,6 +5,7 @@ It is the Zenoh router (the sites are its clients), subscribes to both sites' ra
 and republishes each message on the other site's inbound key:
 - lockstep: at once, stamped with its release time (a lost or queue-dropped message becomes a
   drop notice, and a corrupted one is followed by one, so the receiver's virtual time advances);
+  the sites send batches (teleop/net/wire.py), and what one batch brings goes on as one batch;
 - realtime: held until its release (send wall time + imposed delay), then forwarded; a lost
   message is not forwarded.
 Release times come from netem.impair.schedule, the function the in-process runner calls (FIFO
@@ -204,18 +205,25 @@ class Proxy:
                     "rejected": {s: r.rejected for s, r in self.rejects.items()}}
 
     def on_message(self, sender: str, item: transport.Received, outlets) -> None:
-        self.heard[sender] += 1
-        msg = self.rejects[sender].try_decode(item.payload)
+        """Schedule, log and forward (lockstep) or hold (real time) what one sample brought: in
+        lockstep a batch of messages (teleop/net/wire.py), in real time one message."""
+        payloads = self.rejects[sender].try_unbatch(item.payload) if self.clock == "lockstep" else (item.payload,)
+        self.heard[sender] += max(1, len(payloads))
+        for payload in payloads:
+            self._on_state(sender, payload, item.recv_wall_ns, outlets)
+
+    def _on_state(self, sender: str, payload: bytes, recv_wall_ns: int, outlets) -> None:
+        msg = self.rejects[sender].try_decode(payload)
         if msg is None or msg.release_ns is not None or msg.dropped:
             return
         direction, _ = ROUTES[sender]
-        if not self._plausible(direction, msg, item.recv_wall_ns):
+        if not self._plausible(direction, msg, recv_wall_ns):
             self.rejects[sender].reject("future")
             return
+        size = len(payload)
         with self.lock:
             d = self.dirs[direction]
-            rel, fate, copy_rel, corrupt, copy_fate, epoch = d.schedule(msg.seq, msg.t_ns, len(item.payload),
-                                                                        item.recv_wall_ns)
+            rel, fate, copy_rel, corrupt, copy_fate, epoch = d.schedule(msg.seq, msg.t_ns, size, recv_wall_ns)
         counts = self.counts[direction]
         counts["sent"] += 1
         if fate != impair.DELIVERED:
@@ -223,7 +231,7 @@ class Proxy:
             counts["queue_drops"] += fate == impair.QUEUE_DROP
             if self.clock == "lockstep":
                 self._notice(outlets[direction], msg, rel, epoch)
-            self._log(direction, msg, item.recv_wall_ns, rel, fate, False, False, len(item.payload), None, epoch)
+            self._log(direction, msg, recv_wall_ns, rel, fate, False, False, size, None, epoch)
             return
         payload = self._payload(msg, rel, epoch)
         if corrupt:
@@ -236,19 +244,19 @@ class Proxy:
             copies.append((copy_rel, True, d.corrupted(msg.seq, copy) if corrupt else copy))
         elif copy_rel >= 0:
             counts["queue_drops"] += 1
-            self._log(direction, msg, item.recv_wall_ns, copy_rel, impair.QUEUE_DROP, True, corrupt,
-                      len(item.payload), None, epoch)
+            self._log(direction, msg, recv_wall_ns, copy_rel, impair.QUEUE_DROP, True, corrupt,
+                      size, None, epoch)
         for release, is_copy, data in copies:
             if self.clock == "lockstep":
                 outlets[direction].put(data)
                 counts["delivered"] += 1
-                self._log(direction, msg, item.recv_wall_ns, release, fate, is_copy, corrupt, len(item.payload),
+                self._log(direction, msg, recv_wall_ns, release, fate, is_copy, corrupt, size,
                           time.time_ns(), epoch)
             else:
                 self._order += 1
                 heapq.heappush(self.queues[direction], (msg.wall_ns + (release - msg.t_ns), self._order, data,
-                                                        msg, item.recv_wall_ns, release, is_copy, corrupt,
-                                                        len(item.payload), epoch))
+                                                        msg, recv_wall_ns, release, is_copy, corrupt,
+                                                        size, epoch))
         if corrupt and self.clock == "lockstep":
             self._notice(outlets[direction], msg, rel, epoch)  # the receiver rejects the payload: time goes on
 
@@ -367,6 +375,8 @@ def _take_arrivals(proxy: Proxy, inbox, sender_of: dict[str, str], outlets, wait
     first = inbox.get(timeout_s=wait_s)
     for item in [] if first is None else [first, *inbox.drain()]:
         proxy.on_message(sender_of[item.key], item, outlets)
+        for outlet in outlets.values():
+            outlet.flush()
 
 
 def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
@@ -382,6 +392,8 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     block = clock == "lockstep"
     outlets = {"d2": link.publisher(keys.delivered("follower"), block),
                "d1": link.publisher(keys.delivered("leader"), block)}
+    if clock == "lockstep":   # what one batch brings goes on as one batch (teleop/net/wire.py)
+        outlets = {d: transport.Batched(o, wire.pack_batch, wire.MAX_BATCH) for d, o in outlets.items()}
     link.serve(keys.control, proxy.control)
     presence = link.watch_alive(keys.alive_any)
     link.declare_alive(keys.alive("netem"))

@@ -1,8 +1,14 @@
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from teleop.config import scenario
+
+# Property tests draw from a fixed seed (same run, same examples), keep no example database in
+# the checkout, and time no example (this host is shared: a slow example is not a failure).
+settings.register_profile("teleop", derandomize=True, database=None, deadline=None)
+settings.load_profile("teleop")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

@@ -339,10 +339,38 @@ class Outlet:
         """Publish `payload`."""
         self._publisher.put(payload)
 
+    def flush(self) -> None:
+        """Nothing is held here (Batched holds): a no-op."""
+
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait up to `timeout_s` [s] until a subscriber matches the key."""
         with self._cond:
             return self._cond.wait_for(lambda: self._matched, timeout_s)
+
+
+class Batched:
+    """An outlet that holds what is put and publishes it as one sample, `pack(payloads)`, when
+    flushed or once `most` are held (lockstep: teleop.net.wire's batches). Nothing is sent until
+    then: the owner flushes before it waits for anything its peers send back."""
+
+    def __init__(self, outlet: Outlet, pack: Callable[[list[bytes]], bytes], most: int) -> None:
+        self._outlet, self._pack, self._most = outlet, pack, most
+        self._held: list[bytes] = []
+
+    def put(self, payload: bytes) -> None:
+        """Hold `payload`; publish what is held once `most` are."""
+        self._held.append(payload)
+        if len(self._held) >= self._most:
+            self.flush()
+
+    def flush(self) -> None:
+        """Publish what is held, as one sample (nothing if nothing is held)."""
+        if self._held:
+            self._outlet.put(self._pack(self._held))
+            self._held = []
+
+    def wait_matched(self, timeout_s: float) -> bool:
+        return self._outlet.wait_matched(timeout_s)
 
 
 class Link:

@@ -415,6 +415,45 @@ def _decode_slowly(items, run_id: str, sender: str):
     return _message(*values)
 
 
+# Batches (lockstep only): several sealed state messages of one stream as one Zenoh sample, so
+# that a put, a transmission and a receiving callback serve many messages. A site in virtual time
+# runs ahead of its peer by up to the delay, and holds what it sends until it must wait for the
+# peer (teleop/site/loop.py); the proxy forwards what one batch brought as one batch. Each message
+# keeps its own checksum and is decoded and judged on its own, so a batch changes nothing of what
+# is delivered. Layout: BATCH_MARK, then a msgpack array of the sealed messages (bin). The mark is
+# the byte msgpack never uses, so a batch is never read as a message: in real time, where every
+# message travels alone (each is due at its own time), a batch is rejected whole (its size or its
+# checksum).
+BATCH_MARK = 0xC1
+MAX_BATCH = 256   # messages per batch: ~50 KB, within one Zenoh batch (64 KiB)
+MAX_BATCH_BYTES = 1 + 5 + MAX_BATCH * (MAX_PAYLOAD_BYTES + 3)   # mark, array header, bin headers
+
+
+def pack_batch(payloads: list[bytes]) -> bytes:
+    """One batch of 1..MAX_BATCH sealed state messages, in order (ValueError otherwise)."""
+    if not 0 < len(payloads) <= MAX_BATCH:
+        raise ValueError(f"a batch holds 1..{MAX_BATCH} messages, got {len(payloads)}")
+    return b"\xc1" + _packb(payloads)
+
+
+def unpack_batch(data: bytes) -> list[bytes]:
+    """The messages of a batch, in order; a payload that is not a batch is one message, alone.
+    WireError if it is a batch but not a well-formed one of at most MAX_BATCH bin items."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError("type", f"payload must be bytes, got {type(data).__name__}")
+    if not data or data[0] != BATCH_MARK:
+        return [data]
+    if len(data) > MAX_BATCH_BYTES:
+        raise WireError("oversize", f"a batch of {len(data)} bytes > {MAX_BATCH_BYTES}")
+    try:
+        items = msgpack.unpackb(memoryview(data)[1:], raw=False, strict_map_key=True)
+    except _UNPACK_ERRORS as exc:
+        raise WireError("malformed", f"batch: {type(exc).__name__}") from None
+    if type(items) is not list or not 0 < len(items) <= MAX_BATCH or not all(type(x) is bytes for x in items):
+        raise WireError("schema", f"a batch is an array of 1..{MAX_BATCH} bin items")
+    return items
+
+
 class RejectCounter:
     """Decodes the state messages of one (run, sender) stream, counting rejections by reason.
 
@@ -437,6 +476,14 @@ class RejectCounter:
             return None
         self.accepted += 1
         return msg
+
+    def try_unbatch(self, data: bytes) -> list[bytes]:
+        """unpack_batch(data), or [] (counted under its reason) if it is a malformed batch."""
+        try:
+            return unpack_batch(data)
+        except WireError as exc:
+            self._rejected[exc.reason] += 1
+            return []
 
     def reject(self, reason: str) -> None:
         """Count a message that decoded but that the receiver refuses (reason in REASONS, e.g. future)."""

@@ -1,7 +1,8 @@
 """A site as a networked process: the same site step as the in-process runner, fed by Zenoh.
 
 Per exchange tick j, as in teleop/runners/inprocess.py:
-1. send the site's state at t_j (seq = j) on its raw key (the proxy delays it);
+1. send the site's state at t_j (seq = j) on its raw key (the proxy delays it); in lockstep it is
+   held in a batch that goes out when the site must wait for its peer (teleop/net/wire.py);
 2. take the latest remote sample due by t_j:
    - lockstep (virtual time): the proxy stamps each message with its release time and forwards
      it at once (drop notices included); the site waits until it holds the remote's message of
@@ -43,6 +44,10 @@ WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before 
 FLUSH_ROWS = 1000
 GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
 INBOX_LEN = security.INBOUND_BURST   # > the longest lookahead (T/period = 1150 ticks at s6)
+
+
+def _alone(payload: bytes) -> tuple[bytes]:
+    return (payload,)
 
 
 class SiteFailure(RuntimeError):
@@ -284,10 +289,14 @@ class _Receiver:
     about its time is counted as `future` and changes none of these."""
 
     def __init__(self, cfg: SiteConfig, site: _Site, ports: _Ports, counters: _Counters, rejects, arrivals,
-                 mono0: int, link_setup: system.LinkSetup):
+                 mono0: int, link_setup: system.LinkSetup, flush):
         self.cfg, self.site, self.ports, self.counters = cfg, site, ports, counters
         self.rejects, self.try_decode, self.arrivals = rejects, rejects.try_decode, arrivals
         self.realtime = cfg.clock == "realtime"
+        # Lockstep: what arrives comes in batches (teleop/net/wire.py), and what this site holds
+        # to send goes out (flush) before it waits for its peer. Real time: one message per sample.
+        self.split = _alone if self.realtime else rejects.try_unbatch
+        self.flush = flush
         rs = site.rs
         self.period_ns, self.mono0 = rs.period_ns, mono0
         # The longest delays the link imposes (the bounds T, or more: Assumption 3 is reported, not
@@ -306,44 +315,51 @@ class _Receiver:
 
     def take(self, j: int, t_ns: int) -> None:
         """Everything that arrived; in lockstep, wait until everything due by t_j is in hand."""
-        inbox, counters, arrivals = self.ports.inbox, self.counters, self.arrivals
+        inbox = self.ports.inbox
         while True:
             if not self.realtime and inbox.overflows:
                 raise SiteFailure(f"{self.cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
             limit = (time.perf_counter_ns() - self.mono0 + CLOCK_SKEW_NS) if self.realtime else t_ns + self.lookahead_ns
             for item in inbox.drain():
-                m = self.try_decode(item.payload)
-                if m is None:
-                    continue
-                if not self.plausible(m, limit):
-                    self.rejects.reject("future")   # never makes a later genuine sample stale
-                    continue
-                if m.seq >= self.seen.size:
-                    counters.stale += 1   # beyond the run
-                    continue
-                if self.seen[m.seq]:
-                    counters.duplicated += 1   # a copy (or a replay) of one already in hand
-                    continue
-                self.seen[m.seq] = True
-                self.last_seq = max(self.last_seq, m.seq)
-                self.last_release = _release(m)
-                if self.realtime:
-                    self.pending.append(m)
-                else:
-                    heapq.heappush(self.pending, (self.last_release, m.seq, m))
-                if not m.dropped:
-                    a = arrivals.row()
-                    a[0], a[1], a[2] = m.seq, m.wall_ns, item.recv_wall_ns
-                    a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
-                    arrivals.commit()
+                for payload in self.split(item.payload):
+                    self.accept(payload, item.recv_wall_ns, limit)
             # Everything due by t_j is in hand once the remote's tick j is, or, FIFO, once a message
             # released after t_j is (later ones come no earlier): lookahead.
             if self.realtime or self.last_seq >= j or (self.fifo and self.last_release > t_ns):
                 return
+            self.flush()
             if not inbox.wait_for(lambda: len(inbox) > 0, WAIT_REMOTE_S):
                 gone = self.ports.needed - self.ports.presence.names()
                 raise SiteFailure(f"{self.cfg.site}: no message of tick {j} from {self.site.other} in "
                                   f"{WAIT_REMOTE_S:g} s" + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
+
+    def accept(self, payload: bytes, recv_wall_ns: int, limit_ns: int) -> None:
+        """Decode one message and, if it is plausible and new, keep it until it is due."""
+        m = self.try_decode(payload)
+        if m is None:
+            return
+        counters = self.counters
+        if not self.plausible(m, limit_ns):
+            self.rejects.reject("future")   # never makes a later genuine sample stale
+            return
+        if m.seq >= self.seen.size:
+            counters.stale += 1   # beyond the run
+            return
+        if self.seen[m.seq]:
+            counters.duplicated += 1   # a copy (or a replay) of one already in hand
+            return
+        self.seen[m.seq] = True
+        self.last_seq = max(self.last_seq, m.seq)
+        self.last_release = _release(m)
+        if self.realtime:
+            self.pending.append(m)
+        else:
+            heapq.heappush(self.pending, (self.last_release, m.seq, m))
+        if not m.dropped:
+            a = self.arrivals.row()
+            a[0], a[1], a[2] = m.seq, m.wall_ns, recv_wall_ns
+            a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
+            self.arrivals.commit()
 
     def plausible(self, m: wire.StateMessage, limit_ns: int) -> bool:
         """Neither its time nor its sequence number (tick index) ahead of limit_ns, nor held by the
@@ -408,7 +424,9 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     period_ns, n_sub = rs.period_ns, rs.scenario.run.substeps
     h = period_ns * 1e-9 / n_sub
     mono0 = time.perf_counter_ns() + (epoch_ns - time.time_ns())   # the common start on this clock
-    receiver = _Receiver(cfg, site, ports, counters, rejects, outputs.arrivals, mono0, link_setup)
+    # Lockstep: the states go out in batches, held until the site must wait for its peer.
+    outlet = ports.outlet if realtime else transport.Batched(ports.outlet, wire.pack_batch, wire.MAX_BATCH)
+    receiver = _Receiver(cfg, site, ports, counters, rejects, outputs.arrivals, mono0, link_setup, outlet.flush)
     liveness = _Liveness(ports, realtime)
     held = np.zeros(BODY_WIDTH)   # the newest delayed sample (what the paper's controller uses)
     if link_setup.hold_initial:
@@ -417,7 +435,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     used, ev, body = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
     site.outgoing(body)     # the state at t_0; each exchange writes the next one
     arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
-    name, run_id, put = cfg.site, cfg.run_id, ports.outlet.put
+    name, run_id, put = cfg.site, cfg.run_id, outlet.put
     recorder, events, status = outputs.rows, outputs.events, ports.status
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
@@ -440,6 +458,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
         if j % 1000 == 0:
             # The epoch too: a restarted proxy learns the run's clock from it (netem/proxy.py).
             status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "epoch_ns": epoch_ns}))
+    outlet.flush()
     return (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns if realtime else None
 
 

@@ -238,3 +238,34 @@ def test_real_time_acknowledges_a_done_at_once_and_lockstep_gives_up_after_the_g
             monkeypatch.setattr(proxy_mod, "ACK_GRACE_S", -1.0)
             proxy.acknowledge(transport.Inbox(8), Keys("r1"), _Acks())
         assert acks == [{"kind": "heard", "site": "follower", "count": 0}], clock
+
+
+def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_path):
+    from netem.proxy import _take_arrivals
+
+    proxy = _proxy(tmp_path, overrides=['link.loss_d2="bernoulli:p=0.3"'])
+
+    class Samples:
+        def __init__(self):
+            self.got = []
+
+        def put(self, payload):
+            self.got.append(payload)
+
+    samples = Samples()
+    outlets = {d: transport.Batched(samples, wire.pack_batch, wire.MAX_BATCH) for d in ("d1", "d2")}
+    sent = [wire.encode(wire.StateMessage("r1", "leader", k, k * 1_000_000, time.time_ns(), (0.1 * k, 0.0),
+                                          (0.0, 0.0))) for k in range(40)]
+    inbox = transport.Inbox(16)
+    inbox.push(transport.Received("raw", wire.pack_batch(sent), time.time_ns()))
+    inbox.push(transport.Received("raw", b"\xc1\x91\x01", time.time_ns()))   # a batch of an int: refused whole
+    _take_arrivals(proxy, inbox, {"raw": "leader"}, outlets, 0.0)
+    proxy.close()
+    (batch,) = samples.got                               # one sample out for the one batch in
+    got = [wire.decode(p, run_id="r1", sender="leader") for p in wire.unpack_batch(batch)]
+    assert [m.seq for m in got] == list(range(40))       # in order, drop notices included
+    assert 0 < sum(m.dropped for m in got) < 40
+    assert proxy.heard["leader"] == 41 and proxy.rejects["leader"].counts()["schema"] == 1
+    rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
+    assert [int(r["seq"]) for r in rows] == list(range(40))
+    assert {int(r["size_bytes"]) for r in rows} == {len(p) for p in sent}   # each message's own size

@@ -410,3 +410,25 @@ def test_a_flooded_subscription_drops_beyond_its_rate_uncopied() -> None:
             time.sleep(0.01)
         assert inbox.received + inbox.limited == 2000
         assert inbox.limited > 1000 and inbox.received < 1000, (inbox.received, inbox.limited)
+
+
+def test_batched_holds_until_flushed_or_full_then_puts_one_sample() -> None:
+    class Sent:
+        def __init__(self) -> None:
+            self.samples: list[bytes] = []
+
+        def put(self, payload: bytes) -> None:
+            self.samples.append(payload)
+
+    sent = Sent()
+    out = transport.Batched(sent, b"|".join, most=3)   # type: ignore[arg-type]
+    out.put(b"a")
+    out.put(b"b")
+    assert sent.samples == []          # held
+    out.flush()
+    out.flush()                        # nothing held: nothing sent
+    for p in (b"c", b"d", b"e", b"f"):
+        out.put(p)
+    assert sent.samples == [b"a|b", b"c|d|e"]   # full at 3: put at once
+    out.flush()
+    assert sent.samples == [b"a|b", b"c|d|e", b"f"]

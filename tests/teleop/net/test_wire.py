@@ -12,6 +12,8 @@ from dataclasses import replace
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from teleop.net import wire
 from teleop.net.wire import (
@@ -441,3 +443,78 @@ def test_one_description_drives_the_message() -> None:
         value = getattr(sample(), f.name)
         assert item == (list(value) if f.kind == "pair" else value), f.name
     assert "release_ns" in wire.__doc__  # the table of the module doc is rendered from it
+
+
+# --- batches (lockstep) --------------------------------------------------------------------------
+
+floats = st.floats(allow_nan=False, allow_infinity=False)
+states = st.builds(
+    StateMessage, run_id=st.just(RUN), sender=st.just("leader"), seq=st.integers(0, 2**63 - 1),
+    t_ns=st.integers(0, 2**63 - 1), wall_ns=st.integers(0, 2**63 - 1), pos=st.tuples(floats, floats),
+    vel=st.tuples(floats, floats), release_ns=st.none() | st.integers(0, 2**63 - 1),
+    epoch=st.integers(0, 2**63 - 1), wave=st.tuples(floats, floats), force=st.tuples(floats, floats),
+    energy=floats)
+
+
+@given(st.lists(states, min_size=1, max_size=wire.MAX_BATCH))
+def test_a_batch_carries_its_messages_in_order_each_decoded_alone(msgs: list[StateMessage]) -> None:
+    data = wire.pack_batch([encode(m) for m in msgs])
+    assert len(data) <= wire.MAX_BATCH_BYTES
+    assert [decode(p, run_id=RUN, sender="leader") for p in wire.unpack_batch(data)] == msgs
+
+
+@given(states)
+def test_a_message_is_a_batch_of_itself_and_a_batch_is_no_message(msg: StateMessage) -> None:
+    assert wire.unpack_batch(encode(msg)) == [encode(msg)]
+    with pytest.raises(WireError) as exc:   # in real time every message travels alone
+        decode(wire.pack_batch([encode(msg)]), run_id=RUN, sender="leader")
+    assert exc.value.reason in ("checksum", "oversize")
+
+
+def test_pack_batch_refuses_an_empty_or_overfull_batch() -> None:
+    for n in (0, wire.MAX_BATCH + 1):
+        with pytest.raises(ValueError, match=f"1..{wire.MAX_BATCH} messages, got {n}"):
+            wire.pack_batch([encode(sample())] * n)
+
+
+@pytest.mark.parametrize(
+    "data, reason",
+    [
+        (b"\xc1", "malformed"),                                   # the mark alone
+        (b"\xc1" + pack_obj([b"x"])[:-1], "malformed"),           # truncated
+        (b"\xc1" + pack_obj([b"x"]) + b"\x00", "malformed"),      # trailing bytes
+        (b"\xc1" + pack_obj(b"x"), "schema"),                     # not an array
+        (b"\xc1" + pack_obj([]), "schema"),                       # empty
+        (b"\xc1" + pack_obj([b"x", 1]), "schema"),                # an item that is no bin
+        (b"\xc1" + pack_obj(["x"]), "schema"),                    # a str is no bin
+        (b"\xc1" + pack_obj([b"x"] * (wire.MAX_BATCH + 1)), "schema"),
+        (b"\xc1" + b"\x00" * wire.MAX_BATCH_BYTES, "oversize"),   # checked before unpacking
+    ],
+)
+def test_unpack_batch_rejects_a_malformed_batch_with_its_reason(data: bytes, reason: str) -> None:
+    with pytest.raises(WireError) as exc:
+        wire.unpack_batch(data)
+    assert exc.value.reason == reason
+
+
+@given(st.binary(max_size=600))
+def test_unpack_batch_and_decode_never_raise_anything_but_wire_error(data: bytes) -> None:
+    for payload in [data, b"\xc1" + data]:
+        try:
+            parts = wire.unpack_batch(payload)
+        except WireError as exc:
+            assert exc.reason in REASONS
+            continue
+        for part in parts:
+            try:
+                decode(part, run_id=RUN, sender="leader")
+            except WireError as exc:
+                assert exc.reason in REASONS
+
+
+def test_reject_counter_counts_a_malformed_batch_once_and_passes_a_good_one() -> None:
+    counter = RejectCounter(run_id=RUN, sender="leader")
+    good = [encode(sample(seq=k)) for k in range(3)]
+    assert counter.try_unbatch(wire.pack_batch(good)) == good
+    assert counter.try_unbatch(b"\xc1" + pack_obj([1])) == []
+    assert counter.rejected == 1 and counter.counts()["schema"] == 1
