@@ -121,6 +121,7 @@ class Proxy:
         link = system.link(rs)
         T1, T2 = rs.bounds
         self.rs, self.run_id, self.clock = rs, run_id, clock
+        self.period_ns = rs.period_ns   # read per message (RunSpec computes it)
         self.mu, self.strict = rs.scenario.delay.mu, rs.scenario.delay.strict
         self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T, link.impair(d))
                      for d, T in (("d1", T1), ("d2", T2))}
@@ -278,7 +279,7 @@ class Proxy:
         else:
             self.hear_status()
             limit = recv_wall_ns - self.epoch_ns + CLOCK_SKEW_NS
-        if msg.t_ns > limit or msg.seq * self.rs.period_ns > limit:
+        if msg.t_ns > limit or msg.seq * self.period_ns > limit:
             return False
         self.newest_t_ns[direction] = max(self.newest_t_ns[direction], msg.t_ns)
         return True
