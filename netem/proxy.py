@@ -5,7 +5,7 @@ It is the Zenoh router (the sites are its clients), subscribes to both sites' ra
 and republishes each message on the other site's inbound key:
 - lockstep: at once, stamped with its release time (a lost or queue-dropped message becomes a
   drop notice, and a corrupted one is followed by one, so the receiver's virtual time advances);
-  the sites send batches (teleop/net/wire.py), and what one batch brings goes on as one batch;
+  the sites send batches (teleop/net/wire.py), and what one batch brings goes on batched too;
 - realtime: held until its release (send wall time + imposed delay), then forwarded; a lost
   message is not forwarded.
 Release times come from netem.impair.schedule, the function the in-process runner calls (FIFO
@@ -152,7 +152,10 @@ class Proxy:
         # A site closes only once the proxy has taken every message it sent (closing a session drops
         # what is still in flight, and a site's last messages count): it says done with its count,
         # and the proxy acknowledges on its own status key once it has heard that many.
-        self.heard = dict.fromkeys(ROUTES, 0)    # messages taken from each sender (refused ones too)
+        # Messages taken from each sender (refused ones too; a malformed batch is one). On an insecure
+        # lockstep run, a forger on a raw key can make it reach a site's count early (as one message
+        # could before batches, by 256 at once now): the site then closes with states in flight.
+        self.heard = dict.fromkeys(ROUTES, 0)
         self.owed: dict[str, tuple[int, float]] = {}   # sender -> (the count it said done with, when): to acknowledge
 
     @property
@@ -207,9 +210,10 @@ class Proxy:
 
     def on_message(self, sender: str, item: transport.Received, outlets) -> None:
         """Schedule, log and forward (lockstep) or hold (real time) what one sample brought: in
-        lockstep a batch of messages (teleop/net/wire.py), in real time one message."""
-        payloads = self.rejects[sender].try_unbatch(item.payload) if self.clock == "lockstep" else (item.payload,)
-        self.heard[sender] += max(1, len(payloads))
+        lockstep a batch of messages (teleop/net/wire.py), forwarded as batches of at most
+        wire.MAX_BATCH (drop notices and copies included); in real time one message."""
+        payloads = self.rejects[sender].messages(item.payload, batched=self.clock == "lockstep")
+        self.heard[sender] += max(1, len(payloads))   # a malformed batch counts as one
         for payload in payloads:
             self._on_state(sender, payload, item.recv_wall_ns, outlets)
 

@@ -369,9 +369,6 @@ class Batched:
             self._outlet.put(self._pack(self._held))
             self._held = []
 
-    def wait_matched(self, timeout_s: float) -> bool:
-        return self._outlet.wait_matched(timeout_s)
-
 
 class Link:
     """One Zenoh session and the entities a process declares on it; a context manager.

@@ -40,7 +40,7 @@ from typing import Any, NamedTuple
 import msgpack
 import numpy as np
 
-PROTOCOL_VERSION = 2  # 2: the scheme fields wave, force, energy (teleop/kernels/body.py)
+PROTOCOL_VERSION = 3  # 2: the scheme fields wave, force, energy (teleop/kernels/body.py); 3: lockstep batches
 MAX_PAYLOAD_BYTES = 512  # a state message with a 64-char run id is < 200 bytes
 MAX_OBJ_BYTES = 8192  # control-plane objects: status reports, profile changes
 MAX_OBJ_DEPTH = 8  # nesting of arrays and maps in a control-plane object
@@ -423,9 +423,10 @@ def _decode_slowly(items, run_id: str, sender: str):
 # is delivered. Layout: BATCH_MARK, then a msgpack array of the sealed messages (bin). The mark is
 # the byte msgpack never uses, so a batch is never read as a message: in real time, where every
 # message travels alone (each is due at its own time), a batch is rejected whole (its size or its
-# checksum).
+# checksum). A sender of an older version sends no batches and is rejected as "version".
 BATCH_MARK = 0xC1
-MAX_BATCH = 256   # messages per batch: ~50 KB, within one Zenoh batch (64 KiB)
+_BATCH_PREFIX = bytes((BATCH_MARK,))
+MAX_BATCH = 256   # messages per batch: 34 KB (a 4-character run id) to 51 KB (64), within one Zenoh batch (64 KiB)
 MAX_BATCH_BYTES = 1 + 5 + MAX_BATCH * (MAX_PAYLOAD_BYTES + 3)   # mark, array header, bin headers
 
 
@@ -433,7 +434,7 @@ def pack_batch(payloads: list[bytes]) -> bytes:
     """One batch of 1..MAX_BATCH sealed state messages, in order (ValueError otherwise)."""
     if not 0 < len(payloads) <= MAX_BATCH:
         raise ValueError(f"a batch holds 1..{MAX_BATCH} messages, got {len(payloads)}")
-    return b"\xc1" + _packb(payloads)
+    return _BATCH_PREFIX + _packb(payloads)
 
 
 def unpack_batch(data: bytes) -> list[bytes]:
@@ -477,8 +478,11 @@ class RejectCounter:
         self.accepted += 1
         return msg
 
-    def try_unbatch(self, data: bytes) -> list[bytes]:
-        """unpack_batch(data), or [] (counted under its reason) if it is a malformed batch."""
+    def messages(self, data: bytes, batched: bool) -> list[bytes]:
+        """The messages one sample brought: batched (lockstep), unpack_batch(data), or [] (counted
+        under its reason) if it is a malformed batch; else (real time) the payload alone."""
+        if not batched:
+            return [data]
         try:
             return unpack_batch(data)
         except WireError as exc:

@@ -27,7 +27,8 @@ import numpy as np
 from netem import messagelog
 
 SITES = ("leader", "follower")
-ARRIVAL_COLUMNS = ("seq", "send_wall_ns", "recv_wall_ns", "imposed_ns")   # arrivals.i64's row, in order
+# arrivals.i64's row, in order (in lockstep, recv_wall_ns is when the message's batch arrived).
+ARRIVAL_COLUMNS = ("seq", "send_wall_ns", "recv_wall_ns", "imposed_ns")
 RAW = {"arrivals": "arrivals.i64", "timing": "timing.f64"}
 PARQUET = {"arrivals": "arrivals.parquet", "timing": "timing.parquet"}
 

@@ -19,6 +19,7 @@ import json
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,10 +45,6 @@ WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before 
 FLUSH_ROWS = 1000
 GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
 INBOX_LEN = security.INBOUND_BURST   # > the longest lookahead (T/period = 1150 ticks at s6)
-
-
-def _alone(payload: bytes) -> tuple[bytes]:
-    return (payload,)
 
 
 class SiteFailure(RuntimeError):
@@ -277,7 +274,9 @@ def _join(cfg: SiteConfig, link: transport.Link, keys: Keys, site: _Site, events
 
 
 class _Receiver:
-    """The receive half of a tick: decode what arrived, keep it in order, release what is due.
+    """The receive half of a tick: decode what arrived, keep it in order, release what is due. In
+    lockstep the samples are batches (teleop/net/wire.py), and before it waits for its peer it
+    flushes what the site holds to send (`flush`).
 
     pending holds the accepted messages not yet due (real time: in arrival order; lockstep: a heap
     by (release, seq), as the in-process runner delivers them); seen the sequence numbers accepted
@@ -289,13 +288,13 @@ class _Receiver:
     about its time is counted as `future` and changes none of these."""
 
     def __init__(self, cfg: SiteConfig, site: _Site, ports: _Ports, counters: _Counters, rejects, arrivals,
-                 mono0: int, link_setup: system.LinkSetup, flush):
+                 mono0: int, link_setup: system.LinkSetup, flush: Callable[[], None]):
         self.cfg, self.site, self.ports, self.counters = cfg, site, ports, counters
         self.rejects, self.try_decode, self.arrivals = rejects, rejects.try_decode, arrivals
         self.realtime = cfg.clock == "realtime"
         # Lockstep: what arrives comes in batches (teleop/net/wire.py), and what this site holds
         # to send goes out (flush) before it waits for its peer. Real time: one message per sample.
-        self.split = _alone if self.realtime else rejects.try_unbatch
+        self.batched = not self.realtime
         self.flush = flush
         rs = site.rs
         self.period_ns, self.mono0 = rs.period_ns, mono0
@@ -314,14 +313,15 @@ class _Receiver:
         self.due = np.nan if self.realtime else -1.0  # real time: lost messages leave no notice
 
     def take(self, j: int, t_ns: int) -> None:
-        """Everything that arrived; in lockstep, wait until everything due by t_j is in hand."""
+        """Everything that arrived; in lockstep, wait until everything due by t_j is in hand
+        (sending what this site holds first: its peer may need it to go on)."""
         inbox = self.ports.inbox
         while True:
             if not self.realtime and inbox.overflows:
                 raise SiteFailure(f"{self.cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
             limit = (time.perf_counter_ns() - self.mono0 + CLOCK_SKEW_NS) if self.realtime else t_ns + self.lookahead_ns
             for item in inbox.drain():
-                for payload in self.split(item.payload):
+                for payload in self.rejects.messages(item.payload, self.batched):
                     self.accept(payload, item.recv_wall_ns, limit)
             # Everything due by t_j is in hand once the remote's tick j is, or, FIFO, once a message
             # released after t_j is (later ones come no earlier): lookahead.

@@ -142,7 +142,7 @@ def test_encode_state_refuses_what_encode_refuses(overrides: dict[str, object], 
 
 
 def test_floats_are_sent_as_float64_never_downcast() -> None:
-    data = encode(sample(pos=(0.1, 0.2), vel=(0.3, 0.4)))
+    data = encode(sample(pos=(0.1, 0.2), vel=(0.3, 0.4)))[:-wire.CHECKSUM_BYTES]   # the trailer is any 4 bytes
     assert data.count(b"\xcb") >= 4  # msgpack float64 marker, one per float
     assert b"\xca" not in data  # float32 marker
 
@@ -515,6 +515,8 @@ def test_unpack_batch_and_decode_never_raise_anything_but_wire_error(data: bytes
 def test_reject_counter_counts_a_malformed_batch_once_and_passes_a_good_one() -> None:
     counter = RejectCounter(run_id=RUN, sender="leader")
     good = [encode(sample(seq=k)) for k in range(3)]
-    assert counter.try_unbatch(wire.pack_batch(good)) == good
-    assert counter.try_unbatch(b"\xc1" + pack_obj([1])) == []
+    assert counter.messages(wire.pack_batch(good), batched=True) == good
+    assert counter.messages(b"\xc1" + pack_obj([1]), batched=True) == []
     assert counter.rejected == 1 and counter.counts()["schema"] == 1
+    batch = wire.pack_batch(good)   # in real time a batch is one payload, which decode rejects whole
+    assert counter.messages(batch, batched=False) == [batch] and counter.try_decode(batch) is None
