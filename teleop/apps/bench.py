@@ -59,27 +59,37 @@ def bench_inprocess(repeat: int) -> None:
     _target("in-process 100 s Test B s2 (simulate())", wall, 0.20, "s", ".3f")
 
 
-def _command_s(args: list[str], env: dict | None = None) -> float:
+def _command_s(args: list[str], env: dict | None = None, cwd: Path | None = None) -> float:
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "teleop.apps.cli", *args], check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL, env=env)
+                   stderr=subprocess.DEVNULL, env=env, cwd=cwd)
     return time.perf_counter() - t0
 
 
 def bench_startup(repeat: int) -> None:
     """`teleop simulate` of the 100 s run as a user types it, whole command, warm cache (median of
-    repeat); and the first command of a version of the sources: the kernels compiled into an empty
-    cache (one run: it is a compilation), 0.1 s simulated."""
+    repeat); the first command in a fresh copy of these sources (another checkout: the kernels
+    compiled for this version are found); and the first command of a new version of the sources:
+    the kernels compiled into an empty cache (one run: it is a compilation), 0.1 s simulated."""
+    import shutil
+
+    from teleop.kernels.jit import PACKAGES, ROOT
+
     with tempfile.TemporaryDirectory() as tmp:
         args = ["simulate", str(TEST_B), "--case", "s2", "--setting", "B", "--out", f"{tmp}/s", "--force"]
         _command_s(args)   # the cache of this version of the sources
         wall = statistics.median(_command_s(args) for _ in range(repeat))
+        clone = Path(tmp) / "clone"
+        for pkg in PACKAGES:   # run from there, python -m imports the copy (the current directory first)
+            shutil.copytree(ROOT / pkg, clone / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        fresh = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/f"], cwd=clone)
         env = {**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/cold-cache"}
         cold = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/c"], env)
     print(f"teleop simulate, Test B s2 100 s, whole command, warm cache: median {wall:.2f} s over {repeat} "
-          f"(target <= 1.0 s); the first command of a new version (kernels compiled, 0.1 s simulated): {cold:.1f} s "
-          f"(target <= 8 s)")
+          f"(target <= 1.0 s); the first command in a fresh copy of these sources (0.1 s simulated): {fresh:.1f} s; "
+          f"the first command of a new version (kernels compiled, 0.1 s simulated): {cold:.1f} s (target <= 8 s)")
     _target("teleop simulate 100 s, whole command, warm", wall, 1.0, "s")
+    RESULTS.append(("first command in a fresh copy of these sources (reference)", f"{fresh:.1f} s", "-", True))
     _target("first command, kernels compiled (one run)", cold, 8.0, "s", ".1f")
 
 
