@@ -397,7 +397,7 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     block = clock == "lockstep"
     outlets = {"d2": link.publisher(keys.delivered("follower"), block),
                "d1": link.publisher(keys.delivered("leader"), block)}
-    if clock == "lockstep":   # what one batch brings goes on as one batch (teleop/net/wire.py)
+    if clock == "lockstep":   # what one batch brings goes on batched (teleop/net/wire.py)
         outlets = {d: transport.Batched(o, wire.pack_batch, wire.MAX_BATCH) for d, o in outlets.items()}
     link.serve(keys.control, proxy.control)
     presence = link.watch_alive(keys.alive_any)
