@@ -292,10 +292,7 @@ class _Receiver:
         self.cfg, self.site, self.ports, self.counters = cfg, site, ports, counters
         self.rejects, self.try_decode, self.arrivals = rejects, rejects.try_decode, arrivals
         self.realtime = cfg.clock == "realtime"
-        # Lockstep: what arrives comes in batches (teleop/net/wire.py), and what this site holds
-        # to send goes out (flush) before it waits for its peer. Real time: one message per sample.
-        self.batched = not self.realtime
-        self.flush = flush
+        self.flush = flush   # lockstep: send what the site holds before waiting for its peer
         rs = site.rs
         self.period_ns, self.mono0 = rs.period_ns, mono0
         # The longest delays the link imposes (the bounds T, or more: Assumption 3 is reported, not
@@ -321,7 +318,7 @@ class _Receiver:
                 raise SiteFailure(f"{self.cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
             limit = (time.perf_counter_ns() - self.mono0 + CLOCK_SKEW_NS) if self.realtime else t_ns + self.lookahead_ns
             for item in inbox.drain():
-                for payload in self.rejects.messages(item.payload, self.batched):
+                for payload in self.rejects.messages(item.payload, batched=not self.realtime):
                     self.accept(payload, item.recv_wall_ns, limit)
             # Everything due by t_j is in hand once the remote's tick j is, or, FIFO, once a message
             # released after t_j is (later ones come no earlier): lookahead.
