@@ -69,18 +69,15 @@ RUN cat /tmp/teleop-requirements.txt \
 # venv), non-editable; the source copy is removed, the scenarios are kept, and
 # docker/service.sh becomes teleop-service (the Compose services' entry point).
 # Then the Numba kernels (and matplotlib's font cache) are compiled once, here,
-# by a short lockstep launch (proxy, both sites, assembly) and, beside it, a
-# short in-process run, into /opt/teleop-cache (XDG_CACHE_HOME): a container
-# loads them instead of compiling at every start. Open to every uid, since
-# Compose may run the services as the host's user (TELEOP_UID).
+# by `teleop compile` (a short in-process run and, beside it, a short lockstep
+# launch: proxy, both sites, assembly), into /opt/teleop-cache (XDG_CACHE_HOME):
+# a container loads them instead of compiling at every start. Open to every uid,
+# since Compose may run the services as the host's user (TELEOP_UID).
 COPY --chown=teleop:teleop . /tmp/teleop-src
 RUN pip install --no-deps --no-build-isolation /tmp/teleop-src \
     && if [ -d /tmp/teleop-src/scenarios ]; then mv /tmp/teleop-src/scenarios /app/scenarios; \
        else mkdir /app/scenarios; fi \
     && install -m 0755 /tmp/teleop-src/docker/service.sh /opt/venv/bin/teleop-service \
     && rm -rf /tmp/teleop-src \
-    && { teleop simulate scenarios/test_b.toml --duration 0.05 --out /tmp/teleop-warm/simulate & } \
-    && teleop launch scenarios/test_b.toml --clock lockstep --duration 0.05 --out /tmp/teleop-warm/launch \
-    && wait $! \
-    && rm -rf /tmp/teleop-warm \
+    && teleop compile scenarios/test_b.toml \
     && chmod -R a+rwX /opt/teleop-cache

@@ -16,7 +16,7 @@ OUT ?= runs
 COMPOSE_DIR ?= $(abspath $(OUT)/compose)
 COMPOSE_CERTS ?= $(abspath $(OUT)/certs)
 
-.PHONY: demo test bench venv clean image compose
+.PHONY: demo test bench venv kernels clean image compose
 
 # compileall: the project's bytecode, once (an editable install compiles none, and where
 # PYTHONDONTWRITEBYTECODE is set every command would compile ~50 modules: 0.1 s).
@@ -34,13 +34,18 @@ $(STAMP_TEST): $(STAMP)
 
 venv: $(STAMP)
 
-demo: $(STAMP)
+# The kernels of this version of the sources, compiled ahead of the first command, once: after
+# that (or when this version's cache has them) `teleop compile` prints a line and compiles nothing.
+kernels: $(STAMP)
+	$(VENV)/bin/teleop compile scenarios/test_b.toml
+
+demo: kernels
 	$(VENV)/bin/teleop launch scenarios/test_b.toml --case s2 --setting B --clock realtime --out $(OUT)/demo --force
 
-test: $(STAMP_TEST)
+test: $(STAMP_TEST) kernels
 	$(PY) -m pytest -q
 
-bench: $(STAMP)
+bench: kernels
 	$(PY) -m teleop.apps.bench --docs docs/performance.md
 
 # teleop:latest without a registry: a debootstrap base (needs root or sudo once), then the project.

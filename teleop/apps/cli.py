@@ -1,4 +1,4 @@
-"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs and schemes.
+"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs, compile and schemes.
 
 A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
 directory) exits with status 2 and one line naming the problem; nothing is written.
@@ -231,6 +231,20 @@ def cmd_check(args) -> int:
                       f"t = {a3['first_violation_t_s']:.3f} s (max d {a3['max_delay_s']:.3g} s, max |ḋ| "
                       f"{a3['max_rate']:.3g}): the stability certificate (35) does not cover a run on it")
     return 0
+
+
+def cmd_compile(args) -> int:
+    from teleop.apps import precompile
+    from teleop.config import scenario, system
+
+    sc = scenario.load(args.scenario, args.overrides)
+    # The scheme names as a run resolves them (a mistake is one line, before anything runs).
+    settings = list(dict.fromkeys(system.spec(sc, None, s).setting for s in args.settings or [None]))
+    try:
+        return precompile.main(args.scenario, args.overrides, settings, args.force)
+    except RuntimeError as exc:
+        print(f"teleop compile: error: {exc}", file=sys.stderr)
+        return 1
 
 
 def cmd_schemes(args) -> int:
@@ -476,6 +490,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case")
     p.add_argument("--setting", metavar="A|B|pd")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("compile", help="compile the kernels of this version of the sources once, ahead of the first "
+                                       "command (make and the image build run it)")
+    _scenario_args(p)
+    p.add_argument("--setting", dest="settings", action="append", default=[], metavar="SCHEME",
+                   help="a scheme to compile (repeatable); default: the scenario's [control] scheme")
+    p.add_argument("--force", action="store_true", help="run the compiling commands even if this command has "
+                                                        "compiled these schemes for this version before")
+    p.set_defaults(func=cmd_compile)
 
     p = sub.add_parser("schemes", help="the control schemes --setting can select, a line each")
     p.set_defaults(func=cmd_schemes)

@@ -61,6 +61,11 @@ class ProjectCacheLocator(UserProvidedCacheLocator):
         return super().from_function(py_func, py_file)
 
 
+def cache_location() -> Path:
+    """Where this process's kernels are cached: NUMBA_CACHE_DIR when set, else `cache_dir()`."""
+    return Path(os.environ["NUMBA_CACHE_DIR"]) if "NUMBA_CACHE_DIR" in os.environ else cache_dir()
+
+
 def compiled_before() -> bool:
     """Whether this version of the kernels has been compiled on this machine (an index exists)."""
     if "NUMBA_CACHE_DIR" in os.environ:
@@ -71,7 +76,8 @@ def compiled_before() -> bool:
 def announce_compilation(who: str) -> None:
     """One line on stderr when this run will compile the kernels (a new version of the sources)."""
     if not compiled_before():
-        print(f"{who}: compiling the kernels for this version of the sources, once (about 20 s)...",
+        print(f"{who}: compiling the kernels for this version of the sources, once (15 s or so; "
+              f"`teleop compile` does it ahead, as make does at set-up)...",
               file=sys.stderr, flush=True)
 
 

@@ -1,0 +1,85 @@
+"""`teleop compile`: the kernels compiled ahead, so that the commands after it compile nothing."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from teleop.apps import precompile
+from teleop.apps.cli import main
+from teleop.kernels import jit
+
+ROOT = Path(__file__).resolve().parents[3]
+TEST_B = ROOT / "scenarios" / "test_b.toml"
+
+
+def _cli(*args: str, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "teleop.apps.cli", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+def _cached(where: Path) -> set[Path]:
+    return {p.relative_to(where) for p in where.rglob("*") if p.suffix in (".nbi", ".nbc")}
+
+
+def test_after_teleop_compile_a_run_and_a_launch_compile_nothing(tmp_path):
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = _cli("compile", str(TEST_B), env=env)
+    assert out.returncode == 0, out.stderr
+    assert "compiling the kernels of B" in out.stderr and "done in" in out.stdout
+    (where,) = (tmp_path / "cache" / "teleop").iterdir()
+    compiled = _cached(where)
+    assert compiled
+    for args in (["simulate", str(TEST_B), "--case", "s2", "--duration", "0.1"],
+                 ["launch", str(TEST_B), "--case", "s2", "--clock", "lockstep", "--duration", "0.1"]):
+        run = _cli(*args, "--out", str(tmp_path / args[0]), env=env)
+        assert run.returncode == 0, run.stderr
+        assert "compiling the kernels" not in run.stderr
+    assert _cached(where) == compiled          # loaded, not compiled
+    again = _cli("compile", str(TEST_B), env=env)
+    assert again.returncode == 0 and "are compiled for this version" in again.stdout, again.stdout + again.stderr
+
+
+def test_the_commands_are_the_users_own(tmp_path):
+    cmds = precompile.commands(TEST_B, ["run.seed=3"], ["B", "pd"], tmp_path)
+    assert [c[3] for c in cmds] == ["simulate", "simulate", "launch"]
+    assert all(c[:3] == [sys.executable, "-m", "teleop.apps.cli"] for c in cmds)
+    assert all(["--set", "run.seed=3"] == c[5:7] for c in cmds)
+    assert cmds[1][cmds[1].index("--setting") + 1] == "pd"
+    assert cmds[2][cmds[2].index("--clock") + 1] == "lockstep"
+    assert len({c[c.index("--out") + 1] for c in cmds}) == 3
+
+
+def test_a_compiling_command_that_fails_is_one_error_line_with_its_own(monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    fail = [sys.executable, "-c", "import sys; print('the reason', file=sys.stderr); sys.exit(3)"]
+    monkeypatch.setattr(precompile, "commands", lambda *a: [[*fail, "simulate"], [*fail, "launch"]])
+    assert main(["compile", str(TEST_B)]) == 1
+    err = capsys.readouterr().err
+    assert "teleop compile: error:" in err and "status 3" in err and "the reason" in err
+    assert precompile.compiled_schemes() == set()   # nothing noted as compiled
+
+
+@pytest.mark.parametrize("args,words", [(["--setting", "nope"], ["unknown scheme 'nope'"]),
+                                        (["--set", "run.nope=1"], ["run.nope=1", "unknown key"])])
+def test_a_mistake_is_one_line_before_anything_runs(args, words, monkeypatch, capsys):
+    monkeypatch.setattr(precompile, "compile_kernels", lambda *a: pytest.fail("ran"))
+    assert main(["compile", str(TEST_B), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(w in err[0] for w in words), err
+
+
+def test_schemes_noted_are_not_compiled_again(monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    ran = []
+    monkeypatch.setattr(precompile, "compile_kernels", lambda sc, ov, settings: ran.append(settings) or 0.0)
+    assert main(["compile", str(TEST_B), "--setting", "A"]) == 0
+    assert main(["compile", str(TEST_B), "--setting", "A"]) == 0
+    assert main(["compile", str(TEST_B), "--setting", "A", "--setting", "pd"]) == 0
+    assert main(["compile", str(TEST_B), "--setting", "pd", "--force"]) == 0
+    assert ran == [["A"], ["A", "pd"], ["pd"]]
+    assert precompile.compiled_schemes() == {"A", "pd"}
+    assert (jit.cache_location() / precompile.DONE_FILE).is_file()
