@@ -139,13 +139,16 @@ def _pool(runs, metrics, jobs: int) -> list[dict]:
         return [f.result() for f in as_completed(futures)]
 
 
-def _dask_once(jobs: int, duration_s: float | None) -> None:
+def _dask_once(jobs: int, duration_s: float | None, seeds: int = 5, one_per_task: bool = False) -> None:
     """One Dask pass over Test C from nothing, in a process of its own (bench_study runs it so that
-    no forkserver or warm worker of an earlier pass is reused); prints its figures as JSON."""
-    from teleop.studies import engine, spec
+    no forkserver or warm worker of an earlier pass is reused); prints its figures as JSON.
+    one_per_task: every run its own task, short or not (tasks.batches otherwise)."""
+    from teleop.studies import engine, spec, tasks
     from teleop.studies.sweep import study
 
-    st = study(SCENARIOS / "test_c.toml", [], 5, duration_s)
+    if one_per_task:
+        tasks.TASK_SIMULATED_S = 0.0
+    st = study(SCENARIOS / "test_c.toml", [], seeds, duration_s)
     runs = spec.resolve(st)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -176,9 +179,7 @@ def bench_study(jobs: int, duration_s: float | None = None, n_noop: int = 500) -
             busy[path].append(sum(r["wall_s"] for r in rows))
             metrics.setdefault(path, sorted((r["run_id"], r["rms_e_w"]) for r in rows))
         else:
-            proc = subprocess.run([sys.executable, "-c", f"from teleop.apps.bench import _dask_once; "
-                                   f"_dask_once({jobs}, {duration_s!r})"], capture_output=True, text=True, check=True)
-            got = json.loads(proc.stdout.splitlines()[-1])
+            got = _dask_pass(jobs, duration_s)
             walls[path].append(got["wall"])
             busy[path].append(got["busy"])
             metrics.setdefault(path, [tuple(m) for m in got["metrics"]])
@@ -194,6 +195,30 @@ def bench_study(jobs: int, duration_s: float | None = None, n_noop: int = 500) -
           f"{1e3 * (dask * jobs - sum(busy['dask'])) / (2 * n):.0f} ms of worker time (cluster start, warm-up, "
           f"scheduling, table) against the pool's {1e3 * (pool * jobs - sum(busy['pool'])) / (2 * n):.0f} ms, "
           f"{1e3 * noop * jobs:.2f} ms per empty task")
+
+
+def _dask_pass(jobs: int, duration_s: float | None, seeds: int = 5, one_per_task: bool = False) -> dict:
+    proc = subprocess.run([sys.executable, "-c", f"from teleop.apps.bench import _dask_once; "
+                           f"_dask_once({jobs}, {duration_s!r}, {seeds}, {one_per_task})"],
+                          capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def bench_short_runs(jobs: int, duration_s: float = 0.5, seeds: int = 10) -> None:
+    """A study of many short runs (Test C's cases and settings, `seeds` seeds, duration_s each):
+    every run its own Dask task against runs sharing tasks (teleop.studies.tasks.batches), each
+    pass from nothing, in the order batched, one per task, one per task, batched."""
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    metrics: dict[bool, list] = {}
+    for one in (False, True, True, False):
+        got = _dask_pass(jobs, duration_s, seeds, one)
+        walls[one].append(got["wall"])
+        metrics.setdefault(one, [tuple(m) for m in got["metrics"]])
+    n = len(metrics[False])
+    print(f"a study of {n} runs of {duration_s:g} s on {jobs} workers: one task per run "
+          f"{' + '.join(f'{w:.1f}' for w in walls[True])} s, short runs sharing tasks "
+          f"{' + '.join(f'{w:.1f}' for w in walls[False])} s wall (ratio {sum(walls[False]) / sum(walls[True]):.2f}); "
+          f"same metrics: {'yes' if metrics[True] == metrics[False] else 'NO'}")
 
 
 def _launch(clock: str, duration_s: float, tmp: Path, secure: Path | None = None, rt_priority: int | None = None,
@@ -622,6 +647,7 @@ def _run(args) -> int:
         bench_sweep(args.jobs)
     if "study" in only:
         bench_study(args.jobs, args.study_duration)
+        bench_short_runs(args.jobs)
     if "networked" in only:
         bench_networked()
     if "recording" in only:

@@ -411,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cluster", metavar="tcp://HOST:8786", help="a running Dask scheduler instead of --jobs local workers")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("study", help="a parameter study: every point of the study file's axes, one Dask task each "
+    p = sub.add_parser("study", help="a parameter study: every point of the study file's axes a run, on Dask "
                                      "(docs/studies.md)")
     p.add_argument("study", type=Path, help="study TOML file, e.g. scenarios/studies/delay_bound.toml")
     p.add_argument("--out", type=Path, required=True,

@@ -81,7 +81,7 @@ def run_study(study: spec.Study, out: Path, resume: bool = False, cluster: str |
             print(f"  {n} workers ready ({time.perf_counter() - t0:.1f} s: cluster and kernels)", file=sys.stderr)
             bar = Progress(len(todo))
             bar.start()
-            for row in tasks.execute(client, todo, study.metrics, axis_cells(study, schema)):
+            for row in tasks.execute(client, todo, study.metrics, axis_cells(study, schema), n):
                 results.append(row)
                 bar.step(row["error"] is not None)
     else:

@@ -1,4 +1,5 @@
-"""Runs as Dask tasks (the only dask.distributed user): the cluster, one task per run, the rows.
+"""Runs as Dask tasks (the only dask.distributed user): the cluster, the runs cut into tasks (a run
+of 100 s is a task, short runs share one: `batches`), the rows.
 
 By default a LocalCluster on this machine: one worker process per core, one thread each (a run is
 one compiled call holding its core). `--cluster tcp://HOST:8786` submits to a running scheduler
@@ -182,22 +183,55 @@ def warm_workers(client, rs: RunSpec) -> int:
     return len(client.run(warm_up, rs))
 
 
-def execute(client, runs, metrics: tuple[str, ...], axis_cells) -> Iterator[dict]:
-    """Submit one task per run; yield rows as they finish. axis_cells(run) gives the run's axis columns."""
+# Short runs share a task: the scheduler costs each task milliseconds of a worker's time (the
+# bench's `ms per empty task`: 7 on a quiet 2-core host), as much as a run of a few simulated
+# seconds. A task holds consecutive runs until they simulate TASK_SIMULATED_S together (a run of
+# 100 s is a task alone), but the runs are cut into at least TASKS_PER_WORKER tasks per worker, so
+# that the last tasks still spread over every worker.
+TASK_SIMULATED_S = 20.0
+TASKS_PER_WORKER = 4
+
+
+def batches(runs: list, workers: int) -> list[list]:
+    """The runs, in order, cut into the tasks that carry them (see TASK_SIMULATED_S)."""
+    if not runs:
+        return []
+    most = max(1, -(-len(runs) // (TASKS_PER_WORKER * max(1, workers))))   # runs per task, at most
+    out, task, simulated = [], [], 0.0
+    for run in runs:
+        task.append(run)
+        simulated += run.spec.duration_s
+        if simulated >= TASK_SIMULATED_S or len(task) == most:
+            out.append(task)
+            task, simulated = [], 0.0
+    if task:
+        out.append(task)
+    return out
+
+
+def run_tasks(batch: list[tuple], metrics: tuple[str, ...]) -> list[dict]:
+    """The runs of one task, one after the other: their rows (run_task's (index, run_id, point, rs))."""
+    return [run_task(index, run_id, point, rs, metrics) for index, run_id, point, rs in batch]
+
+
+def execute(client, runs, metrics: tuple[str, ...], axis_cells, workers: int = 1) -> Iterator[dict]:
+    """Submit the runs, short ones several to a task (`batches`, over `workers`); yield their rows
+    as their tasks finish. axis_cells(run) gives a run's axis columns."""
     from dask.distributed import as_completed
 
-    futures = [client.submit(run_task, run.index, run.run_id, axis_cells(run), run.spec, metrics,
-                             key=f"run-{run.index}-{run.run_id}", pure=False) for run in runs]
-    of = {fut.key: run for fut, run in zip(futures, runs)}
+    tasks = batches(list(runs), workers)
+    futures = [client.submit(run_tasks, [(r.index, r.run_id, axis_cells(r), r.spec) for r in task], metrics,
+                             key=f"runs-{task[0].index}-{len(task)}-{task[0].run_id}", pure=False) for task in tasks]
+    of = {fut.key: task for fut, task in zip(futures, tasks)}
     # with_results: each result comes with its completion, no second round trip to fetch it
     for fut, result in as_completed(futures, with_results=True, raise_errors=False):
-        run = of[fut.key]
         if fut.status == "error":   # the worker died under it, or the task could not be sent
             exc = result[1] if isinstance(result, tuple) else result
-            yield {"run": run.index, "run_id": run.run_id, **axis_cells(run), **run_metadata(run.spec),
-                   "error": f"{type(exc).__name__}: {_first_line(exc)}", "wall_s": None, "worker": None}
+            for run in of[fut.key]:
+                yield {"run": run.index, "run_id": run.run_id, **axis_cells(run), **run_metadata(run.spec),
+                       "error": f"{type(exc).__name__}: {_first_line(exc)}", "wall_s": None, "worker": None}
         else:
-            yield result
+            yield from result
         fut.release()
 
 
