@@ -348,7 +348,8 @@ def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
     out.mkdir(parents=True, exist_ok=True)
     rec = recording.open_recording(sink, "bench", out, site_name)
     log = recording.SiteLog(rec, site_name, site.columns, recording.Geometry.of(rs), rs.period_ns) if rec else None
-    recorder = netsite._Recorder(out / "rows.f64", site.width, sink=log and log.rows, step=log and log.step)
+    recorder = netsite._Recorder(out / "rows.f64", trajectory.records(netsite.FLUSH_ROWS, site.width),
+                                 sink=log and log.rows, step=log and log.step)
     from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 
     arrived, held, used, ev, body = (np.zeros((1, exchange.ARRIVED_WIDTH)), np.zeros(BODY_WIDTH),

@@ -72,7 +72,8 @@ def exchange_call_us() -> float:
     site = loop._Leader(rs)
     prof = system.link(rs).d1.compiled()
     arrived, held = np.zeros((1, exchange.ARRIVED_WIDTH)), np.zeros(BODY_WIDTH)
-    used, ev, row, out = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(site.width), np.empty(BODY_WIDTH)
+    used, ev, out = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
+    row = trajectory.records(loop.FLUSH_ROWS, site.width)[0]   # a site's row, as its recorder gives it
     h, n_sub = rs.period_ns * 1e-9 / rs.scenario.run.substeps, rs.scenario.run.substeps
     return 1e6 * median_s(lambda: site.step(arrived, 0, held, 0.5, h, n_sub, True, prof, 0.1, 0.0, used, ev, row, out),
                           n=20_000)

@@ -11,7 +11,9 @@ in-process runner and the networked site processes both make.
 
 Why one call: a networked site pays Numba's argument dispatch per call (about 3 µs per parameter
 tuple), and per tick it made seven; this makes one. The runner calls the same functions, so a
-lockstep run equals `teleop simulate` to the bit. A control scheme (teleop/schemes) is compiled
+lockstep run equals `teleop simulate` to the bit, and with the same argument types (a row of a
+column-major record, `teleop.results.trajectory.records`; `alive` a bool), so one compiled exchange
+serves both: a launch after a run loads it instead of compiling it again. A control scheme (teleop/schemes) is compiled
 into the site's tick (`exchanges`): no per-tick Python, whatever the scheme.
 
 arrived (K, ARRIVED_WIDTH): rows [seq, sample time t (s), body (teleop/kernels/body.py)], the

@@ -70,11 +70,14 @@ def _event(events, n_events, t, site, ev):
 def _run(n_ticks, period_ns, n_sub,
          x_m, c_m, pp_m, sp_m, lp_m, tau_h_w, sv_m,
          s_f, c_f, pp_f, sp_f, lp_f, f_e_w, sv_f,
-         p1, p2, rel1, rel2, order1, order2, drop1, drop2, hold_initial,
+         p1, p2, rel1, rel2, order1, order2, drop1, drop2, hold_initial, alive,
          rec_m, rec_f, events, n_events, counts1, counts2, work):
     """The whole run, both sites; LEADER_EXCHANGE and FOLLOWER_EXCHANGE (the scheme's, from
     teleop.link.exchange.exchanges) are bound by `run_kernel`. Compiled without Numba's runtime,
-    as the exchanges are: `work` (see `workspace`) holds every array it needs."""
+    as the exchanges are: `work` (see `workspace`) holds every array it needs. alive: what the
+    exchanges are told of the peer's liveliness, True (in-process nothing can die); an argument,
+    not the constant, so that Numba types it as a networked site's (a bool, not the literal True)
+    and one compiled exchange serves both."""
     (msg_m, msg_f, remote_at_f, remote_at_l, chan_m, chan_f, sup_m, kf_m, sup_f, kf_f, arrived_m, arrived_f,
      used_m, used_f, ev) = work
     h = period_ns * 1e-9 / n_sub
@@ -99,10 +102,10 @@ def _run(n_ticks, period_ns, n_sub,
         age_f = (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan
         age_m = (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan
         LEADER_EXCHANGE(arrived_f, n_f, remote_at_l, x_m, c_m, pp_m, sp_m, lp_m, tau_h_w, sv_m, sup_m, kf_m, chan_m, t0, h,
-                        n_sub, True, p1[0], p1[1], p1[2], p1[3], age_f, float(due_f), used_m, ev, rec_m[j], msg_m[j + 1])
+                        n_sub, alive, p1[0], p1[1], p1[2], p1[3], age_f, float(due_f), used_m, ev, rec_m[j], msg_m[j + 1])
         _event(events, n_events, t0, 0, ev)
         FOLLOWER_EXCHANGE(arrived_m, n_m, remote_at_f, s_f, c_f, pp_f, sp_f, lp_f, f_e_w, sv_f, sup_f, kf_f, chan_f, t0, h,
-                          n_sub, True, p2[0], p2[1], p2[2], p2[3], age_m, float(due_m), used_f, ev, rec_f[j], msg_f[j + 1])
+                          n_sub, alive, p2[0], p2[1], p2[2], p2[3], age_m, float(due_m), used_f, ev, rec_f[j], msg_f[j + 1])
         _event(events, n_events, t0, 1, ev)
 
 
@@ -191,11 +194,8 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     L, F, link = system.leader(rs), system.follower(rs), system.link(rs)
     n = rs.n_ticks
     x_m, s_f = L.x0.copy(), F.s0.copy()
-    # Column-major: each named array of the trajectory is then contiguous, and the metrics read
-    # a column without striding over every row (the whole of simulate() 10 % faster; the kernel
-    # writes a tick's row in either order at the same speed).
-    rec_m = np.empty((n, trajectory.width(rs.scheme, "leader")), order="F")
-    rec_f = np.empty((n, trajectory.width(rs.scheme, "follower")), order="F")
+    rec_m = trajectory.records(n, trajectory.width(rs.scheme, "leader"))
+    rec_f = trajectory.records(n, trajectory.width(rs.scheme, "follower"))
     imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
     order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
     counts = {d: np.zeros(1, np.int64) for d in imposed}
@@ -206,7 +206,7 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
                x_m, L.c0, L.plant, L.site, L.control, L.tau_h_windows, sv_m,
                s_f, F.c0, F.plant, F.site, F.control, F.f_e_windows, sv_f,
                link.d1.compiled(), link.d2.compiled(), imposed["d1"].release_ns, imposed["d2"].release_ns,
-               order["d1"], order["d2"], imposed["d1"].unusable, imposed["d2"].unusable, link.hold_initial,
+               order["d1"], order["d2"], imposed["d1"].unusable, imposed["d2"].unusable, link.hold_initial, True,
                rec_m, rec_f, events, n_events, counts["d1"], counts["d2"], workspace(n, sv_m, sv_f))
     if n_events[0] > MAX_EVENTS:
         raise RuntimeError(f"the link changed state {n_events[0]} times, more than the {MAX_EVENTS} recorded")

@@ -155,9 +155,9 @@ class _Recorder:
     of its first row and the wall clock [ns] at which each row was committed (n,); step(), if
     given, runs once per row (the sink's share of work in each tick)."""
 
-    def __init__(self, path: Path, width: int, dtype=np.float64, sink=None, step=None):
+    def __init__(self, path: Path, buf: np.ndarray, sink=None, step=None):
         self.fh = open(path, "wb")
-        self.buf = np.empty((FLUSH_ROWS, width), dtype=dtype)
+        self.buf = buf   # (FLUSH_ROWS, width): written row-major whatever its order
         self.n = 0
         self.total = 0
         self.sink, self.step = sink, step
@@ -201,9 +201,11 @@ class _Outputs:
         self.rec = recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site, blueprint=rs.scheme if cfg.site == "leader" else None)
         sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs), rs.period_ns)
                    if self.rec else None)
-        self.rows = _Recorder(cfg.out / "rows.f64", site.width, sink=sitelog and sitelog.rows,
-                              step=sitelog and sitelog.step)
-        self.arrivals = _Recorder(cfg.out / "arrivals.i64", 4, np.int64)  # seq, send wall, receive wall, imposed delay [ns]
+        # A row is the exchange's, as in-process (trajectory.records: one compiled exchange for both)
+        self.rows = _Recorder(cfg.out / "rows.f64", trajectory.records(FLUSH_ROWS, site.width),
+                              sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
+        # seq, send wall, receive wall, imposed delay [ns]
+        self.arrivals = _Recorder(cfg.out / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
         self.timing = open(cfg.out / "timing.f64", "wb")
         self.events = _Events(cfg.out / "events.jsonl", cfg.site)
         self.events.rerun = self.rec
@@ -571,7 +573,7 @@ def _warm_up(site, rs, prof) -> None:
     arrived = np.zeros((1, exchange.ARRIVED_WIDTH))
     for alive, due in ((True, -1.0), (False, np.nan)):
         site.step(arrived, 1, np.zeros(BODY_WIDTH), 0.0, 1e-4, 1, alive, prof, 0.0, due, np.empty(REMOTE_WIDTH),
-                  np.zeros(4), np.empty(site.width), np.empty(BODY_WIDTH))
+                  np.zeros(4), trajectory.records(FLUSH_ROWS, site.width)[0], np.empty(BODY_WIDTH))
     site.outgoing(np.empty(BODY_WIDTH))
     site.sup[:], site.kf[:], site.chan[:] = sup, kf, chan
     exchange.tick_time(0, rs.period_ns)

@@ -1,4 +1,5 @@
-"""`teleop compile`: the kernels compiled ahead, so that the commands after it compile nothing."""
+"""`teleop compile`: the kernels compiled ahead, so that the commands after it compile nothing; and
+one compiled exchange serving the in-process run and the networked sites."""
 
 import os
 import subprocess
@@ -24,23 +25,32 @@ def _cached(where: Path) -> set[Path]:
     return {p.relative_to(where) for p in where.rglob("*") if p.suffix in (".nbi", ".nbc")}
 
 
-def test_after_teleop_compile_a_run_and_a_launch_compile_nothing(tmp_path):
+def test_one_compilation_serves_the_run_and_the_sites_and_teleop_compile_leaves_nothing_to_compile(tmp_path):
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
     env.pop("NUMBA_CACHE_DIR", None)
+    run = ["simulate", str(TEST_B), "--case", "s2", "--duration", "0.1"]
+    lockstep = ["launch", str(TEST_B), "--case", "s2", "--clock", "lockstep", "--duration", "0.1", "--rerun", "off"]
+    first = _cli(*run, "--out", str(tmp_path / "r1"), env=env)
+    assert first.returncode == 0 and "compiling the kernels" in first.stderr, first.stderr
+    (where,) = (tmp_path / "cache" / "teleop").iterdir()
+    after_run = _cached(where)
+    # one compiled exchange for the leader and one for the follower (an index and its code each)
+    assert sum("_site_exchange__" in p.name and p.suffix == ".nbc" for p in after_run) == 2
+    launch = _cli(*lockstep, "--out", str(tmp_path / "l1"), env=env)
+    assert launch.returncode == 0, launch.stderr
+    # The sites call the exchanges the run compiled (same types): they compile only their own rest.
+    assert not [p for p in _cached(where) - after_run if "_site_exchange__" in p.name]
     out = _cli("compile", str(TEST_B), env=env)
     assert out.returncode == 0, out.stderr
     assert "compiling the kernels of B" in out.stderr and "done in" in out.stdout
-    (where,) = (tmp_path / "cache" / "teleop").iterdir()
     compiled = _cached(where)
-    assert compiled
-    for args in (["simulate", str(TEST_B), "--case", "s2", "--duration", "0.1"],
-                 ["launch", str(TEST_B), "--case", "s2", "--clock", "lockstep", "--duration", "0.1"]):
-        run = _cli(*args, "--out", str(tmp_path / args[0]), env=env)
-        assert run.returncode == 0, run.stderr
-        assert "compiling the kernels" not in run.stderr
+    for args in (run, lockstep):
+        again = _cli(*args, "--out", str(tmp_path / (args[0] + "2")), env=env)
+        assert again.returncode == 0, again.stderr
+        assert "compiling the kernels" not in again.stderr
     assert _cached(where) == compiled          # loaded, not compiled
-    again = _cli("compile", str(TEST_B), env=env)
-    assert again.returncode == 0 and "are compiled for this version" in again.stdout, again.stdout + again.stderr
+    noted = _cli("compile", str(TEST_B), env=env)
+    assert noted.returncode == 0 and "are compiled for this version" in noted.stdout, noted.stdout + noted.stderr
 
 
 def test_the_commands_are_the_users_own(tmp_path):
