@@ -83,11 +83,12 @@ def bench_startup(repeat: int) -> None:
         clone = Path(tmp) / "clone"
         for pkg in PACKAGES:   # run from there, python -m imports the copy (the current directory first)
             shutil.copytree(ROOT / pkg, clone / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-        new = {**os.environ, "XDG_CACHE_HOME": f"{tmp}/new-cache"}
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}   # the caches below, empty
+        new = {**env, "XDG_CACHE_HOME": f"{tmp}/new-cache"}
         setup = _command_s(["compile", str(TEST_B)], new, cwd=clone)
         first = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/f"], new, cwd=clone)
         cold = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/c"],
-                          {**os.environ, "XDG_CACHE_HOME": f"{tmp}/cold-cache"})
+                          {**env, "XDG_CACHE_HOME": f"{tmp}/cold-cache"})
     print(f"teleop simulate, Test B s2 100 s, whole command, warm cache: median {wall:.2f} s over {repeat} "
           f"(target <= 1.0 s); a new checkout: its set-up's teleop compile {setup:.1f} s, then its first command "
           f"(0.1 s simulated) {first:.1f} s (target <= 8 s); the first command of a version not compiled ahead "

@@ -8,37 +8,82 @@ exchanges and the link's decisions) and a lockstep launch of the first (the prox
 and each site's exchange as its process calls it). They are started side by side, because each is
 one compilation on one core; together they take about as long as the longest. The commands are
 the user's own (`teleop simulate`, `teleop launch`), so what is compiled is what they call.
+
+The schemes compiled are noted in the cache (DONE_FILE), each with a fingerprint of what else
+Numba's cache depends on (the Python and Numba versions, the CPU, the kernel sources): a note
+made by another of those is not taken as done.
 """
 
+import fcntl
+import hashlib
+import os
+import platform
 import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from teleop.kernels import jit
 
 WARM_DURATION_S = 0.05   # simulated seconds per command: long enough to call every kernel
-DONE_FILE = "compiled-schemes.txt"   # in the cache: a line per scheme compiled by this command
+DONE_FILE = "compiled-schemes.txt"   # in the cache: "scheme fingerprint" per line
+STOP_S = 10.0            # how long a command that must stop is given to stop its own processes
+POLL_S = 0.1             # how often the running commands are looked at
+
+
+def fingerprint() -> str:
+    """What a compiled kernel is valid for beside the sources: interpreter, Numba, CPU."""
+    import llvmlite.binding as llvm
+    import numba
+
+    what = (sys.version_info[:2], numba.__version__, platform.machine(), llvm.get_host_cpu_name(),
+            llvm.get_host_cpu_features().flatten(), jit.cache_dir().name)
+    return hashlib.sha256(repr(what).encode()).hexdigest()[:16]
+
+
+def _done_file() -> Path:
+    return jit.cache_location() / DONE_FILE
 
 
 def compiled_schemes() -> set[str]:
-    """The schemes `teleop compile` has compiled into this version's cache."""
-    done = jit.cache_location() / DONE_FILE
-    return set(done.read_text().split()) if done.is_file() else set()
+    """The schemes `teleop compile` has compiled into this cache, for this interpreter, Numba and CPU."""
+    mine = fingerprint()
+    try:
+        lines = _done_file().read_text().splitlines()
+    except FileNotFoundError:
+        return set()
+    return {parts[0] for parts in map(str.split, lines) if len(parts) == 2 and parts[1] == mine}
+
+
+@contextmanager
+def _locked():
+    """The note, read and rewritten by one `teleop compile` at a time."""
+    lock = _done_file().with_suffix(".lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _note_compiled(schemes: list[str]) -> None:
-    done = jit.cache_location() / DONE_FILE
-    done.parent.mkdir(parents=True, exist_ok=True)
-    tmp = done.with_suffix(".tmp")
-    tmp.write_text("".join(f"{s}\n" for s in sorted(compiled_schemes() | set(schemes))))
-    tmp.replace(done)
+    done, mine = _done_file(), fingerprint()
+    with _locked():
+        # Another interpreter's lines stay (the cache of one version of the sources is shared).
+        keep = {ln.strip() for ln in done.read_text().splitlines() if ln.strip()} if done.is_file() else set()
+        fd, tmp = tempfile.mkstemp(dir=done.parent, prefix=".compiled-", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write("".join(f"{ln}\n" for ln in sorted(keep | {f"{s} {mine}" for s in schemes})))
+        os.replace(tmp, done)
 
 
 def commands(scenario: Path, overrides: list[str], settings: list[str], out: Path) -> list[list[str]]:
-    """The commands that compile the kernels: an in-process run per setting, then a lockstep launch
-    of the first setting (listed longest first: they are started in this order)."""
+    """The commands that compile the kernels, in the order they are started: an in-process run per
+    setting, then a lockstep launch of the first setting."""
     sets = [a for o in overrides for a in ("--set", o)]
     cli = [sys.executable, "-m", "teleop.apps.cli"]
     runs = []
@@ -51,26 +96,37 @@ def commands(scenario: Path, overrides: list[str], settings: list[str], out: Pat
 
 
 def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], jobs: int = 2) -> float:
-    """Run `commands` at most `jobs` at a time; returns the wall time [s]. A command that fails
-    raises RuntimeError with its last lines of error (nothing else is kept: the runs are scratch)."""
+    """Run `commands` at most `jobs` at a time; returns the wall time [s]. The first that fails
+    raises RuntimeError with its last lines of error, and the others are stopped (nothing else is
+    kept: the runs are scratch)."""
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="teleop-compile-") as tmp:
-        pending = commands(scenario, overrides, settings, Path(tmp))
-        running: list[tuple[list[str], subprocess.Popen]] = []
-        while pending or running:
-            while pending and len(running) < jobs:
-                cmd = pending.pop(0)
-                running.append((cmd, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                                       text=True)))
-            cmd, proc = running.pop(0)
-            _, err = proc.communicate()
-            if proc.returncode != 0:
-                for _, other in running:
+    with tempfile.TemporaryDirectory(prefix="teleop-compile-", ignore_cleanup_errors=True) as tmp:
+        pending = list(enumerate(commands(scenario, overrides, settings, Path(tmp))))
+        running: list[tuple[list[str], subprocess.Popen, Path]] = []
+        try:
+            while pending or running:
+                while pending and len(running) < jobs:
+                    k, cmd = pending.pop(0)
+                    err = Path(tmp) / f"stderr-{k}.log"   # a file: a pipe nobody reads could fill
+                    with open(err, "wb") as fh:
+                        running.append((cmd, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh), err))
+                ended = [r for r in running if r[1].poll() is not None]
+                if not ended:
+                    time.sleep(POLL_S)
+                for cmd, proc, err in ended:
+                    running.remove((cmd, proc, err))
+                    if proc.returncode != 0:
+                        tail = "\n".join(err.read_text(errors="replace").strip().splitlines()[-5:])
+                        raise RuntimeError(f"`teleop {cmd[3]}` failed while compiling the kernels (status "
+                                           f"{proc.returncode}):\n{tail}")
+        finally:
+            for _, other, _ in running:   # stopped as a user's Ctrl-C would: a launch stops its processes
+                other.terminate()
+                try:
+                    other.wait(timeout=STOP_S)
+                except subprocess.TimeoutExpired:
                     other.kill()
                     other.wait()
-                tail = "\n".join(err.strip().splitlines()[-5:])
-                raise RuntimeError(f"`teleop {cmd[3]}` failed while compiling the kernels (status "
-                                   f"{proc.returncode}):\n{tail}")
     return time.perf_counter() - t0
 
 

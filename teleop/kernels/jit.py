@@ -76,7 +76,7 @@ def compiled_before() -> bool:
 def announce_compilation(who: str) -> None:
     """One line on stderr when this run will compile the kernels (a new version of the sources)."""
     if not compiled_before():
-        print(f"{who}: compiling the kernels for this version of the sources, once (15 s or so; "
+        print(f"{who}: compiling the kernels for this version of the sources, once (10 to 40 s on two cores; "
               f"`teleop compile` does it ahead, as make does at set-up)...",
               file=sys.stderr, flush=True)
 

@@ -40,9 +40,10 @@ def records(n: int, width: int) -> np.ndarray:
     """Room for n rows of a site's record, column-major, so that:
     - each named array of the trajectory is contiguous, and the metrics read a column without
       striding over every row (the whole of simulate() 10 % faster);
-    - a row (the exchange's `row`: `records(n, w)[j]`, n > 1) is the same kind of array, a strided
-      view, in the in-process run and in a networked site, so one compiled exchange serves both
-      (teleop/link/exchange.py). The exchange writes a row in either order at the same speed."""
+    - a row (the exchange's `row`: `records(n, w)[j]`) is the same kind of array, a strided view,
+      in the in-process run and in a networked site, so one compiled exchange serves both
+      (teleop/link/exchange.py). The exchange writes a row in either order at the same speed.
+    n ≥ 2: numpy calls a record of one row C-contiguous as well, and Numba types it so."""
     return np.empty((n, width), order="F")
 
 

@@ -194,8 +194,10 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     L, F, link = system.leader(rs), system.follower(rs), system.link(rs)
     n = rs.n_ticks
     x_m, s_f = L.x0.copy(), F.s0.copy()
-    rec_m = trajectory.records(n, trajectory.width(rs.scheme, "leader"))
-    rec_f = trajectory.records(n, trajectory.width(rs.scheme, "follower"))
+    # At least two rows, so that they are a column-major record whatever n (numpy calls a record of
+    # one row C-contiguous too, and Numba would compile another run for it); n of them are used.
+    rec_m = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "leader"))
+    rec_f = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "follower"))
     imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
     order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
     counts = {d: np.zeros(1, np.int64) for d in imposed}
@@ -211,7 +213,7 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     if n_events[0] > MAX_EVENTS:
         raise RuntimeError(f"the link changed state {n_events[0]} times, more than the {MAX_EVENTS} recorded")
     t = np.arange(n) * (rs.period_ns * 1e-9)
-    traj = trajectory.assemble(rs.scheme, t, rec_m, rec_f)
+    traj = trajectory.assemble(rs.scheme, t, rec_m[:n], rec_f[:n])
     # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to, reason].
     evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in events[:n_events[0]]]
     a3 = system.assumption3(rs, link)

@@ -185,9 +185,10 @@ def warm_workers(client, rs: RunSpec) -> int:
 
 # Short runs share a task: the scheduler costs each task milliseconds of a worker's time (the
 # bench's `ms per empty task`: 7 on a quiet 2-core host), as much as a run of a few simulated
-# seconds. A task holds consecutive runs until they simulate TASK_SIMULATED_S together (a run of
-# 100 s is a task alone), but the runs are cut into at least TASKS_PER_WORKER tasks per worker, so
-# that the last tasks still spread over every worker.
+# seconds. A task holds consecutive runs until they simulate TASK_SIMULATED_S together; a run that
+# would take it past that starts a task of its own (so a run of that length or more is a task
+# alone), and the runs are cut into at least TASKS_PER_WORKER tasks per worker, so that the last
+# tasks still spread over every worker.
 TASK_SIMULATED_S = 20.0
 TASKS_PER_WORKER = 4
 
@@ -199,6 +200,9 @@ def batches(runs: list, workers: int) -> list[list]:
     most = max(1, -(-len(runs) // (TASKS_PER_WORKER * max(1, workers))))   # runs per task, at most
     out, task, simulated = [], [], 0.0
     for run in runs:
+        if task and simulated + run.spec.duration_s > TASK_SIMULATED_S:
+            out.append(task)
+            task, simulated = [], 0.0
         task.append(run)
         simulated += run.spec.duration_s
         if simulated >= TASK_SIMULATED_S or len(task) == most:

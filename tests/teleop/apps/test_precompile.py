@@ -2,6 +2,7 @@
 one compiled exchange serving the in-process run and the networked sites."""
 
 import os
+import time
 import subprocess
 import sys
 from pathlib import Path
@@ -63,7 +64,7 @@ def test_the_commands_are_the_users_own(tmp_path):
     assert len({c[c.index("--out") + 1] for c in cmds}) == 3
 
 
-def test_a_compiling_command_that_fails_is_one_error_line_with_its_own(monkeypatch, tmp_path, capsys):
+def test_a_compiling_command_that_fails_is_an_error_with_its_last_words(monkeypatch, tmp_path, capsys):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
     fail = [sys.executable, "-c", "import sys; print('the reason', file=sys.stderr); sys.exit(3)"]
     monkeypatch.setattr(precompile, "commands", lambda *a: [[*fail, "simulate"], [*fail, "launch"]])
@@ -93,3 +94,28 @@ def test_schemes_noted_are_not_compiled_again(monkeypatch, tmp_path, capsys):
     assert ran == [["A"], ["A", "pd"], ["pd"]]
     assert precompile.compiled_schemes() == {"A", "pd"}
     assert (jit.cache_location() / precompile.DONE_FILE).is_file()
+
+
+def test_a_failure_stops_the_commands_still_running(monkeypatch, tmp_path):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    marker = tmp_path / "still-running"
+    slow = [sys.executable, "-c", f"import time; time.sleep(60); open({str(marker)!r}, 'w')", "launch"]
+    fail = [sys.executable, "-c", "import sys, time; time.sleep(0.5); sys.exit(4)", "simulate"]
+    monkeypatch.setattr(precompile, "commands", lambda *a: [slow, fail])
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="`teleop simulate` failed .*status 4"):
+        precompile.compile_kernels(TEST_B, [], ["B"])
+    assert time.monotonic() - t0 < 30   # not waited for: stopped
+    time.sleep(0.5)
+    assert not marker.exists()
+
+
+def test_a_note_from_another_interpreter_numba_or_cpu_is_not_taken_as_done(monkeypatch, tmp_path):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    done = jit.cache_location() / precompile.DONE_FILE
+    done.parent.mkdir(parents=True)
+    done.write_text("B 0123456789abcdef\n")
+    assert precompile.compiled_schemes() == set()
+    precompile._note_compiled(["B"])
+    assert precompile.compiled_schemes() == {"B"}
+    assert "B 0123456789abcdef" in done.read_text()   # the other's line stays

@@ -34,9 +34,9 @@ def test_a_few_runs_still_spread_over_every_worker():
     assert [len(b) for b in tasks.batches(_runs(0.5, 0.5), 4)] == [1, 1]
 
 
-def test_mixed_durations_close_a_task_when_it_has_enough():
-    got = tasks.batches(_runs(1.0, 30.0, 2.0, 2.0, 100.0, 1.0), 1)
-    assert [[r.index for r in b] for b in got] == [[0, 1], [2, 3], [4], [5]]
+def test_a_long_run_among_short_ones_is_a_task_alone():
+    got = tasks.batches(_runs(1.0, 30.0, 2.0, 2.0, 100.0, 1.0, 19.0, 1.0), 1)
+    assert [[r.index for r in b] for b in got] == [[0], [1], [2, 3], [4], [5, 6], [7]]
 
 
 @pytest.mark.parametrize("workers", [0, 1, 8])
