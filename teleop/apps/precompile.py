@@ -16,7 +16,6 @@ made by another of those is not taken as done.
 
 import fcntl
 import hashlib
-import os
 import platform
 import subprocess
 import sys
@@ -26,6 +25,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from teleop.kernels import jit
+from teleop.results.outputs import write_text_atomic
 
 WARM_DURATION_S = 0.05   # simulated seconds per command: long enough to call every kernel
 DONE_FILE = "compiled-schemes.txt"   # in the cache: "scheme fingerprint" per line
@@ -75,10 +75,7 @@ def _note_compiled(schemes: list[str]) -> None:
     with _locked():
         # Another interpreter's lines stay (the cache of one version of the sources is shared).
         keep = {ln.strip() for ln in done.read_text().splitlines() if ln.strip()} if done.is_file() else set()
-        fd, tmp = tempfile.mkstemp(dir=done.parent, prefix=".compiled-", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write("".join(f"{ln}\n" for ln in sorted(keep | {f"{s} {mine}" for s in schemes})))
-        os.replace(tmp, done)
+        write_text_atomic(done, "".join(f"{ln}\n" for ln in sorted(keep | {f"{s} {mine}" for s in schemes})))
 
 
 def commands(scenario: Path, overrides: list[str], settings: list[str], out: Path) -> list[list[str]]:

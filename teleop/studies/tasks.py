@@ -195,19 +195,14 @@ TASKS_PER_WORKER = 4
 
 def batches(runs: list, workers: int) -> list[list]:
     """The runs, in order, cut into the tasks that carry them (see TASK_SIMULATED_S)."""
-    if not runs:
-        return []
     most = max(1, -(-len(runs) // (TASKS_PER_WORKER * max(1, workers))))   # runs per task, at most
     out, task, simulated = [], [], 0.0
     for run in runs:
-        if task and simulated + run.spec.duration_s > TASK_SIMULATED_S:
+        if task and (simulated + run.spec.duration_s > TASK_SIMULATED_S or len(task) == most):
             out.append(task)
             task, simulated = [], 0.0
         task.append(run)
         simulated += run.spec.duration_s
-        if simulated >= TASK_SIMULATED_S or len(task) == most:
-            out.append(task)
-            task, simulated = [], 0.0
     if task:
         out.append(task)
     return out
