@@ -19,6 +19,7 @@ is the one evaluator used everywhere. Inline specs, as the CLI takes them:
     trace:FILE[,time=COL][,delay=COL][,d2=COL][,unit=s|ms|us][,time_unit=..][,scale=X][,offset=S][,loop=true]
 """
 
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -92,12 +93,7 @@ class DelayProfile:
             rates = (np.diff(d) / np.diff(t))[seg]
             rate_t = np.maximum(t[:-1][seg], 0.0)
             return values_t, values_d, rate_t, rates
-        mean, amp, freq, phase = self.params
-        n = max(2, int(horizon_s * max(freq, 1e-9) * 2000) + 2)
-        values_t = np.linspace(0.0, horizon_s, n)
-        values_d = mean + amp * np.sin(2 * np.pi * freq * values_t + phase)
-        rates = amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * values_t + phase)
-        return values_t, values_d, values_t, rates
+        return _sine_samples(*self.params, float(horizon_s))
 
     def check_causal(self, direction: str, horizon_s: float) -> None:
         """A negative delay (a message arriving before it is sent) is refused in every mode."""
@@ -142,6 +138,19 @@ class DelayProfile:
             i = int(np.argmax(np.abs(rates)))
             raise ProfileError(f"{direction}: delay rate |ḋ| = {abs(rates[i]):.6g} at t = {rate_t[i]:.6g} s "
                                f"exceeds μ = {mu:.6g}")
+
+
+@functools.lru_cache(maxsize=16)
+def _sine_samples(mean: float, amp: float, freq: float, phase: float, horizon_s: float):
+    """DelayProfile._samples of a sine, read-only: a run checks its profiles more than once, and a
+    study's runs share them, so each sampling is made once per process."""
+    n = max(2, int(horizon_s * max(freq, 1e-9) * 2000) + 2)
+    values_t = np.linspace(0.0, horizon_s, n)
+    values_d = mean + amp * np.sin(2 * np.pi * freq * values_t + phase)
+    rates = amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * values_t + phase)
+    for a in (values_t, values_d, rates):
+        a.flags.writeable = False
+    return values_t, values_d, values_t, rates
 
 
 def constant(delay_s: float) -> DelayProfile:

@@ -360,9 +360,13 @@ expected run and sender passes one combined test; anything else is examined fiel
 for the reason."""
 
 
+_INT_LIMITS = np.array([128, 256, 65536, 2**32], dtype=np.int64)   # msgpack: the first value of each longer form
+_INT_SIZES = np.array([1, 2, 3, 5, 9], dtype=np.int64)
+
+
 def _int_bytes(v):
     """msgpack's size of non-negative integers v (array): 1, 2, 3, 5 or 9 bytes."""
-    return np.where(v < 128, 1, np.where(v < 256, 2, np.where(v < 65536, 3, np.where(v < 2**32, 5, 9))))
+    return _INT_SIZES[np.searchsorted(_INT_LIMITS, v, "right")]
 
 
 def state_sizes(run_id: str, sender: str, seq, t_ns) -> "np.ndarray":

@@ -26,11 +26,14 @@ from netem import messagelog
 QUANTILES = (0.05, 0.5, 0.95, 0.99)
 
 
-def quantiles_ms(x_s: np.ndarray) -> dict:
+def quantiles_ms(x_s: np.ndarray, sorted_s: np.ndarray | None = None) -> dict:
+    """QUANTILES, mean and max of x_s [s], in ms. sorted_s: x_s sorted, if at hand (its quantiles
+    are the same numbers, found faster); the mean is summed in x_s's own order."""
     x = np.asarray(x_s, dtype=np.float64) * 1e3
     if x.size == 0:
         return {"n": 0, **{f"p{round(q * 100)}": None for q in QUANTILES}, "mean": None, "max": None}
-    values = np.quantile(x, QUANTILES)   # one partition for all of them
+    ranked = x if sorted_s is None else sorted_s * 1e3   # scaling keeps the order and the values
+    values = np.quantile(ranked, QUANTILES)   # one partition for all of them
     return {"n": int(x.size), **{f"p{round(q * 100)}": float(v) for q, v in zip(QUANTILES, values)},
             "mean": float(np.mean(x)), "max": float(np.max(x))}
 
@@ -43,7 +46,11 @@ def _cdf_at_own(s: np.ndarray) -> np.ndarray:
 
 def ks_distance(a: np.ndarray, b: np.ndarray) -> float | None:
     """sup |F_a − F_b| of the two empirical distributions (attained at a sample point of either)."""
-    a, b = np.sort(np.asarray(a, dtype=np.float64)), np.sort(np.asarray(b, dtype=np.float64))
+    return _ks_sorted(np.sort(np.asarray(a, dtype=np.float64)), np.sort(np.asarray(b, dtype=np.float64)))
+
+
+def _ks_sorted(a: np.ndarray, b: np.ndarray) -> float | None:
+    """ks_distance of two sorted samples."""
     if a.size == 0 or b.size == 0:
         return None
     at_a = np.abs(_cdf_at_own(a) / a.size - np.searchsorted(b, a, "right") / b.size)
@@ -88,8 +95,10 @@ def report(imposed_s, achieved_s, lost_by_model, model: lossmod.LossModel, count
     """lost_by_model: in seq order, the loss model's decisions on the messages sent outside dropouts."""
     rate, burst = expected_loss(model)
     lost = np.asarray(lost_by_model, dtype=bool)
-    return {"imposed_delay_ms": quantiles_ms(imposed_s), "achieved_delay_ms": quantiles_ms(achieved_s),
-            "ks_distance": ks_distance(imposed_s, achieved_s),
+    ranked = [np.sort(np.asarray(x, dtype=np.float64)) for x in (imposed_s, achieved_s)]   # sorted once for both
+    return {"imposed_delay_ms": quantiles_ms(imposed_s, ranked[0]),
+            "achieved_delay_ms": quantiles_ms(achieved_s, ranked[1]),
+            "ks_distance": _ks_sorted(*ranked),
             "loss": {"rate": float(np.mean(lost)) if lost.size else None, "expected_rate": rate,
                      "mean_burst": mean_burst(lost), "expected_mean_burst": burst},
             "counts": counts}

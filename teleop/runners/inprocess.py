@@ -180,11 +180,11 @@ def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: s
                                                          rs.period_ns)
     seq = np.arange(n, dtype=np.int64)
     sender = "follower" if direction == "d1" else "leader"
-    sizes = wire.state_sizes(run_id, sender, seq, seq * rs.period_ns).astype(np.int64)
+    sizes = wire.state_sizes(run_id, sender, seq, seq * rs.period_ns)
     dcode, dparams, dkt, dkd = link.delay(direction).compiled()
     out = impair.schedule_all(sizes, lost, rs.period_ns, link.seed, stream, dcode, dparams, dkt, dkd,
                               link.impair(direction).compiled())
-    return Imposed(out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy(), out[:, 3] != 0, out[:, 4].copy(), by_model)
+    return Imposed(out[:, 0], out[:, 1], out[:, 2], out[:, 3] != 0, out[:, 4], by_model)
 
 
 def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
