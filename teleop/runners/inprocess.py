@@ -11,6 +11,10 @@ Per exchange tick j (time t_j = j·period), exactly as the networked sites do it
    leader_tick or follower_tick, record), the same call a networked site makes.
 """
 
+import collections
+import copy
+import hashlib
+import pickle
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,6 +191,53 @@ def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: s
     return Imposed(out[:, 0], out[:, 1], out[:, 2], out[:, 3] != 0, out[:, 4], by_model)
 
 
+# A study's runs that share a network (Test C: every setting of a case and seed) find its decisions
+# made: the last NETWORKS_KEPT networks of this process are kept (~10 MB each for 100 s).
+NETWORKS_KEPT = 6
+_networks: collections.OrderedDict[bytes, "Network"] = collections.OrderedDict()
+
+
+@dataclass(frozen=True)
+class Network:
+    """What the link does to a run's messages, both directions: the decisions (Imposed), the order
+    of their releases, and the link's reports (realised.simulated) by number of reordered
+    messages. Shared by the runs of one network: nothing here is written after it is made."""
+
+    imposed: dict[str, Imposed]
+    order: dict[str, np.ndarray]
+    reports: dict[tuple[str, int], tuple[dict, tuple]]
+
+    def report(self, rs: system.RunSpec, link: system.LinkSetup, direction: str, reordered: int) -> tuple[dict, tuple]:
+        """realised.simulated of a direction (a copy of the report: it goes into a run's metrics)."""
+        key = direction, reordered
+        if key not in self.reports:
+            self.reports[key] = realised.simulated(rs, link, direction, self.imposed[direction], reordered)
+        report, series = self.reports[key]
+        return copy.deepcopy(report), series
+
+
+def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> Network:
+    """The link's decisions for a run (impose, both directions), made once per network and process
+    (keyed by everything impose reads: the run's length and period, the run id, the link)."""
+    key = hashlib.blake2b(pickle.dumps((rs.n_ticks, rs.period_ns, run_id, link.seed, link.d1.compiled(),
+                                        link.d2.compiled(), link.loss1.compiled(), link.loss2.compiled(),
+                                        link.impair1, link.impair2))).digest()
+    if key in _networks:
+        _networks.move_to_end(key)
+        return _networks[key]
+    imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
+    order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
+    made = _networks[key] = Network(imposed, order, {})
+    while len(_networks) > NETWORKS_KEPT:
+        _networks.popitem(last=False)
+    return made
+
+
+def forget_networks() -> None:
+    """Drop the kept networks (the bench times a run as a lone command meets it)."""
+    _networks.clear()
+
+
 def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     """Run one scenario in-process; returns the aligned trajectory and the Figure 8 metrics (with
     `link`: per direction, what was imposed and how Assumption 3 holds). run_id: only the wire size
@@ -198,8 +249,8 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     # one row C-contiguous too, and Numba would compile another run for it); n of them are used.
     rec_m = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "leader"))
     rec_f = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "follower"))
-    imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
-    order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
+    net = network(rs, link, run_id)
+    imposed, order = net.imposed, net.order
     counts = {d: np.zeros(1, np.int64) for d in imposed}
     events = np.zeros((MAX_EVENTS, 5))
     n_events = np.zeros(1, np.int64)
@@ -217,7 +268,7 @@ def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
     # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to, reason].
     evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in events[:n_events[0]]]
     a3 = system.assumption3(rs, link)
-    reports = {d: realised.simulated(rs, link, d, imposed[d], int(counts[d][0])) for d in ("d1", "d2")}
+    reports = {d: net.report(rs, link, d, int(counts[d][0])) for d in ("d1", "d2")}
     metrics = {**figure8(traj, rs.scenario.coupling.k_g),
                **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs,
                "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True),

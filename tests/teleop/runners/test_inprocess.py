@@ -77,3 +77,23 @@ def test_history_held_at_initial_state(test_b):
     sc = scenario.load(SCENARIOS / "test_b.toml", ["delay.history=initial", "delay.d2=constant:0.2"])
     traj = _run(sc, case="s2", setting="B", duration_s=1.0).trajectory
     np.testing.assert_array_equal(traj["e_s"][:200], traj["q_m"][0] - traj["z_s"][:200])
+
+
+def test_runs_of_one_network_share_its_decisions_and_match_a_fresh_run(test_b):
+    """A study's runs of one network (every setting of a case and seed) reuse its decisions; each
+    is what it is alone, and a different link is decided anew."""
+    over = ["delay.d1=constant:0.05;jitter=normal:sigma=0.01;reorder=true;duplicate=0.02",
+            "link.loss_d2=bernoulli:p=0.05"]
+    sc = scenario.load(SCENARIOS / "test_b.toml", over)
+    runner.forget_networks()
+    fresh = {s: _run(sc, case="s2", setting=s, duration_s=2.0) for s in ("A", "B")}
+    runner.forget_networks()
+    shared = {s: _run(sc, case="s2", setting=s, duration_s=2.0) for s in ("A", "B")}
+    assert len(runner._networks) == 1
+    for s in fresh:
+        for key, value in fresh[s].trajectory.items():
+            assert np.array_equal(value, shared[s].trajectory[key], equal_nan=True), (s, key)
+        assert fresh[s].metrics["link"] == shared[s].metrics["link"]
+    assert shared["A"].metrics["link"] is not shared["B"].metrics["link"]
+    _run(sc, case="s2", setting="B", duration_s=2.0, seed=3)   # another seed: another network
+    assert len(runner._networks) == 2
