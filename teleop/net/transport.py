@@ -22,6 +22,7 @@ Shutdown: a session with a callback subscriber that is never closed hangs the in
 from __future__ import annotations
 
 import collections
+import ctypes
 import json
 import logging
 import os
@@ -171,6 +172,23 @@ def check_listen(endpoints: Sequence[str]) -> None:
                 s.bind((host.strip("[]"), int(port)))
             except OSError as exc:
                 raise ValueError(f"--listen {endpoint}: cannot listen there ({exc.strerror})") from None
+
+
+_pinned_threads: set[int] = set()
+
+
+def pin_thread_state() -> None:
+    """Keep the Python thread state of the Zenoh thread that calls this (in a callback) for the
+    thread's life. Zenoh's threads are not Python's: the binding enters each callback with
+    PyGILState_Ensure, which, on a thread that holds no state, creates one (a 16 KB frame stack
+    mapped for it) and destroys it again on leaving: two system calls, a page fault and the other
+    core's TLB flushed, per message (CPython gh-146219). One Ensure left outstanding keeps the
+    state, as that issue's documentation advises; the session is closed before the interpreter
+    finalizes, so no callback comes after (see the module's Shutdown)."""
+    ident = threading.get_ident()
+    if ident not in _pinned_threads:
+        ctypes.pythonapi.PyGILState_Ensure()
+        _pinned_threads.add(ident)
 
 
 class Received(NamedTuple):
@@ -420,6 +438,7 @@ class Link:
         limit = None if rate_hz is None else target.limits.setdefault(key, RateLimit(rate_hz, burst))
 
         def on_sample(sample: zenoh.Sample) -> None:
+            pin_thread_state()
             if sample.kind == zenoh.SampleKind.PUT and (limit is None or limit.admit()):
                 target.push(Received(key, sample.payload.to_bytes(), time.time_ns()))
 
