@@ -207,7 +207,7 @@ def new_state() -> tuple[np.ndarray, np.ndarray]:
 def schedule_all(sizes, lost, period_ns, seed, stream, dcode, dparams, dkt, dkd, ip) -> np.ndarray:
     """schedule for messages 0..n−1 sent every period: what the in-process runner imposes.
     Returns (n, 5) int64 rows of schedule's out, column-major: each of the five is a contiguous
-    array (the runner keeps them as they are, no copy)."""
+    array (the runner keeps its release, fate and copy columns as they are, not copied)."""
     out = np.empty((sizes.shape[0], 5), np.int64, order="F")
     _schedule_all(sizes, lost, period_ns, seed, stream, dcode, dparams, dkt, dkd, ip,
                   np.zeros(STATE_WIDTH, np.int64), np.zeros(2, np.float64), out)

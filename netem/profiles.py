@@ -93,7 +93,10 @@ class DelayProfile:
             rates = (np.diff(d) / np.diff(t))[seg]
             rate_t = np.maximum(t[:-1][seg], 0.0)
             return values_t, values_d, rate_t, rates
-        return _sine_samples(*self.params, float(horizon_s))
+        mean, amp, freq, phase = self.params
+        if _sine_n(freq, horizon_s) > SINE_SAMPLES_KEPT:
+            return _sine_samples.__wrapped__(mean, amp, freq, phase, float(horizon_s))
+        return _sine_samples(mean, amp, freq, phase, float(horizon_s))
 
     def check_causal(self, direction: str, horizon_s: float) -> None:
         """A negative delay (a message arriving before it is sent) is refused in every mode."""
@@ -140,11 +143,18 @@ class DelayProfile:
                                f"exceeds μ = {mu:.6g}")
 
 
-@functools.lru_cache(maxsize=16)
+SINE_SAMPLES_KEPT = 1_000_000   # a sampling of more points than this (24 MB) is made each time, not kept
+
+
+def _sine_n(freq: float, horizon_s: float) -> int:
+    return max(2, int(horizon_s * max(freq, 1e-9) * 2000) + 2)
+
+
+@functools.lru_cache(maxsize=4)
 def _sine_samples(mean: float, amp: float, freq: float, phase: float, horizon_s: float):
     """DelayProfile._samples of a sine, read-only: a run checks its profiles more than once, and a
     study's runs share them, so each sampling is made once per process."""
-    n = max(2, int(horizon_s * max(freq, 1e-9) * 2000) + 2)
+    n = _sine_n(freq, horizon_s)
     values_t = np.linspace(0.0, horizon_s, n)
     values_d = mean + amp * np.sin(2 * np.pi * freq * values_t + phase)
     rates = amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * values_t + phase)

@@ -44,11 +44,21 @@ def print_targets() -> None:
         print(f"  {figure:<{width}}  {got:>12}  {target:>14}  {verdict}")
 
 
+def _lone_run(rs) -> None:
+    """simulate(rs) as a lone command meets it: nothing a run before it decided is kept (its
+    network, its sine profiles' samplings)."""
+    from netem import profiles
+
+    runner.forget_networks()
+    profiles._sine_samples.cache_clear()
+    runner.simulate(rs)
+
+
 def bench_inprocess(repeat: int) -> None:
     sc = scenario.load(SCENARIOS / "test_b.toml")
     rs = system.spec(sc, "s2", "B")
     runner.simulate(system.spec(sc, "s2", "B", duration_s=0.1))  # load the compiled kernels
-    wall = median_s(lambda: runner.forget_networks() or runner.simulate(rs), repeat)   # each run decides its network
+    wall = median_s(lambda: _lone_run(rs), repeat)
     fine = scenario.load(SCENARIOS / "test_b.toml", [f"run.substeps={2 * sc.run.substeps}"])
     m1 = runner.simulate(rs).metrics
     m2 = runner.simulate(system.spec(fine, "s2", "B")).metrics
@@ -111,7 +121,7 @@ def bench_schemes(repeat: int) -> None:
     for name in schemes.builtin():
         runner.simulate(system.spec(sc, "s2", name, duration_s=0.1))  # load the compiled kernels
         rs = system.spec(sc, "s2", name)
-        cells.append(f"{name} {median_s(lambda: runner.forget_networks() or runner.simulate(rs), repeat):.3f} s")
+        cells.append(f"{name} {median_s(lambda: _lone_run(rs), repeat):.3f} s")
     print(f"in-process Test B s2, 100 s, by scheme (median of {repeat}): " + ", ".join(cells))
 
 

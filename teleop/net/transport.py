@@ -174,7 +174,7 @@ def check_listen(endpoints: Sequence[str]) -> None:
                 raise ValueError(f"--listen {endpoint}: cannot listen there ({exc.strerror})") from None
 
 
-_pinned_threads: set[int] = set()
+_pinned = threading.local()   # set on a thread whose thread state is pinned: lives as long as that state
 
 
 def pin_thread_state() -> None:
@@ -184,11 +184,12 @@ def pin_thread_state() -> None:
     mapped for it) and destroys it again on leaving: two system calls, a page fault and the other
     core's TLB flushed, per message (CPython gh-146219). One Ensure left outstanding keeps the
     state, as that issue's documentation advises; the session is closed before the interpreter
-    finalizes, so no callback comes after (see the module's Shutdown)."""
-    ident = threading.get_ident()
-    if ident not in _pinned_threads:
+    finalizes, so no callback comes after (see the module's Shutdown). Zenoh's threads live as
+    long as the process; the state of one that ended would stay allocated. A callback's
+    thread-local state now lasts from one callback to the next (ours keep none)."""
+    if not getattr(_pinned, "held", False):
         ctypes.pythonapi.PyGILState_Ensure()
-        _pinned_threads.add(ident)
+        _pinned.held = True
 
 
 class Received(NamedTuple):

@@ -15,6 +15,7 @@ import collections
 import copy
 import hashlib
 import pickle
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,17 +192,20 @@ def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: s
     return Imposed(out[:, 0], out[:, 1], out[:, 2], out[:, 3] != 0, out[:, 4], by_model)
 
 
-# A study's runs that share a network (Test C: every setting of a case and seed) find its decisions
-# made: the last NETWORKS_KEPT networks of this process are kept (~10 MB each for 100 s).
-NETWORKS_KEPT = 6
+# A study's runs that share a network (Test C: the three settings of each case and seed) find its
+# decisions made: this process keeps the networks it decided last, NETWORKS_BYTES of them at most
+# (a network of 100 s at 1 kHz is ~15 MB); one larger than that is used and not kept.
+NETWORKS_BYTES = 128 * 2**20
 _networks: collections.OrderedDict[bytes, "Network"] = collections.OrderedDict()
+_networks_lock = threading.Lock()   # a Dask worker may run tasks on several threads
 
 
 @dataclass(frozen=True)
 class Network:
     """What the link does to a run's messages, both directions: the decisions (Imposed), the order
     of their releases, and the link's reports (realised.simulated) by number of reordered
-    messages. Shared by the runs of one network: nothing here is written after it is made."""
+    messages, added the first time a run asks for one. Shared by the runs of one network, which
+    only read its arrays."""
 
     imposed: dict[str, Imposed]
     order: dict[str, np.ndarray]
@@ -215,27 +219,43 @@ class Network:
         report, series = self.reports[key]
         return copy.deepcopy(report), series
 
+    @property
+    def nbytes(self) -> int:
+        """The memory its arrays hold (a view counts as the array it views)."""
+        arrays = [a for imp in self.imposed.values() for a in vars(imp).values()]
+        arrays += [*self.order.values(), *(a for _, series in self.reports.values() for a in series)]
+        held = {id(base): base.nbytes for a in arrays for base in [a if a.base is None else a.base]}
+        return sum(held.values())
+
 
 def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> Network:
     """The link's decisions for a run (impose, both directions), made once per network and process
-    (keyed by everything impose reads: the run's length and period, the run id, the link)."""
+    (keyed by everything impose and the reports read: the run's length and period, the run id, the
+    link)."""
     key = hashlib.blake2b(pickle.dumps((rs.n_ticks, rs.period_ns, run_id, link.seed, link.d1.compiled(),
                                         link.d2.compiled(), link.loss1.compiled(), link.loss2.compiled(),
                                         link.impair1, link.impair2))).digest()
-    if key in _networks:
-        _networks.move_to_end(key)
-        return _networks[key]
+    with _networks_lock:
+        kept = _networks.pop(key, None)
+        if kept is not None:
+            _networks[key] = kept   # the newest again
+            return kept
     imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
     order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
-    made = _networks[key] = Network(imposed, order, {})
-    while len(_networks) > NETWORKS_KEPT:
-        _networks.popitem(last=False)
+    made = Network(imposed, order, {})
+    with _networks_lock:
+        _networks[key] = made
+        sizes = {k: net.nbytes for k, net in _networks.items()}
+        while _networks and sum(sizes.values()) > NETWORKS_BYTES:
+            del sizes[next(iter(_networks))]
+            _networks.popitem(last=False)
     return made
 
 
 def forget_networks() -> None:
     """Drop the kept networks (the bench times a run as a lone command meets it)."""
-    _networks.clear()
+    with _networks_lock:
+        _networks.clear()
 
 
 def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
