@@ -45,12 +45,8 @@ def _cdf_at_own(s: np.ndarray) -> np.ndarray:
 
 
 def ks_distance(a: np.ndarray, b: np.ndarray) -> float | None:
-    """sup |F_a − F_b| of the two empirical distributions (attained at a sample point of either)."""
-    return _ks_sorted(np.sort(np.asarray(a, dtype=np.float64)), np.sort(np.asarray(b, dtype=np.float64)))
-
-
-def _ks_sorted(a: np.ndarray, b: np.ndarray) -> float | None:
-    """ks_distance of two sorted samples."""
+    """sup |F_a − F_b| of the empirical distributions of two sorted samples (attained at a sample
+    point of either)."""
     if a.size == 0 or b.size == 0:
         return None
     at_a = np.abs(_cdf_at_own(a) / a.size - np.searchsorted(b, a, "right") / b.size)
@@ -98,7 +94,7 @@ def report(imposed_s, achieved_s, lost_by_model, model: lossmod.LossModel, count
     ranked = [np.sort(np.asarray(x, dtype=np.float64)) for x in (imposed_s, achieved_s)]   # sorted once for both
     return {"imposed_delay_ms": quantiles_ms(imposed_s, ranked[0]),
             "achieved_delay_ms": quantiles_ms(achieved_s, ranked[1]),
-            "ks_distance": _ks_sorted(*ranked),
+            "ks_distance": ks_distance(*ranked),
             "loss": {"rate": float(np.mean(lost)) if lost.size else None, "expected_rate": rate,
                      "mean_burst": mean_burst(lost), "expected_mean_burst": burst},
             "counts": counts}
