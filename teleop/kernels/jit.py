@@ -97,19 +97,25 @@ def _configure() -> None:
 # and per-message kernels are compiled so: `@kernel(**NO_RUNTIME)`, `specialize(..., NO_RUNTIME)`.
 NO_RUNTIME = {"_nrt": False}
 
+# Options of every kernel. error_model="numpy": a float division is IEEE's (x/0 is ±inf or NaN)
+# instead of a test that raises ZeroDivisionError. That test was a branch in every division, and
+# a loop with a branch that may raise is never vectorised (the FLNN's hidden layer, whose tanh is
+# arithmetic). No run divided by zero (it would have stopped): the same bits.
+KERNEL_OPTIONS = {"cache": True, "error_model": "numpy"}
+
 
 def kernel(fn=None, **options):
-    """numba.njit(cache=True, **options), with the cache configured first. `@kernel` or
+    """numba.njit(**KERNEL_OPTIONS, **options), with the cache configured first. `@kernel` or
     `@kernel(inline="always")`."""
     _configure()
     if fn is None:
-        return numba.njit(cache=True, **options)
-    return numba.njit(cache=True)(fn)
+        return numba.njit(**KERNEL_OPTIONS, **options)
+    return numba.njit(**KERNEL_OPTIONS)(fn)
 
 
 def specialize(template, tag: str, options: dict | None = None, **bindings):
     """A kernel of the plain function `template` in which the global names of `bindings` mean the
-    given objects (kernels, constants): numba.njit(cache=True, **options) of a copy of it.
+    given objects (kernels, constants): numba.njit(**KERNEL_OPTIONS, **options) of a copy of it.
 
     Numba freezes globals when compiling, so each binding set is its own compiled function; its
     name `<template>__<tag>_<digest>` keeps the cache entries apart (the cache is keyed by name
@@ -129,4 +135,4 @@ def specialize(template, tag: str, options: dict | None = None, **bindings):
                             template.__closure__)
     fn.__qualname__ = f"{template.__qualname__}__{tag}_{digest.hexdigest()[:12]}"
     fn.__module__, fn.__doc__ = template.__module__, template.__doc__
-    return numba.njit(cache=True, **(options or {}))(fn)
+    return numba.njit(**KERNEL_OPTIONS, **(options or {}))(fn)
