@@ -6,10 +6,9 @@ V ∈ R^{b×L} is fixed, drawn once from U[-1, 1] with an explicit seed; only th
 Ŵ ∈ R^{L×2} adapt, by (29) at the leader and (30) at the follower.
 """
 
-import math
-
 import numpy as np
 
+from teleop.kernels.elementary import tanh
 from teleop.kernels.jit import kernel
 
 LEADER_INPUTS = 9     # x̄_m = [1, ż_s(t-d1), q̇_m, q_m, r_m]
@@ -38,13 +37,14 @@ def state_size(n_hidden: int) -> int:
 @kernel(inline="always")
 def hidden_layer(V, xbar, c):
     """σ = tanh(Vᵀ x̄), written into the σ part of c; x̄ is a tuple (its length is known when
-    compiling, so the inner loop unrolls)."""
+    compiling, so the inner loop unrolls), and the loop over the neurons compiles to vector
+    instructions (tanh is arithmetic: teleop/kernels/elementary.py)."""
     n_hidden = V.shape[1]
     for k in range(n_hidden):
         acc = 0.0
         for i in range(len(xbar)):
             acc += V[i, k] * xbar[i]
-        c[2 * n_hidden + k] = math.tanh(acc)
+        c[2 * n_hidden + k] = tanh(acc)
 
 
 @kernel(inline="always")
