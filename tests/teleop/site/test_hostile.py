@@ -57,6 +57,14 @@ def _garbage(rng: random.Random, sender: str, replay: list[bytes]) -> bytes:
     return replay[rng.randrange(len(replay))] if replay else os.urandom(8)
 
 
+def _genuine(payload: bytes, sender: str) -> bool:
+    """A delivered sample of this run (a batch of messages that each decode), not garbage."""
+    try:
+        return all(wire.decode(m, run_id=RUN_ID, sender=sender) for m in wire.unpack_batch(payload))
+    except wire.WireError:
+        return False
+
+
 def _intruder(endpoint: str, stop: threading.Event, sent: dict, ready: threading.Event) -> None:
     keys = Keys(RUN_ID)
     conf = transport.make_config("client", [endpoint], (), connect_timeout_ms=20_000)
@@ -69,10 +77,13 @@ def _intruder(endpoint: str, stop: threading.Event, sent: dict, ready: threading
         next_t = time.perf_counter()
         while not stop.is_set():
             for site, out in outs.items():
-                replay[site].extend(item.payload for item in seen[site].drain())
-                del replay[site][:-2000]
                 # The sender of a site's inbound messages is the other site.
-                out.put(_garbage(rng, "follower" if site == "leader" else "leader", replay[site]))
+                sender = "follower" if site == "leader" else "leader"
+                # What the key carried: the proxy's deliveries, and this session's own garbage too
+                # (Zenoh gives a session what it publishes), which is no replay: only the former.
+                replay[site].extend(item.payload for item in seen[site].drain() if _genuine(item.payload, sender))
+                del replay[site][:-2000]
+                out.put(_garbage(rng, sender, replay[site]))
                 sent[site] += 1
             next_t += 1e-3
             stop.wait(max(0.0, next_t - time.perf_counter()))   # 1 kHz, and out at once when told
