@@ -40,11 +40,14 @@ def _steady(out: Path, timeout_s: float = 60.0) -> float:
     while time.monotonic() < deadline:
         for stage in out.parent.glob(f".{out.name}.partial-*"):
             last = {}
-            for site in ("leader", "follower"):
-                lines = (stage / site / "events.jsonl").read_text().splitlines()
-                last[site] = json.loads(lines[-1])["to"] if lines else "ok"
-            if set(last.values()) == {"ok"}:
+            try:   # a site that has not started writes nothing yet
+                for site in ("leader", "follower"):
+                    lines = (stage / site / "events.jsonl").read_text().splitlines()
+                    last[site] = json.loads(lines[-1])["to"] if lines else "ok"
                 rows = (stage / "follower" / "rows.f64").stat().st_size
+            except FileNotFoundError:
+                continue
+            if set(last.values()) == {"ok"}:
                 return rows / (8 * _lf.trajectory.width(_lf.PAPER, "follower")) * 1e-3
         time.sleep(0.05)
     raise AssertionError("the links never settled to ok")
