@@ -67,9 +67,9 @@ class EventTail:
             for line in complete.decode().splitlines():
                 e = json.loads(line)
                 self.last[site] = e
-                if e["to"] == "bridging" or e["from"] == "bridging":
+                if e["to"] == "bridging" or (e["from"] == "bridging" and e["to"] == "ok"):
                     self.bridges[site] += e["to"] == "bridging"
-                    continue  # brief and frequent: counted, not printed
+                    continue  # brief and frequent: counted, not printed (a bridge that ends in a stop is)
                 alert = "  ALERT: the follower is out of reach" if site == "leader" and e["to"] == "safe_stop" else ""
                 _say(self.echo, f"t = {e['t']:7.3f} s  {site}: link {e['from']} -> {e['to']} ({e['reason']}){alert}")
 
