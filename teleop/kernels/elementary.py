@@ -1,10 +1,11 @@
 """tanh in arithmetic, for the FLNN's hidden layer: σ = tanh(Vᵀ x̄) of (7).
 
-libm's tanh is a call that LLVM can neither inline nor vectorize, and it was about 45 % of the
+libm's tanh is a call that LLVM can neither inline nor vectorize, and it was 46 % of the
 compiled run (docs/performance.md), two thirds of it in the hidden layers (10 neurons per site and
 fine step). This one is plain arithmetic, so the loop over the neurons compiles to vector
-instructions; it also gives the same bits on every CPU (the kernels are compiled without fused
-multiply-adds, whereas libm picks its code by the CPU's features: glibc's `__expm1_fma` here).
+instructions. Its code is IEEE operations without fused multiply-adds (the kernels are compiled
+without fastmath), whose results do not depend on the vector width; libm picks its code by the
+CPU's features (glibc's `__expm1_fma` here).
 The smoothed signs (teleop/kernels/signals.py) keep math.tanh: one at a time, a call is as fast,
 and inlining this at each of them made the kernels' compilation a third longer (measured).
 
