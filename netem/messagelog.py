@@ -17,10 +17,11 @@ and sequence) and removes them. Reading it:
 (the reader docs/networked.md shows, and tests/netem/test_messagelog.py runs).
 The columns are COLUMNS (their types: TYPES), and `part`: 0 for messages.csv, k for
 messages.k.csv (the proxy's k-th restart). `forward_wall_ns` is null for a message not forwarded.
-In lockstep, where states travel in batches (teleop/net/wire.py), the wall clocks are the
-batch's: `recv_wall_ns` when the batch arrived, `forward_wall_ns` when the message was added to
-the batch going on (a runtime `teleop netem set` applies from the first batch that arrives after
-it). In virtual time nothing reads them: the run's delays are its release times.
+In real time, `recv_wall_ns` is when the proxy took the message (at its next wake-up, at most a
+period after it arrived: netem/proxy.py). In lockstep, where states travel in batches
+(teleop/net/wire.py), the wall clocks are the batch's: `recv_wall_ns` when the batch arrived,
+`forward_wall_ns` when the message was added to the batch going on (a runtime `teleop netem set`
+applies from the first batch that arrives after it). In virtual time nothing reads them: the run's delays are its release times.
 
 The conversion runs in a child process (`python -m netem.messagelog DIR`) that leaves with
 os._exit once the table is closed and in place: Arrow's thread pools, torn down at an ordinary

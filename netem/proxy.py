@@ -96,8 +96,9 @@ class Direction:
 
     def schedule(self, seq: int, send_ns: int, size: int, arrived_wall_ns: int) -> tuple[int, int, int, bool, int, int]:
         """(release time, fate, copy's release or -1, corrupt, copy's fate, epoch) of message seq sent
-        at send_ns, size bytes on the wire, under the link in force when it arrived; called in
-        arrival order (which the proxy may process later, in batches)."""
+        at send_ns, size bytes on the wire, under the link in force when it arrived (in real time:
+        when the proxy took it, at most a period later); called in arrival order (which the proxy
+        may process later, in batches)."""
         versions = self._versions
         while len(versions) > 1 and versions[1][0] <= arrived_wall_ns:
             versions.popleft()   # arrivals come in order: no later one needs it
@@ -362,23 +363,31 @@ class Proxy:
             json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
 
 
-def _wait_s(proxy: Proxy, outlets) -> float:
-    """Real time: release what is due, then how long the loop may wait for arrivals [s]."""
+IDLE_WAIT_NS = 50_000_000   # real time, no site there: how long the loop sleeps between looks
+
+
+def _wait_s(proxy: Proxy, outlets, most_ns: int) -> float:
+    """Real time: release what is due, then how long the loop may sleep before it takes what
+    arrived [s]: until the next release, at most most_ns (a period while a site is there).
+    Arrivals do not wake it (they wait in their rings: transport.Polled), so an arrival is taken at
+    most a period after it came; under FIFO, with a message held in each direction, it is released
+    after those anyway."""
     nxt = proxy.release_due(outlets)
-    wait_s = 0.05 if nxt is None else max(0.0, min(0.05, (nxt - time.time_ns()) * 1e-9))
-    if proxy.fifo and all(proxy.queues.values()):
-        # Both directions hold a message: an arrival now is released after those (FIFO), so it
-        # can wait for the next release. One wake-up per release, not one per arrival too.
-        if wait_s > 0:
-            time.sleep(wait_s)
-        wait_s = 0.0
-    return wait_s
+    now = time.time_ns()
+    return max(0, most_ns if nxt is None else min(most_ns, nxt - now)) * 1e-9
 
 
 def _take_arrivals(proxy: Proxy, inbox, sender_of: dict[str, str], outlets, wait_s: float) -> None:
-    """Everything that arrived (waiting up to wait_s for the first), each scheduled in arrival order."""
-    first = inbox.get(timeout_s=wait_s)
-    for item in [] if first is None else [first, *inbox.drain()]:
+    """Everything that arrived, each scheduled in arrival order: in real time after sleeping
+    wait_s, in lockstep waiting up to wait_s for the first."""
+    if isinstance(inbox, transport.Polled):
+        if wait_s > 0:
+            time.sleep(wait_s)
+        items = inbox.drain()
+    else:
+        first = inbox.get(timeout_s=wait_s)
+        items = [] if first is None else [first, *inbox.drain()]
+    for item in items:
         proxy.on_message(sender_of[item.key], item, outlets)
         for outlet in outlets.values():
             outlet.flush()
@@ -388,7 +397,9 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     """The proxy's loop on an open link, until both sites have come and gone and nothing is held."""
     # Real time: per sender (one raw key each), a flood costs bounded CPU.
     rate_hz = RATE_PER_PERIOD * 1e9 / proxy.rs.period_ns if clock == "realtime" else None
-    inbox = link.subscribe(keys.raw("leader"), maxlen=65536, rate_hz=rate_hz, burst=INBOUND_BURST)
+    # Real time: polled at each wake-up (no callback takes the GIL per message).
+    inbox = link.subscribe(keys.raw("leader"), inbox=transport.Polled(INBOUND_BURST) if clock == "realtime" else None,
+                           maxlen=65536, rate_hz=rate_hz, burst=INBOUND_BURST)
     link.subscribe(keys.raw("follower"), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
     proxy.statuses = link.subscribe(keys.status("leader"), maxlen=256)
     link.subscribe(keys.status("follower"), inbox=proxy.statuses)
@@ -404,15 +415,21 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     link.declare_alive(keys.alive("netem"))
     sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
     seen: set[str] = set()
+    names: frozenset[str] = frozenset()
     while True:
-        wait_s = _wait_s(proxy, outlets) if clock == "realtime" else 0.05
+        if clock == "realtime":
+            wait_s = _wait_s(proxy, outlets, proxy.period_ns if names & ROUTES.keys() else IDLE_WAIT_NS)
+        else:
+            wait_s = 0.05
         _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
         proxy.acknowledge(inbox, keys, acks)
         names = presence.names()
         seen |= names & {"leader", "follower"}
         if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
-            if len(inbox) == 0:
-                return 0   # (else the sites' last messages are still to schedule, log and forward)
+            if clock == "realtime" or len(inbox) == 0:
+                # (else the sites' last messages are still to schedule, log and forward; in real
+                # time the loop has just taken them, and a message still to come is not waited for)
+                return 0
 
 
 def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path,

@@ -12,7 +12,8 @@ run's authority and filtering every message by the sender's certificate name (se
 
 Payloads are opaque bytes here (teleop.net.wire encodes them). Zenoh runs subscriber, liveliness and
 queryable callbacks on its own threads; they only copy bytes into thread-safe structures
-(`Inbox`, `Presence`) that the owning thread reads, and never call Zenoh.
+(`Inbox`, `Presence`) that the owning thread reads, and never call Zenoh. The proxy's real-time
+inbox (`Polled`) has no callback: Zenoh queues its samples in rings that the loop drains.
 
 Shutdown: a session with a callback subscriber that is never closed hangs the interpreter at exit
 (zenoh-python#434), so a `Link` must be used as a context manager, and a process calls
@@ -282,6 +283,49 @@ class Inbox:
             return len(self._items)
 
 
+class Polled:
+    """The inbox of a real-time loop that takes what arrived at each of its wake-ups (the proxy's):
+    Zenoh's receive thread queues each sample in a ring of `maxlen` per subscription, in Rust,
+    without Python; `drain` takes them all. No Zenoh thread takes the GIL per message, and the
+    loop is not woken by arrivals (measured: docs/performance.md, "The round of 2026-12-21,
+    evening"). A full ring drops its oldest sample, uncounted (an Inbox counts its overflows).
+
+    What `drain` returns is stamped with the time it was taken (`Received.recv_wall_ns`), not the
+    time it reached this process. The sites keep an Inbox for that reason: their arrival times
+    are the delays the receiver measures, which draining at each tick would round up to the tick.
+    Rate limits (Link.subscribe's rate_hz) are applied as samples are taken: what exceeds them is
+    dropped before it is copied or decoded."""
+
+    def __init__(self, maxlen: int) -> None:
+        if maxlen <= 0:
+            raise ValueError(f"maxlen={maxlen} must be > 0")
+        self.maxlen = maxlen
+        self._sources: list[tuple[str, zenoh.Subscriber, RateLimit | None]] = []
+        self.received = 0
+        self.limits: dict[str, RateLimit] = {}
+
+    @property
+    def limited(self) -> int:
+        """Samples dropped by the rate limits (every subscription feeding this inbox)."""
+        return sum(r.limited for r in self.limits.values())
+
+    def add(self, key: str, subscriber: zenoh.Subscriber, limit: RateLimit | None) -> None:
+        self._sources.append((key, subscriber, limit))
+
+    def drain(self) -> list[Received]:
+        """Everything queued, each subscription's in arrival order (the subscriptions one after
+        the other), without waiting."""
+        items: list[Received] = []
+        now = time.time_ns()
+        put = zenoh.SampleKind.PUT
+        for key, subscriber, limit in self._sources:
+            while (sample := subscriber.try_recv()) is not None:
+                if sample.kind == put and (limit is None or limit.admit()):
+                    items.append(Received(key, sample.payload.to_bytes(), now))
+        self.received += len(items)
+        return items
+
+
 AliveCallback = Callable[[str, bool, int], None]
 
 
@@ -425,18 +469,24 @@ class Link:
         return outlet
 
     def subscribe(
-        self, key: str, *, inbox: Inbox | None = None, maxlen: int = DEFAULT_INBOX_LEN,
+        self, key: str, *, inbox: Inbox | Polled | None = None, maxlen: int = DEFAULT_INBOX_LEN,
         rate_hz: float | None = None, burst: int = DEFAULT_INBOX_LEN,
-    ) -> Inbox:
+    ) -> Inbox | Polled:
         """An inbox receiving every payload put on `key` (a key expression, wildcards allowed).
 
         Pass the `inbox` of another subscription to wait on several keys at once (the proxy's
-        two directions); `Received.key` tells them apart. Otherwise a new one of `maxlen`.
+        two directions); `Received.key` tells them apart. Otherwise a new Inbox of `maxlen`. A
+        Polled inbox is filled by polling (a ring of its maxlen for this key) instead of callbacks.
         rate_hz: admit at most this many payloads per second on this key (bursts of `burst`),
         dropping the rest uncopied (RateLimit); None: no limit.
         """
         target = Inbox(maxlen) if inbox is None else inbox
         limit = None if rate_hz is None else target.limits.setdefault(key, RateLimit(rate_hz, burst))
+        if isinstance(target, Polled):
+            subscriber = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(target.maxlen))
+            self._entities.append(subscriber)
+            target.add(key, subscriber, limit)
+            return target
 
         def on_sample(sample: zenoh.Sample) -> None:
             pin_thread_state()

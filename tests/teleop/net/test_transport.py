@@ -378,6 +378,53 @@ def test_subscriber_overflow_is_counted_and_arrival_time_stamped() -> None:
         assert all(before <= r.recv_wall_ns <= time.time_ns() for r in items)
 
 
+def _drained(inbox: transport.Polled, n: int) -> list[Received]:
+    """What a polled inbox holds once n payloads have come (drained as a loop does, repeatedly)."""
+    items: list[Received] = []
+    deadline = time.monotonic() + WAIT_S
+    while len(items) + inbox.limited < n and time.monotonic() < deadline:
+        items += inbox.drain()
+        time.sleep(0.001)
+    return items
+
+
+def test_a_polled_inbox_takes_each_key_in_order_stamped_when_taken() -> None:
+    endpoint = free_endpoint()
+    with router(endpoint) as hub, client(endpoint) as site:
+        inbox = hub.subscribe(K.raw("leader"), inbox=transport.Polled(64))
+        assert hub.subscribe(K.raw("follower"), inbox=inbox) is inbox
+        outs = {name: site.publisher(K.raw(name)) for name in ("leader", "follower")}
+        assert all(out.wait_matched(WAIT_S) for out in outs.values())
+        for i in range(20):
+            for out in outs.values():
+                out.put(b"%d" % i)
+        time.sleep(0.2)   # all there, in the rings: nothing was taken yet
+        before = time.time_ns()
+        items = _drained(inbox, 40)
+        for name in ("leader", "follower"):
+            assert [r.payload for r in items if r.key == K.raw(name)] == [b"%d" % i for i in range(20)]
+        assert inbox.received == 40 and inbox.drain() == []
+        assert all(r.recv_wall_ns >= before for r in items)   # the time it was taken
+
+
+def test_a_polled_inbox_keeps_the_newest_of_a_full_ring_and_limits_as_it_takes() -> None:
+    endpoint = free_endpoint()
+    with router(endpoint) as hub, client(endpoint) as sender:
+        ring = hub.subscribe(K.delivered("leader"), inbox=transport.Polled(10))
+        limited = hub.subscribe(K.delivered("follower"), inbox=transport.Polled(4096), rate_hz=500.0, burst=20)
+        outs = [sender.publisher(K.delivered(name)) for name in ("leader", "follower")]
+        assert all(out.wait_matched(WAIT_S) for out in outs)
+        for i in range(50):
+            outs[0].put(b"%d" % i)
+        for _ in range(2000):
+            outs[1].put(b"x")
+        time.sleep(0.3)
+        assert [r.payload for r in ring.drain()] == [b"%d" % i for i in range(40, 50)]
+        items = _drained(limited, 2000)
+        assert len(items) + limited.limited == 2000 and len(items) == limited.received
+        assert limited.limited > 1000, (len(items), limited.limited)   # taken at once: the burst, not 2000
+
+
 def test_only_transport_imports_zenoh() -> None:
     pattern = re.compile(r"^\s*(import|from)\s+zenoh\b", re.MULTILINE)
     sources = [p for pkg in ("teleop", "leader_site", "follower_site", "netem")
