@@ -536,7 +536,8 @@ def bench_host(seconds: float = 5.0) -> None:
           f"p99 {late[int(0.99 * n)] * 1e-6:.3f} / max {late[-1] * 1e-6:.3f} ms")
 
 
-GROUPS = ("inprocess", "startup", "tick", "schemes", "sweep", "study", "networked", "recording", "tls", "flood", "impairments")
+GROUPS = ("inprocess", "startup", "tick", "floor", "schemes", "sweep", "study", "networked", "recording", "tls", "flood",
+          "impairments")
 DOCS_BEGIN = "<!-- bench:begin -->"
 DOCS_END = "<!-- bench:end -->"
 
@@ -655,6 +656,10 @@ def _run(args) -> int:
         from teleop.apps.tickprofile import bench_tick
 
         bench_tick(args.repeat)
+    if "floor" in only:
+        from teleop.apps.zenohfloor import bench_floor
+
+        bench_floor()
     if "schemes" in only:
         bench_schemes(args.repeat)
     if "sweep" in only:

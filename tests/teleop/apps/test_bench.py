@@ -65,3 +65,14 @@ def test_the_tick_profile_splits_each_process_by_thread():
     for threads in usage.values():
         assert "site or proxy loop (Python)" in threads and any(t.startswith(("rx", "tx")) for t in threads), threads
         assert all(u >= 0 and s >= 0 for u, s in threads.values())
+
+
+def test_the_floor_relays_every_period_in_each_arrangement():
+    from teleop.apps import zenohfloor
+
+    for arrangement in zenohfloor.ARRANGEMENTS:
+        f = zenohfloor.floor(arrangement, duration_s=1.0)
+        assert set(f) == {"router", "leader", "follower"}
+        # ~1000 messages a client in the window (the three windows start apart; a loaded host loses some)
+        assert all(n > 300 for _, n, _ in f.values()) and f["router"][1] > 600, (arrangement, f)
+        assert all(0 < cpu < 1e4 and 0 < put < 1e4 for cpu, _, put in f.values()), (arrangement, f)
