@@ -44,7 +44,9 @@ class SiteLog:
     of rows as they write it; `teleop simulate` hands over its whole trajectory).
 
     In a control loop a block is not sent at once (its chunks, a few ms, would make one tick late
-    every block): `rows` queues it and `step`, called once per tick, sends one chunk."""
+    every block): `rows` queues it and `step`, called once per tick, sends one chunk. A link-state
+    change (`event`) is queued likewise: a chunk of one line costs a tick ~0.4 ms on a loaded host.
+    Rerun's and Arrow's builders are warmed up before the loop: their first use cost ~20 ms."""
 
     def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int):
         self.rec, self.site, self.column_spec = rec, site, tuple(columns)
@@ -57,6 +59,7 @@ class SiteLog:
         self.path = entities.path(site)
         rec.logs.append(self)
         rec.guard(self._statics)
+        rec.guard(self._warm_up)
 
     def _statics(self) -> None:
         rr, s = self.rec.rr, self.site
@@ -71,6 +74,22 @@ class SiteLog:
             self.rec.static("/follower/top/robot", rr.LineStrips2D.from_fields(colors=[[230, 160, 40]], radii=[-1.5]))
             self.rec.static("/follower/top/robot", rr.Arrows2D.from_fields(colors=[[80, 200, 255]], radii=[-1.5]))
             self.rec.static("/follower/top/trail", rr.Points2D.from_fields(colors=[[150, 150, 150]], radii=[-1.0]))
+
+    def _warm_up(self) -> None:
+        """Build (and drop) what a block and an event send, so the loop does not pay for the first."""
+        one = np.zeros(1, dtype=np.int64)
+        self.rec._times(one, one)
+        self.rec.pa.array([""], self.rec.pa.string())
+        self.rec.pa.array(np.zeros(1))
+
+    def event(self, e: dict) -> None:
+        """A link-state change (Recording.link_event), queued for `step`."""
+        if self.rec.ok:
+            self.pending.append(self._sends_event(e))
+
+    def _sends_event(self, e: dict):
+        self.rec.link_event(e)
+        yield
 
     def rows(self, first: int, block: np.ndarray, wall_ns: np.ndarray | None = None) -> None:
         """The recorder's sink: block (n, width) of rows first..first+n-1 (copied: the recorder

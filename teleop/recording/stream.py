@@ -42,6 +42,7 @@ class Recording:
         self.ok = True
         self.logs: list = []    # SiteLogs whose queued blocks close() sends
         self._desc = rr.Scalars.descriptor_scalars()
+        self._text, self._level = rr.TextLog.descriptor_text(), rr.TextLog.descriptor_level()
 
     # Low level: one chunk per call.
     def _times(self, t_ns: np.ndarray, wall_ns: np.ndarray | None) -> list:
@@ -94,11 +95,15 @@ class Recording:
             warn(self.who, f"Rerun recording stopped: {type(exc).__name__}: {exc}")
 
     def event(self, t_sim: float, wall_ns: int | None, site: str, text: str, level: str = "INFO") -> None:
-        """A line in /<site>/events at simulation time t_sim [s] (and wall time, if given)."""
+        """A line in /<site>/events at simulation time t_sim [s] (and wall time, if given). Its
+        columns are Arrow arrays built here (as `send` does): TextLog's own builder cost a site's
+        tick 27 ms the first time and ~0.4 ms after, on a loaded host (docs/performance.md)."""
         def send():
             t_ns = np.array([round(t_sim * 1e9)], dtype=np.int64)
             times = self._times(t_ns, None if wall_ns is None else np.array([wall_ns], dtype=np.int64))
-            self.columns(f"/{site}/events", times, self.rr.TextLog.columns(text=[text], level=[level]))
+            one = offsets(1, 1)
+            self.send(f"/{site}/events", times, [(self._text, self.pa.array([text], self.pa.string()), one),
+                                                 (self._level, self.pa.array([level], self.pa.string()), one)])
         self.guard(send)
 
     def link_event(self, e: dict) -> None:

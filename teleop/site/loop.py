@@ -208,7 +208,7 @@ class _Outputs:
         self.arrivals = _Recorder(cfg.out / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
         self.timing = open(cfg.out / "timing.f64", "wb")
         self.events = _Events(cfg.out / "events.jsonl", cfg.site)
-        self.events.rerun = self.rec
+        self.events.rerun = sitelog
 
     def close(self, cfg: SiteConfig, rs, site: _Site, outcome: str, counters: _Counters, rejects, meta: dict) -> None:
         self.rows.close()
@@ -523,14 +523,14 @@ class _Events:
         self.fh = open(path, "w")
         self.site = site
         self.status = None
-        self.rerun = None
+        self.rerun: recording.SiteLog | None = None   # its events go into the recording
 
     def add(self, t: float, ev: np.ndarray) -> None:
         e = {**sv.event(t, self.site, ev), "wall_ns": time.time_ns()}
         self.fh.write(json.dumps(e) + "\n")
         self.fh.flush()
         if self.rerun is not None:
-            self.rerun.link_event(e)
+            self.rerun.event(e)   # sent at a later tick (recording.SiteLog)
         if self.status is not None:
             self.status.put(wire.encode_obj({"kind": "link", **e}))
         if e["to"] == "safe_stop":

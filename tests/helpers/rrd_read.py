@@ -41,6 +41,22 @@ def entity_paths(path: Path) -> set[str]:
     return {chunk.entity_path for chunk in RrdReader(path).stream()}
 
 
+def texts(path: Path) -> dict[str, list[tuple[int, str, str]]]:
+    """{entity: [(sim_time [ns], text, level)]} of every TextLog line in an .rrd, in file order."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, list] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if "TextLog:text" not in batch.schema.names:
+            continue
+        t = batch.column("sim_time").cast("int64").to_pylist()
+        text = batch.column("TextLog:text").flatten().to_pylist()
+        level = batch.column("TextLog:level").flatten().to_pylist()
+        out.setdefault(chunk.entity_path, []).extend(zip(t, text, level))
+    return out
+
+
 def has_footer(path: Path) -> bool:
     """Was the file closed properly (footer and manifest written)?"""
     import warnings

@@ -207,6 +207,33 @@ def test_unreachable_viewer_falls_back_to_saving_without_delaying_the_run(tmp_pa
         assert not (tmp_path / command).exists()
 
 
+def test_a_site_s_link_events_reach_the_recording_a_tick_later(tmp_path):
+    """A link-state change is written to events.jsonl at once and queued for the recording, which
+    a later tick sends (a chunk costs a tick ~0.4 ms: not the tick of the change)."""
+    from teleop.config import scenario, system
+    from teleop.site import loop
+
+    rs = system.spec(scenario.load(SCENARIO), "s2", "B")
+    rec = recording.open_recording(recording.RerunSink("save"), "events", tmp_path, "follower")
+    log = recording.SiteLog(rec, "follower", loop._Follower(rs).columns, recording.Geometry.of(rs), rs.period_ns)
+    events = loop._Events(tmp_path / "events.jsonl", "follower")
+    events.rerun = log
+    sent = []
+    rec.link_event = lambda e, send=rec.link_event: (sent.append(e["to"]), send(e))[1]
+    for t, to in ((1.25, 1), (1.5, 0), (2.0, 2)):   # ok -> bridging -> ok -> safe_stop
+        events.add(t, np.array([1.0, {1: 0, 0: 1, 2: 0}[to], to, 0.0]))
+    assert sent == [] and len((tmp_path / "events.jsonl").read_text().splitlines()) == 3
+    log.step()
+    assert sent == ["bridging"]   # one per tick
+    rec.close()                   # sends what is still queued
+    events.close()
+    lines = rrd_read.texts(tmp_path / recording.FILE_NAME)["/follower/events"]
+    assert [(t, level) for t, _, level in lines] == [(1_250_000_000, "INFO"), (1_500_000_000, "INFO"),
+                                                     (2_000_000_000, "WARN")]
+    assert [text.split(" (")[0] for _, text, _ in lines] == ["link ok → bridging", "link bridging → ok",
+                                                             "link ok → safe_stop"]
+
+
 def test_spawn_without_a_display_saves_instead(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
