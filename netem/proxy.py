@@ -159,11 +159,6 @@ class Proxy:
         self.heard = dict.fromkeys(ROUTES, 0)
         self.owed: dict[str, tuple[int, float]] = {}   # sender -> (the count it said done with, when): to acknowledge
 
-    @property
-    def fifo(self) -> bool:
-        """No direction reorders: a later arrival is never released before what is held."""
-        return not any(d.impair.reorder for d in self.dirs.values())
-
     # Control plane (runs on a Zenoh thread).
     def control(self, request: bytes) -> bytes:
         try:
@@ -370,8 +365,8 @@ def _wait_s(proxy: Proxy, outlets, most_ns: int) -> float:
     """Real time: release what is due, then how long the loop may sleep before it takes what
     arrived [s]: until the next release, at most most_ns (a period while a site is there).
     Arrivals do not wake it (they wait in their rings: transport.Polled), so an arrival is taken at
-    most a period after it came; under FIFO, with a message held in each direction, it is released
-    after those anyway."""
+    most a period after it came. Under FIFO, with a message of its direction held, it is released
+    after that one anyway; otherwise a delay shorter than the wait is served late by the rest."""
     nxt = proxy.release_due(outlets)
     now = time.time_ns()
     return max(0, most_ns if nxt is None else min(most_ns, nxt - now)) * 1e-9
@@ -415,10 +410,10 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     link.declare_alive(keys.alive("netem"))
     sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
     seen: set[str] = set()
-    names: frozenset[str] = frozenset()
     while True:
         if clock == "realtime":
-            wait_s = _wait_s(proxy, outlets, proxy.period_ns if names & ROUTES.keys() else IDLE_WAIT_NS)
+            there = presence.names() & ROUTES.keys()
+            wait_s = _wait_s(proxy, outlets, proxy.period_ns if there else IDLE_WAIT_NS)
         else:
             wait_s = 0.05
         _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
@@ -426,10 +421,12 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
         names = presence.names()
         seen |= names & {"leader", "follower"}
         if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
-            if clock == "realtime" or len(inbox) == 0:
-                # (else the sites' last messages are still to schedule, log and forward; in real
-                # time the loop has just taken them, and a message still to come is not waited for)
-                return 0
+            if clock == "realtime":   # what came between the last take and the sites' leaving
+                _take_arrivals(proxy, inbox, sender_of, outlets, 0.0)
+                if not any(proxy.queues.values()):
+                    return 0
+            elif len(inbox) == 0:
+                return 0   # (else the sites' last messages are still to schedule, log and forward)
 
 
 def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path,

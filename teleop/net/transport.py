@@ -206,7 +206,8 @@ class RateLimit:
     """Token bucket of one subscription: at most `rate_hz` payloads per second on average, `burst`
     at once (the bucket is full after a quiet spell). What exceeds it is counted in `limited` and
     dropped before it is copied or decoded, so a flood on a key costs its receiver a bounded share
-    of CPU. Called on the Zenoh thread only."""
+    of CPU. Called by one thread only: the Zenoh thread of an Inbox's callback, or the loop that
+    drains a Polled inbox."""
 
     def __init__(self, rate_hz: float, burst: int) -> None:
         if not rate_hz > 0 or burst < 1:
@@ -288,10 +289,11 @@ class Polled:
     Zenoh's receive thread queues each sample in a ring of `maxlen` per subscription, in Rust,
     without Python; `drain` takes them all. No Zenoh thread takes the GIL per message, and the
     loop is not woken by arrivals (measured: docs/performance.md, "The round of 2026-12-21,
-    evening"). A full ring drops its oldest sample, uncounted (an Inbox counts its overflows).
+    evening"). A full ring drops its oldest sample, uncounted (an Inbox counts its overflows);
+    under a flood the rate limit's drops (`limited`) are counted as samples are taken.
 
-    What `drain` returns is stamped with the time it was taken (`Received.recv_wall_ns`), not the
-    time it reached this process. The sites keep an Inbox for that reason: their arrival times
+    What `drain` returns is stamped with the time each sample was taken (`Received.recv_wall_ns`),
+    not the time it reached this process. The sites keep an Inbox for that reason: their arrival times
     are the delays the receiver measures, which draining at each tick would round up to the tick.
     Rate limits (Link.subscribe's rate_hz) are applied as samples are taken: what exceeds them is
     dropped before it is copied or decoded."""
@@ -313,15 +315,19 @@ class Polled:
         self._sources.append((key, subscriber, limit))
 
     def drain(self) -> list[Received]:
-        """Everything queued, each subscription's in arrival order (the subscriptions one after
-        the other), without waiting."""
+        """What is queued, each subscription's in arrival order (the subscriptions one after the
+        other), without waiting: at most `maxlen` samples of each per call, so that a flood
+        faster than the loop can take it never keeps the loop from its other work (what is left
+        waits for the next call, or is pushed out of its ring)."""
         items: list[Received] = []
-        now = time.time_ns()
         put = zenoh.SampleKind.PUT
         for key, subscriber, limit in self._sources:
-            while (sample := subscriber.try_recv()) is not None:
+            for _ in range(self.maxlen):
+                sample = subscriber.try_recv()
+                if sample is None:
+                    break
                 if sample.kind == put and (limit is None or limit.admit()):
-                    items.append(Received(key, sample.payload.to_bytes(), now))
+                    items.append(Received(key, sample.payload.to_bytes(), time.time_ns()))
         self.received += len(items)
         return items
 
