@@ -59,7 +59,7 @@ class SiteLog:
         self.path = entities.path(site)
         rec.logs.append(self)
         rec.guard(self._statics)
-        rec.guard(self._warm_up)
+        rec.guard(rec.warm_up)
 
     def _statics(self) -> None:
         rr, s = self.rec.rr, self.site
@@ -75,20 +75,15 @@ class SiteLog:
             self.rec.static("/follower/top/robot", rr.Arrows2D.from_fields(colors=[[80, 200, 255]], radii=[-1.5]))
             self.rec.static("/follower/top/trail", rr.Points2D.from_fields(colors=[[150, 150, 150]], radii=[-1.0]))
 
-    def _warm_up(self) -> None:
-        """Build (and drop) what a block and an event send, so the loop does not pay for the first."""
-        one = np.zeros(1, dtype=np.int64)
-        self.rec._times(one, one)
-        self.rec.pa.array([""], self.rec.pa.string())
-        self.rec.pa.array(np.zeros(1))
-
     def event(self, e: dict) -> None:
         """A link-state change (Recording.link_event), queued for `step`."""
         if self.rec.ok:
             self.pending.append(self._sends_event(e))
 
     def _sends_event(self, e: dict):
+        """One chunk, sent at the first next() (a generator, as the blocks' are)."""
         self.rec.link_event(e)
+        return
         yield
 
     def rows(self, first: int, block: np.ndarray, wall_ns: np.ndarray | None = None) -> None:

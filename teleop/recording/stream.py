@@ -52,6 +52,15 @@ class Recording:
             cols.append(rr.TimeColumn("wall_time", timestamp=np.asarray(wall_ns, dtype=np.int64).view("datetime64[ns]")))
         return cols
 
+    def warm_up(self) -> None:
+        """Build (and drop) the columns a block of rows and an event send: the first use of
+        Rerun's and Arrow's builders cost ~20 ms on a loaded host, which a control loop must not
+        pay in a tick (SiteLog calls this before the loop)."""
+        one = np.zeros(1, dtype=np.int64)
+        self._times(one, one)
+        self.rr.ComponentColumn(self._text, _ArrowBatch(self.pa.array([""], self.pa.string())), offsets=offsets(1, 1))
+        self.rr.ComponentColumn(self._desc, _ArrowBatch(self.pa.array(np.zeros(1))), offsets=offsets(1, 1))
+
     def scalars(self, path: str, times: list, values: np.ndarray) -> None:
         """values (n,) or (n, k): k series of one entity."""
         v = np.ascontiguousarray(values, dtype=np.float64)

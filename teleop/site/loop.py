@@ -202,6 +202,7 @@ class _Outputs:
         sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs), rs.period_ns)
                    if self.rec else None)
         # A row is the exchange's, as in-process (trajectory.records: one compiled exchange for both)
+        self.sitelog = sitelog
         self.rows = _Recorder(cfg.out / "rows.f64", trajectory.records(FLUSH_ROWS, site.width),
                               sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
         # seq, send wall, receive wall, imposed delay [ns]
@@ -213,6 +214,7 @@ class _Outputs:
     def close(self, cfg: SiteConfig, rs, site: _Site, outcome: str, counters: _Counters, rejects, meta: dict) -> None:
         self.rows.close()
         if self.rec is not None:
+            self.sitelog.drain()   # the link events still queued come before the outcome
             self.rec.event(self.rows.total * rs.period_ns * 1e-9, time.time_ns(), cfg.site, f"{cfg.site}: {outcome}")
             self.rec.close()
         self.arrivals.close()

@@ -52,7 +52,9 @@ def texts(path: Path) -> dict[str, list[tuple[int, str, str]]]:
             continue
         t = batch.column("sim_time").cast("int64").to_pylist()
         text = batch.column("TextLog:text").flatten().to_pylist()
-        level = batch.column("TextLog:level").flatten().to_pylist()
+        names = batch.schema.names
+        level = (batch.column("TextLog:level").flatten().to_pylist() if "TextLog:level" in names
+                 else [None] * len(text))
         out.setdefault(chunk.entity_path, []).extend(zip(t, text, level))
     return out
 

@@ -225,6 +225,8 @@ def test_a_site_s_link_events_reach_the_recording_a_tick_later(tmp_path):
     assert sent == [] and len((tmp_path / "events.jsonl").read_text().splitlines()) == 3
     log.step()
     assert sent == ["bridging"]   # one per tick
+    log.step()
+    assert sent == ["bridging", "ok"]
     rec.close()                   # sends what is still queued
     events.close()
     lines = rrd_read.texts(tmp_path / recording.FILE_NAME)["/follower/events"]
