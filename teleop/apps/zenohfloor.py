@@ -5,7 +5,8 @@ nothing else: two clients (the sites) each publish one message per period and dr
 and a router (the proxy) drains both raw keys once per period and republishes each message on the
 other client's key at once. The transport is ours (teleop.net.transport: the same sessions,
 express publishers, inboxes), over plain TCP on loopback; no physics, no decoding, no delay, no
-log. Each process reports its CPU per period over the window, after a second of warm-up.
+log. The three start at one wall-clock instant (the parent sends it once all are connected) and
+report their CPU per period over the same window, after a second of warm-up.
 
 Three arrangements of the inboxes:
 - callback: every inbox an Inbox (a Zenoh thread enters Python per message);
@@ -26,7 +27,8 @@ from teleop.net.keys import Keys
 ARRANGEMENTS = {"callback": (False, False), "proxy polled": (True, False), "all polled": (True, True)}
 PERIOD_NS = 1_000_000
 WARM_S = 1.0
-TAIL_S = 1.0
+TAIL_S = 0.5
+START_AFTER_S = 0.2   # the common start, after the last process said ready
 RUN_ID = "floor"
 
 
@@ -41,7 +43,7 @@ def _inbox(polled: bool) -> transport.Inbox | transport.Polled:
 
 def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
     """One process of the floor: the router relays, a client sends and drains; prints
-    `CPU_US_PER_PERIOD RELAYED_OR_RECEIVED` over the window."""
+    `CPU_US_PER_PERIOD RELAYED_OR_RECEIVED PUT_CPU_US` over the window."""
     keys = Keys(RUN_ID)
     router = role == "router"
     conf = (transport.make_config("router", (), (endpoint,)) if router
@@ -59,9 +61,10 @@ def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
             payload = wire.encode_state(RUN_ID, role, 0, 0, time.time_ns(), 0.1, 0.2, 0.3, 0.4, None, 0, False,
                                         0.0, 0.0, 0.0, 0.0, 0.0)
         print("ready", flush=True)
-        start = time.perf_counter_ns()
-        # The window: after WARM_S; the router goes on for TAIL_S after its window, so that it still
-        # relays while the clients (started after it) finish theirs.
+        start_wall_ns = int(sys.stdin.readline())   # the common start, from the parent
+        start = time.perf_counter_ns() + (start_wall_ns - time.time_ns())
+        # The window: after WARM_S; the router goes on for TAIL_S after it, relaying the clients'
+        # last messages.
         warm = int(WARM_S * 1e9 // PERIOD_NS)
         n_periods = int((WARM_S + duration_s) * 1e9 // PERIOD_NS)
         n_loop = n_periods + (int(TAIL_S * 1e9 // PERIOD_NS) if router else 0)
@@ -97,6 +100,11 @@ def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
     print(f"{1e6 * cpu / (n_periods - warm):.1f} {n[0]} {n[2] / max(1, n[1]) / 1e3:.1f}", flush=True)
 
 
+def _ready(proc: subprocess.Popen, role: str) -> None:
+    if proc.stdout.readline().strip() != "ready":
+        raise RuntimeError(f"floor: the {role} did not start (exit {proc.wait(timeout=10)})")
+
+
 def floor(arrangement: str, duration_s: float) -> dict[str, tuple[float, int, float]]:
     """Run the three processes under `arrangement` (ARRANGEMENTS); per role, (µs of CPU per
     period, messages relayed or received, µs of CPU per put: the calling thread's)."""
@@ -109,10 +117,17 @@ def floor(arrangement: str, duration_s: float) -> dict[str, tuple[float, int, fl
     try:
         for role, polled in roles.items():
             procs[role] = subprocess.Popen([sys.executable, "-m", "teleop.apps.zenohfloor", role, endpoint,
-                                            str(int(polled)), str(duration_s)], stdout=subprocess.PIPE, text=True)
-            if role == "router":
-                assert procs[role].stdout.readline().strip() == "ready"
+                                            str(int(polled)), str(duration_s)], stdin=subprocess.PIPE,
+                                           stdout=subprocess.PIPE, text=True)
+            if role == "router":   # listening before the clients connect
+                _ready(procs[role], role)
+        for role in ("leader", "follower"):
+            _ready(procs[role], role)
+        start_wall_ns = time.time_ns() + int(START_AFTER_S * 1e9)
         out = {}
+        for proc in procs.values():
+            proc.stdin.write(f"{start_wall_ns}\n")
+            proc.stdin.flush()
         for role, proc in procs.items():
             fields = proc.communicate(timeout=duration_s + 60)[0].split()
             if proc.returncode != 0 or len(fields) < 3:

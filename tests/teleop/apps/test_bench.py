@@ -1,5 +1,6 @@
-"""`make bench`'s flood row, run short: the sites keep their timing under a 10 kHz flood of garbage
-on the follower's inbound key, and the rate limit is what absorbs it."""
+"""`make bench`'s rows, run short where they run processes: the flood row (the sites keep their
+timing under a 10 kHz flood of garbage on the follower's inbound key, and the rate limit is what
+absorbs it), the targets table, the round trip, the tick profile and the floor."""
 
 import host
 import pytest
@@ -67,12 +68,16 @@ def test_the_tick_profile_splits_each_process_by_thread():
         assert all(u >= 0 and s >= 0 for u, s in threads.values())
 
 
-def test_the_floor_relays_every_period_in_each_arrangement():
+@pytest.mark.slow
+def test_the_floor_relays_the_clients_states_in_each_arrangement():
     from teleop.apps import zenohfloor
 
-    for arrangement in zenohfloor.ARRANGEMENTS:
-        f = zenohfloor.floor(arrangement, duration_s=1.0)
-        assert set(f) == {"router", "leader", "follower"}
-        # ~1000 messages a client in the window (the three windows start apart; a loaded host loses some)
-        assert all(n > 300 for _, n, _ in f.values()) and f["router"][1] > 600, (arrangement, f)
-        assert all(0 < cpu < 1e4 and 0 < put < 1e4 for cpu, _, put in f.values()), (arrangement, f)
+    def attempt(k):
+        for arrangement in zenohfloor.ARRANGEMENTS:
+            f = zenohfloor.floor(arrangement, duration_s=1.0)
+            assert set(f) == {"router", "leader", "follower"}
+            # 1000 a client in the common window, 2000 through the router (a starved host loses some)
+            assert all(n > 800 for _, n, _ in f.values()) and f["router"][1] > 1600, (arrangement, f)
+            assert all(0 < cpu < 1e4 and 0 < put < 1e4 for cpu, _, put in f.values()), (arrangement, f)
+
+    host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
