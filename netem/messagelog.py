@@ -21,7 +21,8 @@ In real time, `recv_wall_ns` is when the proxy took the message (at its next wak
 period after it arrived: netem/proxy.py). In lockstep, where states travel in batches
 (teleop/net/wire.py), the wall clocks are the batch's: `recv_wall_ns` when the batch arrived,
 `forward_wall_ns` when the message was added to the batch going on (a runtime `teleop netem set`
-applies from the first batch that arrives after it). In virtual time nothing reads them: the run's delays are its release times.
+applies from the first batch that arrives after it). In virtual time nothing reads them: the
+run's delays are its release times.
 
 The conversion runs in a child process (`python -m netem.messagelog DIR`) that leaves with
 os._exit once the table is closed and in place: Arrow's thread pools, torn down at an ordinary

@@ -393,9 +393,9 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     # Real time: per sender (one raw key each), a flood costs bounded CPU.
     rate_hz = RATE_PER_PERIOD * 1e9 / proxy.rs.period_ns if clock == "realtime" else None
     # Real time: polled at each wake-up (no callback takes the GIL per message).
-    inbox = link.subscribe(keys.raw("leader"), inbox=transport.Polled(INBOUND_BURST) if clock == "realtime" else None,
-                           maxlen=65536, rate_hz=rate_hz, burst=INBOUND_BURST)
-    link.subscribe(keys.raw("follower"), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
+    inbox = transport.Polled(INBOUND_BURST) if clock == "realtime" else transport.Inbox(65536)
+    for sender in ROUTES:
+        link.subscribe(keys.raw(sender), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
     proxy.statuses = link.subscribe(keys.status("leader"), maxlen=256)
     link.subscribe(keys.status("follower"), inbox=proxy.statuses)
     acks = link.publisher(keys.status("netem"), block=clock == "lockstep")

@@ -23,6 +23,7 @@ import time
 
 from teleop.net import pacing, transport, wire
 from teleop.net.keys import Keys
+from teleop.net.security import INBOUND_BURST
 
 ARRANGEMENTS = {"callback": (False, False), "proxy polled": (True, False), "all polled": (True, True)}
 PERIOD_NS = 1_000_000
@@ -38,7 +39,7 @@ def _cpu_s() -> float:
 
 
 def _inbox(polled: bool) -> transport.Inbox | transport.Polled:
-    return transport.Polled(8192) if polled else transport.Inbox(8192)
+    return transport.Polled(INBOUND_BURST) if polled else transport.Inbox(INBOUND_BURST)   # the product's bounds
 
 
 def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
@@ -69,13 +70,11 @@ def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
         n_periods = int((WARM_S + duration_s) * 1e9 // PERIOD_NS)
         n_loop = n_periods + (int(TAIL_S * 1e9 // PERIOD_NS) if router else 0)
         clock = time.thread_time_ns
-        n = [0, 0, 0]   # in the window: messages relayed or received, puts, their CPU [ns]
+        got = puts = put_ns = 0   # in the window: messages relayed or received, puts, their CPU [ns]
         cpu0 = cpu = 0.0
         for j in range(n_loop):
             if j == warm:
                 cpu0 = _cpu_s()
-            elif j == n_periods:
-                cpu = _cpu_s() - cpu0
             counted = warm <= j < n_periods
             pacing.pace(start + j * PERIOD_NS)
             if router:
@@ -83,21 +82,22 @@ def _serve(role: str, endpoint: str, polled: bool, duration_s: float) -> None:
                     c0 = clock()
                     to[item.key].put(item.payload)
                     if counted:
-                        n[0] += 1
-                        n[1] += 1
-                        n[2] += clock() - c0
+                        puts += 1
+                        put_ns += clock() - c0
             else:
                 c0 = clock()
                 out.put(payload)
                 c1 = clock()
-                got = len(inbox.drain())
+                n = len(inbox.drain())
                 if counted:
-                    n[0] += got
-                    n[1] += 1
-                    n[2] += c1 - c0
-        if n_loop == n_periods:
-            cpu = _cpu_s() - cpu0
-    print(f"{1e6 * cpu / (n_periods - warm):.1f} {n[0]} {n[2] / max(1, n[1]) / 1e3:.1f}", flush=True)
+                    got += n
+                    puts += 1
+                    put_ns += c1 - c0
+            if j == n_periods - 1:
+                cpu = _cpu_s() - cpu0
+        if router:
+            got = puts   # what it relayed: one put each
+    print(f"{1e6 * cpu / (n_periods - warm):.1f} {got} {put_ns / max(1, puts) / 1e3:.1f}", flush=True)
 
 
 def _ready(proc: subprocess.Popen, role: str) -> None:
@@ -124,10 +124,10 @@ def floor(arrangement: str, duration_s: float) -> dict[str, tuple[float, int, fl
         for role in ("leader", "follower"):
             _ready(procs[role], role)
         start_wall_ns = time.time_ns() + int(START_AFTER_S * 1e9)
-        out = {}
         for proc in procs.values():
             proc.stdin.write(f"{start_wall_ns}\n")
             proc.stdin.flush()
+        out = {}
         for role, proc in procs.items():
             fields = proc.communicate(timeout=duration_s + 60)[0].split()
             if proc.returncode != 0 or len(fields) < 3:

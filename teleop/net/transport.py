@@ -229,26 +229,35 @@ class RateLimit:
         return False
 
 
-class Inbox:
-    """Bounded FIFO of received payloads, filled by a Zenoh thread, read by one consumer.
-
-    When full, the oldest item is dropped and counted in `overflows`. `limits`: the rate limits of
-    the subscriptions feeding it, by key (Link.subscribe's rate_hz); `limited` their drops.
-    """
+class _Receiving:
+    """What every inbox holds and counts: its bound `maxlen`, the payloads `received`, and
+    `limits`, the rate limits of the subscriptions feeding it, by key (Link.subscribe's rate_hz)."""
 
     def __init__(self, maxlen: int) -> None:
         if maxlen <= 0:
             raise ValueError(f"maxlen={maxlen} must be > 0")
-        self._items: collections.deque[Received] = collections.deque(maxlen=maxlen)
-        self._cond = threading.Condition()
+        self.maxlen = maxlen
         self.received = 0
-        self.overflows = 0
         self.limits: dict[str, RateLimit] = {}
 
     @property
     def limited(self) -> int:
         """Payloads dropped by the rate limits (every subscription feeding this inbox)."""
         return sum(r.limited for r in self.limits.values())
+
+
+class Inbox(_Receiving):
+    """Bounded FIFO of received payloads, filled by a Zenoh thread, read by one consumer.
+
+    When full, the oldest item is dropped and counted in `overflows`; `limited`: the rate limits'
+    drops (_Receiving).
+    """
+
+    def __init__(self, maxlen: int) -> None:
+        super().__init__(maxlen)
+        self._items: collections.deque[Received] = collections.deque(maxlen=maxlen)
+        self._cond = threading.Condition()
+        self.overflows = 0
 
     def push(self, item: Received) -> None:
         """Append `item` and wake waiters (called on the Zenoh callback thread)."""
@@ -284,7 +293,7 @@ class Inbox:
             return len(self._items)
 
 
-class Polled:
+class Polled(_Receiving):
     """The inbox of a real-time loop that takes what arrived at each of its wake-ups (the proxy's):
     Zenoh's receive thread queues each sample in a ring of `maxlen` per subscription, in Rust,
     without Python; `drain` takes them all. No Zenoh thread takes the GIL per message, and the
@@ -293,23 +302,15 @@ class Polled:
     under a flood the rate limit's drops (`limited`) are counted as samples are taken.
 
     What `drain` returns is stamped with the time each sample was taken (`Received.recv_wall_ns`),
-    not the time it reached this process. The sites keep an Inbox for that reason: their arrival times
-    are the delays the receiver measures, which draining at each tick would round up to the tick.
+    not the time it reached this process. The sites keep an Inbox for that reason: their arrival
+    times are the delays the receiver measures, which draining at each tick would round up to the
+    tick.
     Rate limits (Link.subscribe's rate_hz) are applied as samples are taken: what exceeds them is
     dropped before it is copied or decoded."""
 
     def __init__(self, maxlen: int) -> None:
-        if maxlen <= 0:
-            raise ValueError(f"maxlen={maxlen} must be > 0")
-        self.maxlen = maxlen
+        super().__init__(maxlen)
         self._sources: list[tuple[str, zenoh.Subscriber, RateLimit | None]] = []
-        self.received = 0
-        self.limits: dict[str, RateLimit] = {}
-
-    @property
-    def limited(self) -> int:
-        """Samples dropped by the rate limits (every subscription feeding this inbox)."""
-        return sum(r.limited for r in self.limits.values())
 
     def add(self, key: str, subscriber: zenoh.Subscriber, limit: RateLimit | None) -> None:
         self._sources.append((key, subscriber, limit))

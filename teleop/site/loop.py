@@ -199,10 +199,9 @@ class _Outputs:
     def __init__(self, cfg: SiteConfig, rs, site: _Site):
         cfg.out.mkdir(parents=True, exist_ok=True)
         self.rec = recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site, blueprint=rs.scheme if cfg.site == "leader" else None)
-        sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs), rs.period_ns)
-                   if self.rec else None)
+        self.sitelog = sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs),
+                                                    rs.period_ns) if self.rec else None)
         # A row is the exchange's, as in-process (trajectory.records: one compiled exchange for both)
-        self.sitelog = sitelog
         self.rows = _Recorder(cfg.out / "rows.f64", trajectory.records(FLUSH_ROWS, site.width),
                               sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
         # seq, send wall, receive wall, imposed delay [ns]
