@@ -178,11 +178,19 @@ def test_sigterm_leaves_complete_recordings_and_sigkill_readable_ones(tmp_path):
     assert len(series[entities.path("leader")][0]) == meta["rows"] == _rows(tmp_path / "leader" / "rows.f64",
                                                                             trajectory.width(PAPER, "leader"))
     assert rrd_read.has_footer(tmp_path / "netem" / recording.FILE_NAME)
-    # SIGKILL: no footer, but every block handed over before the kill is there.
+    # SIGKILL: no footer, but every block handed over before the kill is there, read as the
+    # launcher's merge reads it (`rerun rrd optimize` stops at a frame the kill cut; Python's
+    # RrdReader refuses such a file). The same file with its last frame cut on purpose, so that
+    # case is tested on every run, not only when the kill lands mid-write.
     follower = tmp_path / "follower" / recording.FILE_NAME
     assert not rrd_read.has_footer(follower)
-    _, series = rrd_read.read_scalars(follower)
-    assert len(series[entities.path("follower")][0]) >= 1000
+    torn = tmp_path / "torn.rrd"
+    torn.write_bytes(follower.read_bytes()[:-100])
+    for i, killed in enumerate((follower, torn)):
+        merged = tmp_path / f"merged{i}.rrd"
+        assert recording.merge([killed], merged), killed
+        _, series = rrd_read.read_scalars(merged)
+        assert len(series[entities.path("follower")][0]) >= 1000
 
 
 def test_unreachable_viewer_falls_back_to_saving_without_delaying_the_run(tmp_path, capsys):
