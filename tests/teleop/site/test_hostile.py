@@ -159,6 +159,13 @@ def _future(run_id: str, sender: str, i: int, *, released: bool) -> bytes:
                              -3.0, release, 0)
 
 
+# The forger joins once the run's link file is there and its TLS session is up (~3 s into a
+# launch here, more on a loaded host), and a lockstep run goes ~6x faster than real time: a 6 s
+# run was over before it joined (CI: 1 forged message heard). A 40 s run lasts ~6 s of the
+# forger's ~10 s (2 800 forged messages heard here).
+FORGED_RUN_S = 40.0
+
+
 def _run_with(tmp_path, rs, make, identity, **kw) -> tuple[dict, int]:
     stop, ready, sent = threading.Event(), threading.Event(), [0]
     out = tmp_path / "run"
@@ -183,7 +190,7 @@ def _same_as_in_process(tmp_path, rs, m) -> None:
 
 def test_forged_future_states_on_the_inbound_keys_are_rejected_and_change_nothing(tmp_path):
     """Insecure run (anyone may put on the delivered keys): the receivers' own test."""
-    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 6.0)
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, FORGED_RUN_S)
     keys = Keys(RUN_ID)
 
     def make(i):
@@ -203,7 +210,7 @@ def test_a_peer_with_the_leaders_identity_cannot_poison_the_proxy(tmp_path):
     """Default (secured) run; the forger holds the leader's valid certificate and puts future
     states on the leader's own raw key, which the access rules allow: the proxy refuses them
     before scheduling, so the follower's FIFO is never held and the run is the clean one."""
-    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 6.0)
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, FORGED_RUN_S)
     keys = Keys(RUN_ID)
     m, sent = _run_with(tmp_path, rs, lambda i: [(keys.raw("leader"), _future(RUN_ID, "leader", i, released=False))],
                         "leader")
