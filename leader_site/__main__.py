@@ -1,7 +1,6 @@
 """python -m leader_site: the leader site process (see teleop.site.loop)."""
 
-import sys
-
+from teleop.errors import leave
 from teleop.site.loop import site_main
 
 
@@ -10,4 +9,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    leave(main())

@@ -1,8 +1,7 @@
 """python -m netem: the netem proxy (see netem.proxy)."""
 
-import sys
-
 from netem.proxy import main
+from teleop.errors import leave
 
 if __name__ == "__main__":
-    sys.exit(main())
+    leave(main())

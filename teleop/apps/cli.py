@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from teleop.config.scenario import ScenarioError, read_toml
-from teleop.errors import USER_ERRORS
+from teleop.errors import USER_ERRORS, leave
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
 
@@ -533,5 +533,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def program() -> None:
+    """The `teleop` command (main, then `teleop.errors.leave`)."""
+    leave(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    program()
