@@ -123,6 +123,11 @@ services:
     # One single-threaded worker process per container: a run is one compiled call holding a core;
     # --scale worker=N gives N of them.
     command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
+    # Only this (a worker reads no TELEOP_* setting): the worker keeps glibc's own malloc
+    # thresholds. Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which also fixes the mmap threshold,
+    # so every run would map and fault in its arrays anew (~20 % of a run: docs/studies.md).
+    environment:
+      DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON: "{'MALLOC_TRIM_THRESHOLD_': None}"
     depends_on: [scheduler]
     networks: [study_net]
 

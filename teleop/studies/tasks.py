@@ -80,6 +80,11 @@ def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[s
     return row
 
 
+# A local worker keeps glibc's own malloc thresholds. Dask's nanny sets MALLOC_TRIM_THRESHOLD_
+# (distributed.nanny.pre-spawn-environ), which also fixes the mmap threshold, so each run's arrays
+# are mapped anew and page-faulted in again: a Test B run 1 858 -> 12 737 minor faults and
+# 0.149 -> 0.177 s (docs/performance.md). A worker's heap then holds what its largest run freed.
+LOCAL_WORKER_ENV = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 WARM_ENV = "TELEOP_STUDY_WARM"
 CONNECT_S = 8.0   # how long --cluster waits for its scheduler
 
@@ -132,13 +137,16 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
     if workers is not None and workers < 1:
         raise ClusterError(f"--workers must be ≥ 1, got {workers}")
     if address is None:
+        import dask
+
         path = _fork_warm(warm)
         try:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0",
-                                   # a worker whose heartbeat meets the scheduler's shutdown logs a
-                                   # traceback at ERROR; a run's own failure is its row's error
-                                   silence_logs=logging.CRITICAL)
+            with dask.config.set(LOCAL_WORKER_ENV):
+                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0",
+                                       # a worker whose heartbeat meets the scheduler's shutdown logs a
+                                       # traceback at ERROR; a run's own failure is its row's error
+                                       silence_logs=logging.CRITICAL)
         finally:
             os.environ.pop(WARM_ENV, None)
             if path:

@@ -1,6 +1,7 @@
 """The Compose profile `study` end to end: a scheduler and two workers in containers of the one
 image, a study submitted from the host with --cluster, every row that of the in-process runner."""
 
+import os
 import subprocess
 import sys
 import time
@@ -51,6 +52,10 @@ def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, ti
         d.compose("--profile", "study", "up", "-d", "--scale", "worker=2", "scheduler", "worker")
         _wait_scheduler(port, 2)
         timings("compose --profile study up -d to the scheduler and 2 workers ready", time.monotonic() - t0)
+        from dask.distributed import Client
+
+        with Client(f"tcp://127.0.0.1:{port}", timeout="10s") as client:   # glibc's own malloc thresholds
+            assert set(client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
         path = tmp_path / "study.toml"
         path.write_text(STUDY)
         out = tmp_path / "out"

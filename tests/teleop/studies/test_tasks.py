@@ -42,3 +42,16 @@ def test_a_long_run_among_short_ones_is_a_task_alone():
 @pytest.mark.parametrize("workers", [0, 1, 8])
 def test_no_runs_no_tasks(workers):
     assert tasks.batches([], workers) == []
+
+
+def _environ(name: str) -> str | None:
+    import os
+
+    return os.environ.get(name)
+
+
+def test_a_local_worker_keeps_glibc_s_malloc_thresholds():
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which fixes glibc's mmap threshold too: every run
+    would map and fault in its arrays anew (tasks.LOCAL_WORKER_ENV)."""
+    with tasks.connect(None, 1) as client:
+        assert set(client.run(_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
