@@ -9,6 +9,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from teleop.config.scenario import ScenarioError, read_toml
 from teleop.errors import USER_ERRORS, leave
@@ -533,7 +534,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def program() -> None:
+def program() -> NoReturn:
     """The `teleop` command (main, then `teleop.errors.leave`)."""
     leave(main())
 
