@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import waits
 import zenoh
 from cryptography import x509
 from cryptography.x509.oid import NameOID
@@ -179,9 +180,12 @@ def test_only_the_proxy_publishes_on_the_followers_inbound_key(certdir, identity
             assert [item.payload for item in inbox.drain()] == [b"from the proxy"]
 
 
-def _flood(conf: zenoh.Config, run_id: str, stop: threading.Event, report: dict, name: str) -> None:
+def _flood(conf: zenoh.Config, port: int, run_id: str, stop: threading.Event, report: dict, name: str) -> None:
     """Until `stop`: forged fresh states on both sites' inbound keys and on the other site's raw key."""
     k = keys(run_id)
+    # Once the router's port accepts (polled every 0.1 s; a client that finds no router retries up
+    # to 1 s apart, transport.make_config).
+    waits.wait_listening(port)
     targets = [(k.delivered("follower"), "leader"), (k.delivered("leader"), "follower"), (k.raw("leader"), "leader")]
     with zenoh.open(conf) as session:
         report[name] = {"first_put_ns": time.time_ns(), "puts": 0}
@@ -199,13 +203,15 @@ def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir
     whole length; the run still equals the in-process one, bit for bit, and no site ever
     received one of them (none rejected, none stale). The proxy logs the denials."""
     path = SCENARIOS / "test_b.toml"
-    rs = system.spec(scenario.load(path), "s2", "B", 1, 10.0)
+    # A lockstep run goes ~6x faster than real time: 10 s were over before the floods' sessions
+    # were up on a loaded host (CI); 40 s give them seconds (test_hostile.INTRUDED_RUN_S).
+    rs = system.spec(scenario.load(path), "s2", "B", 1, 40.0)
     run_id, port = "sec-intruded", free_port()
     stop, report = threading.Event(), {}
     floods = [threading.Thread(target=_flood, args=(make_config("client", connect=[f"tls/127.0.0.1:{port}"],
                                                                 connect_timeout_ms=60_000,
                                                                 tls=TlsFiles.in_dir(certdir, name)),
-                                                    run_id, stop, report, name))
+                                                    port, run_id, stop, report, name))
               for name in ("leader", "operator", "intruder")]
     for t in floods:
         t.start()
@@ -225,7 +231,7 @@ def test_secured_lockstep_run_with_intruders_equals_in_process(tmp_path, certdir
     for site in ("leader", "follower"):
         meta = json.loads((run / site / "meta.json").read_text())
         assert meta["rejected"] == 0 and meta["stale"] == 0, meta
-    assert m["link"]["d2"]["sent"] == 10_000
+    assert m["link"]["d2"]["sent"] == rs.n_ticks
     log = (run / "netem" / "stderr.log").read_text()
     assert "Common Name: intruder" in log and "Msg intercepted!" in log
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
+import waits
 
 from teleop.apps.launch import free_port, launch
 from teleop.config import scenario, system
@@ -25,6 +26,12 @@ from teleop.runners import inprocess as runner
 
 TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 RUN_ID = "hostile-run"
+
+# A lockstep run goes ~6x faster than real time, and an intruder joins once the router listens and
+# its (TLS) session is up: ~3 s into a launch here, more on a loaded host. Runs of 6 and 8 s were
+# over first (CI: 1 forged message heard; no garbage sent at all). A 40 s run lasts ~6 s of the
+# intruder's ~10 s here (2 800 forged messages heard).
+INTRUDED_RUN_S = 40.0
 
 
 def _sealed(items) -> bytes:
@@ -67,6 +74,7 @@ def _genuine(payload: bytes, sender: str) -> bool:
 
 def _intruder(endpoint: str, stop: threading.Event, sent: dict, ready: threading.Event) -> None:
     keys = Keys(RUN_ID)
+    waits.wait_listening(int(endpoint.rsplit(":", 1)[1]))   # see _forger
     conf = transport.make_config("client", [endpoint], (), connect_timeout_ms=20_000)
     rng = random.Random(7)
     replay: dict[str, list[bytes]] = {"leader": [], "follower": []}
@@ -90,7 +98,7 @@ def _intruder(endpoint: str, stop: threading.Event, sent: dict, ready: threading
 
 
 def test_garbage_on_the_inbound_keys_changes_nothing_and_is_counted(tmp_path):
-    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 8.0)
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, INTRUDED_RUN_S)
     port = free_port()
     stop, ready = threading.Event(), threading.Event()
     sent = {"leader": 0, "follower": 0}
@@ -132,6 +140,9 @@ def _forger(run_dir: Path, identity: str | None, make, stop: threading.Event, se
         except LinkFileError:
             if stop.wait(0.05):
                 return
+    # The link file is written before the router starts, and a client that finds no router retries
+    # up to 1 s apart (transport.make_config): polling the port joins within 0.1 s of the router.
+    waits.wait_listening(int(info.endpoint.rsplit(":", 1)[1]))
     tls = None if identity is None else TlsFiles.in_dir(info.certs, identity)
     conf = transport.make_config("client", [info.endpoint], (), connect_timeout_ms=20_000, tls=tls)
     with transport.Link(conf) as link:
@@ -159,13 +170,6 @@ def _future(run_id: str, sender: str, i: int, *, released: bool) -> bytes:
                              -3.0, release, 0)
 
 
-# The forger joins once the run's link file is there and its TLS session is up (~3 s into a
-# launch here, more on a loaded host), and a lockstep run goes ~6x faster than real time: a 6 s
-# run was over before it joined (CI: 1 forged message heard). A 40 s run lasts ~6 s of the
-# forger's ~10 s (2 800 forged messages heard here).
-FORGED_RUN_S = 40.0
-
-
 def _run_with(tmp_path, rs, make, identity, **kw) -> tuple[dict, int]:
     stop, ready, sent = threading.Event(), threading.Event(), [0]
     out = tmp_path / "run"
@@ -190,7 +194,7 @@ def _same_as_in_process(tmp_path, rs, m) -> None:
 
 def test_forged_future_states_on_the_inbound_keys_are_rejected_and_change_nothing(tmp_path):
     """Insecure run (anyone may put on the delivered keys): the receivers' own test."""
-    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, FORGED_RUN_S)
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, INTRUDED_RUN_S)
     keys = Keys(RUN_ID)
 
     def make(i):
@@ -210,7 +214,7 @@ def test_a_peer_with_the_leaders_identity_cannot_poison_the_proxy(tmp_path):
     """Default (secured) run; the forger holds the leader's valid certificate and puts future
     states on the leader's own raw key, which the access rules allow: the proxy refuses them
     before scheduling, so the follower's FIFO is never held and the run is the clean one."""
-    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, FORGED_RUN_S)
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, INTRUDED_RUN_S)
     keys = Keys(RUN_ID)
     m, sent = _run_with(tmp_path, rs, lambda i: [(keys.raw("leader"), _future(RUN_ID, "leader", i, released=False))],
                         "leader")
