@@ -157,10 +157,10 @@ def _dask_once(jobs: int, duration_s: float | None, seeds: int = 5, one_per_task
     from teleop.studies import engine, spec, tasks
     from teleop.studies.sweep import study
 
-    if one_per_task:
-        tasks.TASK_SIMULATED_S = 0.0
     st = study(SCENARIOS / "test_c.toml", [], seeds, duration_s)
     runs = spec.resolve(st)
+    if one_per_task:   # at most one run per task (tasks.batches), whatever their length or network
+        tasks.TASKS_PER_WORKER = len(runs)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rows = engine.run_study(st, Path(tmp) / "s", workers=jobs, figures=False, runs=runs).rows

@@ -196,6 +196,7 @@ def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: s
 # decisions made: this process keeps the networks it decided last, NETWORKS_BYTES of them at most
 # (a network of 100 s at 1 kHz is ~15 MB); one larger than that is used and not kept.
 NETWORKS_BYTES = 128 * 2**20
+SIMULATE_RUN_ID = "simulate"   # a run's id unless its caller names one (only a rate limit reads it)
 _networks: collections.OrderedDict[bytes, "Network"] = collections.OrderedDict()
 _networks_lock = threading.Lock()   # a Dask worker may run tasks on several threads
 
@@ -228,13 +229,19 @@ class Network:
         return sum(held.values())
 
 
+def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str = SIMULATE_RUN_ID) -> bytes:
+    """What names a run's network: everything impose and the reports read (the run's length and
+    period, the run id, the link). Runs with the same key share one Network (teleop.studies.tasks
+    puts them in one task, so that one worker decides it once)."""
+    return hashlib.blake2b(pickle.dumps((rs.n_ticks, rs.period_ns, run_id, link.seed, link.d1.compiled(),
+                                         link.d2.compiled(), link.loss1.compiled(), link.loss2.compiled(),
+                                         link.impair1, link.impair2))).digest()
+
+
 def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> Network:
     """The link's decisions for a run (impose, both directions), made once per network and process
-    (keyed by everything impose and the reports read: the run's length and period, the run id, the
-    link)."""
-    key = hashlib.blake2b(pickle.dumps((rs.n_ticks, rs.period_ns, run_id, link.seed, link.d1.compiled(),
-                                        link.d2.compiled(), link.loss1.compiled(), link.loss2.compiled(),
-                                        link.impair1, link.impair2))).digest()
+    (network_key)."""
+    key = network_key(rs, link, run_id)
     with _networks_lock:
         kept = _networks.pop(key, None)
         if kept is not None:
@@ -258,7 +265,7 @@ def forget_networks() -> None:
         _networks.clear()
 
 
-def simulate(rs: system.RunSpec, run_id: str = "simulate") -> Result:
+def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID) -> Result:
     """Run one scenario in-process; returns the aligned trajectory and the Figure 8 metrics (with
     `link`: per direction, what was imposed and how Assumption 3 holds). run_id: only the wire size
     of the messages, under a rate limit (a lockstep run with the same id imposes the same)."""

@@ -99,6 +99,7 @@ class Run:
     point: tuple[tuple[str, Any], ...]  # (axis key, value) per axis
     spec: system.RunSpec
     run_id: str
+    network: bytes                      # runs with the same one share the link's decisions (inprocess.network_key)
 
 
 def _where(source: str, what: str) -> str:
@@ -297,7 +298,7 @@ class _Resolver:
             self._scenarios[overrides] = scenario.load(self.study.scenario, list(overrides))
         return self._scenarios[overrides]
 
-    def spec(self, point: dict) -> system.RunSpec:
+    def spec(self, point: dict) -> tuple[system.RunSpec, system.LinkSetup]:
         st = self.study
         overrides = list(st.overrides)
         case = point.get("case")
@@ -327,8 +328,7 @@ class _Resolver:
         if case is not None and not isinstance(case, str):
             raise ScenarioError(f"a case is named by a string, got {case!r}")
         rs = system.spec(sc, case, setting, seed, st.duration_s, perturb_initial=st.perturb_initial)
-        system.link(rs)  # the delay profiles against the bounds, the loss models
-        return rs
+        return rs, system.link(rs)  # the delay profiles against the bounds, the loss models
 
 
 def _refused(study: Study, what: str, exc: Exception) -> StudyError:
@@ -337,6 +337,8 @@ def _refused(study: Study, what: str, exc: Exception) -> StudyError:
 
 def resolve(study: Study) -> list[Run]:
     """Every run of the study, in product order (the last axis fastest), resolved and validated."""
+    from teleop.runners.inprocess import network_key
+
     check(study)
     resolver = _Resolver(study)
     # Each value alone first (the other axes at their first value), so that a refused value is
@@ -353,12 +355,12 @@ def resolve(study: Study) -> list[Run]:
     for index, values in enumerate(itertools.product(*(a.values for a in study.axes))):
         point = dict(zip(keys, values))
         try:
-            rs = resolver.spec(point)
+            rs, link = resolver.spec(point)
         except (ScenarioError, ProfileError) as exc:
             raise _refused(study, "run " + ", ".join(f"{k} = {v!r}" for k, v in point.items()), exc) from None
         rid = run_id(rs)
         if rid in seen:
             raise StudyError(_where(study.source, f"runs {seen[rid]} and {point} are the same run"))
         seen[rid] = point
-        runs.append(Run(index, tuple(point.items()), rs, rid))
+        runs.append(Run(index, tuple(point.items()), rs, rid, network_key(rs, link)))
     return runs

@@ -197,20 +197,34 @@ def warm_workers(client, rs: RunSpec) -> int:
 # would take it past that starts a task of its own (so a run of that length or more is a task
 # alone), and the runs are cut into at least TASKS_PER_WORKER tasks per worker, so that the last
 # tasks still spread over every worker.
+# Runs that share a network (the link's decisions, which a worker keeps: spec.Run.network)
+# go into one task whatever their length, so that one worker decides it once: Test C's three
+# settings of a case and seed, five runs apart in the study's order, were decided on both workers
+# (62 decisions of 35 networks, ~0.06 s each).
 TASK_SIMULATED_S = 20.0
 TASKS_PER_WORKER = 4
 
 
-def batches(runs: list, workers: int) -> list[list]:
-    """The runs, in order, cut into the tasks that carry them (see TASK_SIMULATED_S)."""
+def batches(runs: list, workers: int, key=None) -> list[list]:
+    """The runs cut into the tasks that carry them (see TASK_SIMULATED_S). key(run): what the runs
+    that share a network have in common (None: no run shares one); such runs are one unit, in the
+    order of the first of them, cut only where a unit holds more than a task may."""
     most = max(1, -(-len(runs) // (TASKS_PER_WORKER * max(1, workers))))   # runs per task, at most
+    units: dict = {}
+    for i, run in enumerate(runs):
+        units.setdefault(i if key is None else key(run), []).append(run)
     out, task, simulated = [], [], 0.0
-    for run in runs:
-        if task and (simulated + run.spec.duration_s > TASK_SIMULATED_S or len(task) == most):
+    for unit in units.values():
+        length = sum(run.spec.duration_s for run in unit)
+        if task and (simulated + length > TASK_SIMULATED_S or len(task) + len(unit) > most):
             out.append(task)
             task, simulated = [], 0.0
-        task.append(run)
-        simulated += run.spec.duration_s
+        for run in unit:
+            if len(task) == most:
+                out.append(task)
+                task, simulated = [], 0.0
+            task.append(run)
+            simulated += run.spec.duration_s
     if task:
         out.append(task)
     return out
@@ -226,7 +240,7 @@ def execute(client, runs, metrics: tuple[str, ...], axis_cells, workers: int = 1
     as their tasks finish. axis_cells(run) gives a run's axis columns."""
     from dask.distributed import as_completed
 
-    tasks = batches(list(runs), workers)
+    tasks = batches(list(runs), workers, key=lambda run: run.network)
     futures = [client.submit(run_tasks, [(r.index, r.run_id, axis_cells(r), r.spec) for r in task], metrics,
                              key=f"runs-{task[0].index}-{len(task)}-{task[0].run_id}", pure=False) for task in tasks]
     of = {fut.key: task for fut, task in zip(futures, tasks)}

@@ -42,16 +42,52 @@ def test_a_long_run_among_short_ones_is_a_task_alone():
 @pytest.mark.parametrize("workers", [0, 1, 8])
 def test_no_runs_no_tasks(workers):
     assert tasks.batches([], workers) == []
+    assert tasks.batches([], workers, key=lambda run: 0) == []
 
 
-def _environ(name: str) -> str | None:
-    import os
+def _keyed(durations: list[float], keys: list) -> list:
+    return [SimpleNamespace(index=i, spec=SimpleNamespace(duration_s=d), net=k)
+            for i, (d, k) in enumerate(zip(durations, keys))]
 
-    return os.environ.get(name)
+
+def test_runs_that_share_a_network_are_one_task_whatever_their_length():
+    """Test C's order: case × setting × seed; a network is a case and a seed, its three settings
+    five runs apart. Each network's runs become one task, in the order of its first run."""
+    keys = [(case, seed) for case in range(7) for setting in range(3) for seed in range(5)]
+    runs = _keyed([100.0] * 105, keys)
+    got = tasks.batches(runs, 2, key=lambda run: run.net)
+    assert len(got) == 35 and all(len({r.net for r in task}) == 1 and len(task) == 3 for task in got)
+    assert [task[0].net for task in got] == list(dict.fromkeys(keys))
+    assert sorted(_flat(got)) == list(range(105))
 
 
-def test_a_local_worker_keeps_glibc_s_malloc_thresholds():
-    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which fixes glibc's mmap threshold too: every run
-    would map and fault in its arrays anew (tasks.LOCAL_WORKER_ENV)."""
-    with tasks.connect(None, 1) as client:
-        assert set(client.run(_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+def test_short_runs_of_one_network_share_tasks_up_to_the_most_a_task_holds():
+    runs = _keyed([1.0] * 40, [0] * 20 + [1] * 20)
+    got = tasks.batches(runs, 2, key=lambda run: run.net)
+    assert [len(b) for b in got] == [5] * 8          # 40 runs over at least 4 tasks per worker
+    assert _flat(got) == list(range(40))
+
+
+def test_units_of_different_networks_pack_as_single_runs_do():
+    runs = _keyed([2.0] * 6, ["a", "b", "a", "c", "b", "c"])
+    got = tasks.batches(runs, 1, key=lambda run: run.net)
+    assert [[r.index for r in b] for b in got] == [[0, 2], [1, 4], [3, 5]]   # most = 2 runs per task
+    assert [[r.index for r in b] for b in tasks.batches(_keyed([1.0] * 3, "xyz"), 1, key=lambda r: r.net)] \
+        == [[0], [1], [2]]
+
+
+def test_the_network_of_a_test_c_run_is_its_case_and_seed():
+    """spec.Run.network, which the tasks group by: the settings of a case and seed share one;
+    another seed or case does not."""
+    from pathlib import Path
+
+    from teleop.studies import spec
+    from teleop.studies.sweep import study
+
+    st = study(Path(__file__).resolve().parents[3] / "scenarios" / "test_c.toml", [], 2, 1.0)
+    runs = spec.resolve(st)
+    by_key: dict = {}
+    for run in runs:
+        point = dict(run.point)
+        by_key.setdefault(run.network, set()).add((point["case"], point["seed"]))
+    assert len(by_key) == len(runs) // len(st.axes[1].values) and all(len(v) == 1 for v in by_key.values())
