@@ -1,12 +1,16 @@
 """python -m follower_site: the follower site process (see teleop.site.loop)."""
 
-from teleop.errors import leave
-from teleop.site.loop import site_main
+import gc
 
 
 def main(argv: list[str] | None = None) -> int:
+    from teleop.site.loop import site_main
+
     return site_main("follower", argv)
 
 
 if __name__ == "__main__":
+    gc.disable()   # before the imports: teleop.errors.started
+    from teleop.errors import leave
+
     leave(main())

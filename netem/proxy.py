@@ -40,7 +40,7 @@ from netem.loss import STREAMS, LossModel, is_lost, parse_link
 from netem.profiles import DelayProfile, ProfileError
 from teleop import recording
 from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS
+from teleop.errors import USER_ERRORS, started
 from teleop.net import pacing, security, transport, wire
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
@@ -439,6 +439,7 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
     conf = transport.make_config("router", (), listen, tls=tls, access=security.access_control(keys) if tls else None)
     try:
         with transport.Link(conf) as link:
+            started()   # it serves on with the collector (teleop.errors.started)
             return _serve(proxy, link, keys, clock)
     finally:
         proxy.close()

@@ -4,6 +4,11 @@ A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, 
 directory) exits with status 2 and one line naming the problem; nothing is written.
 """
 
+import gc
+
+if __name__ == "__main__":   # python -m teleop.apps.cli: as the `teleop` script starts (teleop/apps/start.py)
+    gc.disable()
+
 import argparse
 import os
 import sys
@@ -12,7 +17,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from teleop.config.scenario import ScenarioError, read_toml
-from teleop.errors import USER_ERRORS, leave
+from teleop.errors import USER_ERRORS, leave, started
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
 
@@ -182,6 +187,7 @@ def cmd_sweep(args) -> int:
     for case in sc.cases:   # one run at a time per worker: the longest must fit
         _check_memory(system.spec(sc, case, None, None, args.duration))
     _compiling(args)
+    started()   # it runs on (teleop.errors.started)
     run_sweep(args.scenario, args.overrides, args.out, seeds=args.seeds, jobs=args.jobs, duration_s=args.duration,
               force=args.force, cluster=args.cluster)
     return 0
@@ -203,6 +209,7 @@ def cmd_study(args) -> int:
     _interrupt_on_sigterm()
     study = spec.load(args.study)
     _compiling(args)
+    started()   # it runs on (teleop.errors.started)
     outcome = engine.run_study(study, args.out, resume=args.resume, cluster=args.cluster, workers=args.workers,
                                force=args.force)
     print(f"study {study.name}: {len(outcome.rows)} rows ({outcome.ran} run now, {outcome.skipped} already done, "
@@ -271,6 +278,7 @@ def cmd_launch(args) -> int:
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
     _compiling(args)
+    started()   # it runs on (teleop.errors.started)
     m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
                secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure)
     line = (f"{sc.name} {rs.case} setting {rs.setting} ({args.clock}{', direct' if args.direct else ''}): "

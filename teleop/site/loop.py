@@ -29,7 +29,7 @@ from follower_site import site as fsite
 from leader_site import site as lsite
 from teleop import recording
 from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS
+from teleop.errors import USER_ERRORS, started
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
@@ -501,6 +501,7 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
         with transport.Link(conf) as link:
             ports = _join(cfg, link, keys, site, outputs.events)
             epoch_ns = _agree_start(cfg, ports.status, ports.peer_status)
+            started()   # the loop runs on with the collector (teleop.errors.started)
             loop_cpu0 = time.process_time()  # meta.json's loop_cpu_s (make bench)
             try:
                 meta["drift_ns"] = _ticks(cfg, rs, site, link_setup, prof, ports, outputs, counters, rejects, epoch_ns)

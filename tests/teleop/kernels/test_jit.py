@@ -59,3 +59,34 @@ def test_changed_kernel_sources_get_a_cache_of_their_own(tmp_path):
     dir_b, hits_b, misses_b = _run_in(b, cache)
     assert dir_a != dir_b
     assert (hits_b, misses_b) == (0, 1)
+
+
+KERNEL_MODULE = '''
+from teleop.kernels.jit import kernel
+
+
+@kernel
+def twice(x):
+    return 2.0 * x
+'''
+
+
+def _collector_after_a_kernel(module_dir: Path, cache: Path) -> tuple[bool, int]:
+    """In a program that turned the collector off (as teleop.apps.start does): whether it is on
+    after the first call of a kernel, and how many times Numba compiled it."""
+    code = ("import gc\ngc.disable()\nimport kern\nkern.twice(1.0)\n"
+            "print(gc.isenabled(), sum(kern.twice.stats.cache_misses.values()))\n")
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(cache), "NUMBA_CACHE_DIR": str(cache),
+           "PYTHONPATH": f"{module_dir}:{ROOT}"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    on, misses = out.stdout.split()
+    return on == "True", int(misses)
+
+
+def test_numba_compiles_with_the_collector_on_and_loads_with_it_left_off(tmp_path):
+    """teleop.errors.started: a program starts with the collector off; Numba's compiler makes
+    garbage in cycles, so a compilation turns it on (jit's listener), a load from the cache not."""
+    (tmp_path / "kern.py").write_text(KERNEL_MODULE)
+    assert _collector_after_a_kernel(tmp_path, tmp_path / "cache") == (True, 1)    # compiled
+    assert _collector_after_a_kernel(tmp_path, tmp_path / "cache") == (False, 0)   # loaded
