@@ -149,6 +149,8 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     result = runner.simulate(rs, args.run_id)
     elapsed = time.perf_counter() - t0
+    if args.figures or args.rerun.mode != "off":
+        started()   # figures and recordings make objects in cycles, as long as the run (teleop.errors.started)
 
     def also(stage):
         if args.figures:
@@ -371,6 +373,7 @@ class NetemError(RuntimeError):
 def cmd_assemble(args) -> int:
     from teleop.results.assemble import assemble_dir, keep_as_parquet
 
+    started()   # its figures make objects in cycles, as long as the run (teleop.errors.started)
     m, problems = assemble_dir(args.dir, args.scenario)
     for kept in keep_as_parquet(args.dir, m["direct"]):   # rows.f64 stay: the run can be assembled again
         print(f"teleop assemble: warning: {kept}", file=sys.stderr)

@@ -84,16 +84,25 @@ def announce_compilation(who: str) -> None:
 
 
 class _CollectWhileCompiling(numba.core.event.Listener):
-    """The cyclic garbage collector on while Numba compiles, in a program that turned it off for
-    its start-up (teleop.errors.started): the compiler makes garbage in cycles, and a first
-    compilation's peak memory was 461 MB without the collector against 276 MB with it (Test B's
-    kernels, here). Numba's "numba:compile" event comes only when a kernel is not in the cache."""
+    """The cyclic garbage collector on while Numba compiles, and as it was after: a program turns
+    it off for its start-up (teleop.errors.started), and the compiler makes garbage in cycles (a
+    first compilation of Test B's kernels peaked at 461 MB without the collector, 272 MB with
+    it). Numba's "numba:compile" event comes only when a kernel is not in the cache, and nests
+    (a kernel's callees compile inside it): the outermost one decides."""
+
+    def __init__(self):
+        self.depth, self.was_on = 0, True
 
     def on_start(self, event) -> None:
-        gc.enable()
+        if self.depth == 0:
+            self.was_on = gc.isenabled()
+            gc.enable()
+        self.depth += 1
 
     def on_end(self, event) -> None:
-        pass
+        self.depth -= 1
+        if self.depth == 0 and not self.was_on:
+            gc.disable()
 
 
 def _configure() -> None:

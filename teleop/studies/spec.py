@@ -337,7 +337,7 @@ def _refused(study: Study, what: str, exc: Exception) -> StudyError:
 
 def resolve(study: Study) -> list[Run]:
     """Every run of the study, in product order (the last axis fastest), resolved and validated."""
-    from teleop.runners.inprocess import network_key
+    from teleop.runners.inprocess import SIMULATE_RUN_ID, network_key
 
     check(study)
     resolver = _Resolver(study)
@@ -362,5 +362,6 @@ def resolve(study: Study) -> list[Run]:
         if rid in seen:
             raise StudyError(_where(study.source, f"runs {seen[rid]} and {point} are the same run"))
         seen[rid] = point
-        runs.append(Run(index, tuple(point.items()), rs, rid, network_key(rs, link)))
+        # The network a worker keeps for it: tasks.run_task simulates it with SIMULATE_RUN_ID.
+        runs.append(Run(index, tuple(point.items()), rs, rid, network_key(rs, link, SIMULATE_RUN_ID)))
     return runs

@@ -68,7 +68,7 @@ def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[s
         row.setdefault(key, value)
     t0 = time.perf_counter()
     try:
-        result = runner.simulate(rs)
+        result = runner.simulate(rs, runner.SIMULATE_RUN_ID)   # the id its Run.network was keyed with
         found = {**result.metrics, **stopping(result.trajectory, rs.period_ns * 1e-9)}
         for name in metrics:
             row.setdefault(name, _metric(found, name))
@@ -193,38 +193,37 @@ def warm_workers(client, rs: RunSpec) -> int:
 
 # Short runs share a task: the scheduler costs each task milliseconds of a worker's time (the
 # bench's `ms per empty task`: 7 on a quiet 2-core host), as much as a run of a few simulated
-# seconds. A task holds consecutive runs until they simulate TASK_SIMULATED_S together; a run that
-# would take it past that starts a task of its own (so a run of that length or more is a task
-# alone), and the runs are cut into at least TASKS_PER_WORKER tasks per worker, so that the last
-# tasks still spread over every worker.
-# Runs that share a network (the link's decisions, which a worker keeps: spec.Run.network)
-# go into one task whatever their length, so that one worker decides it once: Test C's three
-# settings of a case and seed, five runs apart in the study's order, were decided on both workers
-# (62 decisions of 35 networks, ~0.06 s each).
+# seconds. The runs come in units: a run alone, or the runs that share a network (the link's
+# decisions, which a worker keeps: spec.Run.network), so that one worker decides it once (Test C's
+# three settings of a case and seed, five runs apart in the study's order, were decided on both
+# workers: 62 decisions of 35 networks, ~0.06 s each). A task holds consecutive units, in the
+# order of their first runs, until they simulate TASK_SIMULATED_S together (a unit that would take
+# it past that starts a task of its own, so a unit that long is a task alone), and at most `most`
+# runs, so that the runs make TASKS_PER_WORKER tasks per worker and the last ones still spread
+# over every worker. A unit of more runs than `most` is cut into even parts; units of `most` runs
+# may make fewer tasks (Test C with one seed on two workers: `most` 3, its 7 networks 7 tasks).
 TASK_SIMULATED_S = 20.0
 TASKS_PER_WORKER = 4
 
 
 def batches(runs: list, workers: int, key=None) -> list[list]:
     """The runs cut into the tasks that carry them (see TASK_SIMULATED_S). key(run): what the runs
-    that share a network have in common (None: no run shares one); such runs are one unit, in the
-    order of the first of them, cut only where a unit holds more than a task may."""
+    that share a network have in common (None: no run shares one)."""
     most = max(1, -(-len(runs) // (TASKS_PER_WORKER * max(1, workers))))   # runs per task, at most
     units: dict = {}
     for i, run in enumerate(runs):
         units.setdefault(i if key is None else key(run), []).append(run)
     out, task, simulated = [], [], 0.0
     for unit in units.values():
-        length = sum(run.spec.duration_s for run in unit)
-        if task and (simulated + length > TASK_SIMULATED_S or len(task) + len(unit) > most):
-            out.append(task)
-            task, simulated = [], 0.0
-        for run in unit:
-            if len(task) == most:
+        n_parts = -(-len(unit) // most)
+        for k in range(n_parts):
+            part = unit[k * len(unit) // n_parts:(k + 1) * len(unit) // n_parts]
+            length = sum(run.spec.duration_s for run in part)
+            if task and (simulated + length > TASK_SIMULATED_S or len(task) + len(part) > most):
                 out.append(task)
                 task, simulated = [], 0.0
-            task.append(run)
-            simulated += run.spec.duration_s
+            task += part
+            simulated += length
     if task:
         out.append(task)
     return out

@@ -71,22 +71,25 @@ def twice(x):
 '''
 
 
-def _collector_after_a_kernel(module_dir: Path, cache: Path) -> tuple[bool, int]:
-    """In a program that turned the collector off (as teleop.apps.start does): whether it is on
-    after the first call of a kernel, and how many times Numba compiled it."""
-    code = ("import gc\ngc.disable()\nimport kern\nkern.twice(1.0)\n"
-            "print(gc.isenabled(), sum(kern.twice.stats.cache_misses.values()))\n")
+def _collector_around_a_kernel(module_dir: Path, cache: Path) -> tuple[bool, bool, int]:
+    """In a program that turned the collector off (as teleop.apps.start does), the first call of a
+    kernel: whether the collector collected meanwhile, whether it is on after, and how many times
+    Numba compiled the kernel."""
+    code = ("import gc\ngc.disable()\nimport kern\nbefore = sum(g['collections'] for g in gc.get_stats())\n"
+            "kern.twice(1.0)\nran = sum(g['collections'] for g in gc.get_stats()) > before\n"
+            "print(ran, gc.isenabled(), sum(kern.twice.stats.cache_misses.values()))\n")
     env = {"PATH": "/usr/bin:/bin", "HOME": str(cache), "NUMBA_CACHE_DIR": str(cache),
            "PYTHONPATH": f"{module_dir}:{ROOT}"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    on, misses = out.stdout.split()
-    return on == "True", int(misses)
+    ran, on, misses = out.stdout.split()
+    return ran == "True", on == "True", int(misses)
 
 
-def test_numba_compiles_with_the_collector_on_and_loads_with_it_left_off(tmp_path):
+def test_numba_compiles_with_the_collector_on_and_leaves_it_as_it_was(tmp_path):
     """teleop.errors.started: a program starts with the collector off; Numba's compiler makes
-    garbage in cycles, so a compilation turns it on (jit's listener), a load from the cache not."""
+    garbage in cycles, so a compilation has it on (jit's listener) and then off again; a load from
+    the cache leaves it off throughout."""
     (tmp_path / "kern.py").write_text(KERNEL_MODULE)
-    assert _collector_after_a_kernel(tmp_path, tmp_path / "cache") == (True, 1)    # compiled
-    assert _collector_after_a_kernel(tmp_path, tmp_path / "cache") == (False, 0)   # loaded
+    assert _collector_around_a_kernel(tmp_path, tmp_path / "cache") == (True, False, 1)    # compiled
+    assert _collector_around_a_kernel(tmp_path, tmp_path / "cache") == (False, False, 0)   # loaded

@@ -76,6 +76,12 @@ def test_units_of_different_networks_pack_as_single_runs_do():
         == [[0], [1], [2]]
 
 
+def test_a_unit_of_more_runs_than_a_task_holds_is_cut_into_even_parts():
+    runs = _keyed([1.0] * 16, [0] * 5 + list(range(1, 12)))
+    got = tasks.batches(runs, 1, key=lambda run: run.net)      # at most 4 runs per task
+    assert [[r.index for r in b] for b in got] == [[0, 1], [2, 3, 4, 5], [6, 7, 8, 9], [10, 11, 12, 13], [14, 15]]
+
+
 def test_the_network_of_a_test_c_run_is_its_case_and_seed():
     """spec.Run.network, which the tasks group by: the settings of a case and seed share one;
     another seed or case does not."""
@@ -91,3 +97,16 @@ def test_the_network_of_a_test_c_run_is_its_case_and_seed():
         point = dict(run.point)
         by_key.setdefault(run.network, set()).add((point["case"], point["seed"]))
     assert len(by_key) == len(runs) // len(st.axes[1].values) and all(len(v) == 1 for v in by_key.values())
+
+
+def _environ(name: str) -> str | None:
+    import os
+
+    return os.environ.get(name)
+
+
+def test_a_local_worker_keeps_glibc_s_malloc_thresholds():
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which fixes glibc's mmap threshold too: every run
+    would map and fault in its arrays anew (tasks.LOCAL_WORKER_ENV)."""
+    with tasks.connect(None, 1) as client:
+        assert set(client.run(_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
