@@ -552,12 +552,38 @@ class Link:
 
 
 def install_sigterm_handler() -> None:
-    """Make SIGTERM raise SystemExit(143) in the main thread, so `with` blocks close sessions.
+    """Make SIGTERM raise SystemExit(143) in the main thread, so `with` blocks close sessions;
+    inside a `SIGTERM_HELD` block, at the block's end.
 
     Must be called from the main thread.
     """
 
     def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        if SIGTERM_HELD.depth:
+            SIGTERM_HELD.pending = signum
+            return
         sys.exit(128 + signum)
 
     signal.signal(signal.SIGTERM, on_sigterm)
+
+
+class _Held:
+    """`with SIGTERM_HELD:` a block that a SIGTERM does not cut: its SystemExit comes at the
+    block's end. A SystemExit raised between any two statements left a site's rows in its file
+    but not in its recording (CI: a SIGTERMed leader's recording 1 000 rows short); a site holds
+    it while it hands rows on (teleop.site.loop._Recorder)."""
+
+    def __init__(self):
+        self.depth, self.pending = 0, None
+
+    def __enter__(self) -> None:
+        self.depth += 1
+
+    def __exit__(self, *exc) -> None:
+        self.depth -= 1
+        if self.depth == 0 and self.pending is not None:
+            signum, self.pending = self.pending, None
+            sys.exit(128 + signum)
+
+
+SIGTERM_HELD = _Held()

@@ -167,21 +167,23 @@ class _Recorder:
         return self.buf[self.n]
 
     def commit(self):
-        if self.sink is not None:
-            self.wall_ns[self.n] = time.time_ns()
-            if self.step is not None:
-                self.step()
-        self.n += 1
-        self.total += 1
-        if self.n == FLUSH_ROWS:
-            self.flush()
+        with transport.SIGTERM_HELD:   # a row counted and a chunk sent whole, or neither begun
+            if self.sink is not None:
+                self.wall_ns[self.n] = time.time_ns()
+                if self.step is not None:
+                    self.step()
+            self.n += 1
+            self.total += 1
+            if self.n == FLUSH_ROWS:
+                self.flush()
 
     def flush(self):
-        n, self.n = self.n, 0
-        self.fh.write(self.buf[:n].tobytes())
-        self.fh.flush()
-        if self.sink is not None and n:
-            self.sink(self.total - n, self.buf[:n], self.wall_ns[:n])
+        with transport.SIGTERM_HELD:   # the rows go to the file and to the sink both, or neither
+            n, self.n = self.n, 0
+            self.fh.write(self.buf[:n].tobytes())
+            self.fh.flush()
+            if self.sink is not None and n:
+                self.sink(self.total - n, self.buf[:n], self.wall_ns[:n])
 
     def close(self):
         self.flush()
