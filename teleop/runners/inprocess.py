@@ -229,7 +229,7 @@ class Network:
         return sum(held.values())
 
 
-def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str = SIMULATE_RUN_ID) -> bytes:
+def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> bytes:
     """What names a run's network: everything impose and the reports read (the run's length and
     period, the run id, the link). Runs with the same key share one Network (teleop.studies.tasks
     puts them in one task, so that one worker decides it once)."""
