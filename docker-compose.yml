@@ -123,11 +123,12 @@ services:
     # One single-threaded worker process per container: a run is one compiled call holding a core;
     # --scale worker=N gives N of them.
     command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
-    # Only this (a worker reads no TELEOP_* setting): the worker keeps glibc's own malloc
-    # thresholds. Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which also fixes the mmap threshold,
-    # so every run would map and fault in its arrays anew (~20 % of a run: docs/studies.md).
+    # Only this (a worker reads no TELEOP_* setting): the worker keeps the arrays its runs free for
+    # the next, one heap, arrays up to 256 MB in it, up to 512 MB of it free (teleop.studies.tasks.
+    # WORKER_HEAP; in place of the nanny's MALLOC_TRIM_THRESHOLD_, with which every run mapped and
+    # faulted in its arrays anew: docs/studies.md).
     environment:
-      DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON: "{'MALLOC_TRIM_THRESHOLD_': None}"
+      DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON: "{'MALLOC_ARENA_MAX': 1, 'MALLOC_MMAP_THRESHOLD_': 268435456, 'MALLOC_TRIM_THRESHOLD_': 536870912}"
     depends_on: [scheduler]
     networks: [study_net]
 

@@ -7,12 +7,15 @@ import sys
 import time
 from pathlib import Path
 
+import cloudpickle
+import cluster
 import pytest
+from cluster import resident_after_freeing
 
 from teleop.apps.launch import free_port
 from teleop.config import scenario, system
 from teleop.runners import inprocess as runner
-from teleop.studies import table
+from teleop.studies import table, tasks
 
 pytestmark = pytest.mark.e2e
 
@@ -54,8 +57,15 @@ def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, ti
         timings("compose --profile study up -d to the scheduler and 2 workers ready", time.monotonic() - t0)
         from dask.distributed import Client
 
-        with Client(f"tcp://127.0.0.1:{port}", timeout="10s") as client:   # glibc's own malloc thresholds
-            assert set(client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
+        with Client(f"tcp://127.0.0.1:{port}", timeout="10s") as client:   # the heap a worker keeps
+            def heap() -> dict:
+                return {name: os.environ.get(name) for name in tasks.WORKER_HEAP}
+
+            assert list(client.run(heap).values()) == [{k: str(v) for k, v in tasks.WORKER_HEAP.items()}] * 2
+            # The workers have no tests/helpers: the function goes by value (Dask sends a lambda
+            # through cloudpickle, which then sends a function it calls from a module so registered).
+            cloudpickle.register_pickle_by_value(cluster)
+            assert client.submit(lambda mb: resident_after_freeing(mb), 48, pure=False).result() >= 40
         path = tmp_path / "study.toml"
         path.write_text(STUDY)
         out = tmp_path / "out"

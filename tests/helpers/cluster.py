@@ -1,6 +1,7 @@
 """A Dask scheduler and workers as separate processes of a test, on free loopback ports."""
 
 import contextlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -34,3 +35,18 @@ def dask_cluster(workers: int):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+def resident_after_freeing(mb: int) -> int:
+    """How much more this process holds [MB] after making and dropping an array of `mb` (run in a
+    worker: whether it keeps what its runs free, teleop.studies.tasks.WORKER_HEAP)."""
+    import numpy as np
+
+    def resident() -> int:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 2**20
+
+    before = resident()
+    a = np.ones(mb * 2**20 // 8)
+    del a
+    return resident() - before

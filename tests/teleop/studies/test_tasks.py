@@ -1,9 +1,11 @@
 """How a study's runs are cut into Dask tasks: short runs share one, long ones go alone."""
 
+import sys
 from types import SimpleNamespace
 
 import pytest
 
+from cluster import resident_after_freeing
 from teleop.studies import tasks
 
 
@@ -110,3 +112,28 @@ def test_a_local_worker_keeps_glibc_s_malloc_thresholds():
     would map and fault in its arrays anew (tasks.LOCAL_WORKER_ENV)."""
     with tasks.connect(None, 1) as client:
         assert set(client.run(_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
+def test_a_local_worker_keeps_what_its_runs_free_for_the_next():
+    """tasks.WORKER_HEAP, set by the forkserver the workers are forked from: an array of 48 MB
+    (a record of a long run) stays in the heap of a worker's task thread once freed, where glibc's
+    defaults, as in this process, give it back at once (and the next run faults it in again)."""
+    assert resident_after_freeing(48) < 8
+    with tasks.connect(None, 1) as client:
+        assert client.submit(resident_after_freeing, 48, pure=False).result() >= 40
+
+
+def test_the_compose_workers_keep_the_same_heap():
+    """docker-compose.yml's workers have tasks.WORKER_HEAP in their environment (the nanny sets its
+    pre-spawn environment before it starts the worker's interpreter, whose glibc reads it), and
+    docs/studies.md gives a worker of one's own cluster the same."""
+    import ast
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).parents[3]
+    for name in ("docker-compose.yml", "docs/studies.md"):
+        found = re.findall(r'^\s+DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON(?:: |=)"(.*)"$',
+                           (root / name).read_text(), re.MULTILINE)
+        assert [ast.literal_eval(env) for env in found] == [tasks.WORKER_HEAP], name
