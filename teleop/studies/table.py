@@ -5,7 +5,9 @@ temporary name and renamed: a killed study loses at most the runs in flight, nev
 received, and never leaves a torn file. Every so often, and at the end, the parts are compacted
 into results.parquet (written aside, renamed over the old one, then the parts it holds removed).
 Reading takes results.parquet and then the parts, a part replacing a row of the same run id: the
-table is whole after a crash at any point of a compaction.
+table is whole after a crash at any point of a compaction. A Table reads its directory once (a
+resumed study's rows) and keeps every row it appends, so a compaction writes what it holds and
+reads nothing back (reading 100 parts cost ~0.3 s of the process that also schedules the runs).
 
 Columns: run (the position in the study's product), run_id (hash of the resolved scenario), one
 per axis (named as the axis key), the run's metadata (scenario, case, setting, T1, T2, alpha_m,
@@ -82,6 +84,7 @@ class Table:
             raise OutputError(f"--out {out}: directory exists and is not empty (--resume to finish the "
                               f"study in it, --force to replace it)")
         self._pending = 0
+        self._rows: dict[str, dict] | None = None   # every row so far, by run id, once read
 
     def open(self) -> "Table":
         """Create (or, with force, empty) the directory and record the study; resume keeps it."""
@@ -93,31 +96,38 @@ class Table:
                     part.unlink()
             self.out.mkdir(parents=True, exist_ok=True)
             _write_text(self.out / DESCRIPTION, self._description)
+            self._rows = None   # what was read before is gone
         self.parts.mkdir(exist_ok=True)
         return self
 
     def append(self, row: dict) -> None:
         """One finished run, durable when this returns."""
+        rows = self._held()
         table = pa.Table.from_pylist([row], schema=self.schema)
         final = self.parts / f"{row['run_id']}.parquet"
         tmp = final.with_suffix(".tmp")
         pq.write_table(table, tmp)
         os.replace(tmp, final)
+        rows[row["run_id"]] = table.to_pylist()[0]   # the row as the file holds it
         self._pending += 1
         if self._pending >= self.compact_every:
             self.compact()
 
+    def _held(self) -> dict[str, dict]:
+        """Every row so far by run id: the directory's (results.parquet, then the parts over it),
+        read the first time, and every row appended since."""
+        if self._rows is None:
+            main = self.out / RESULTS
+            rows: dict[str, dict] = {}
+            for path in ([main] if main.is_file() else []) + sorted(self.parts.glob("*.parquet")):
+                for r in pq.ParquetFile(path).read().to_pylist():
+                    rows[r["run_id"]] = r
+            self._rows = rows
+        return self._rows
+
     def read(self) -> pa.Table:
-        """Every row so far (results.parquet, then the parts over it), in the study's order."""
-        rows: dict[str, dict] = {}
-        main = self.out / RESULTS
-        if main.is_file():
-            for r in pq.read_table(main).to_pylist():
-                rows[r["run_id"]] = r
-        for part in sorted(self.parts.glob("*.parquet")):
-            for r in pq.read_table(part).to_pylist():
-                rows[r["run_id"]] = r
-        ordered = sorted(rows.values(), key=lambda r: r["run"])
+        """Every row so far, in the study's order."""
+        ordered = sorted(self._held().values(), key=lambda r: r["run"])
         return pa.Table.from_pylist(ordered, schema=self.schema)
 
     def finished(self) -> set[str]:

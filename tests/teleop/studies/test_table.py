@@ -1,0 +1,47 @@
+"""A study's results table: parts written as runs finish, compacted into results.parquet."""
+
+from teleop.studies import table
+
+
+def _table(out, resume=False, force=False, compact_every=50):
+    schema = table.schema({"seed": (1, 2, 3)}, ("rms_e_w",))
+    return table.Table(out, schema, {"study": "t"}, resume=resume, force=force, compact_every=compact_every)
+
+
+def _row(i: int) -> dict:
+    return {"run": i, "run_id": f"id{i}", "seed": i + 1, "rms_e_w": 0.5 * i, "wall_s": 0.1, "worker": "w",
+            "error": None}
+
+
+def test_a_resumed_table_reads_the_compacted_rows_and_the_parts_after_them(tmp_path):
+    t = _table(tmp_path / "s", compact_every=2).open()
+    for i in range(3):
+        t.append(_row(i))
+    assert (tmp_path / "s" / table.RESULTS).is_file()                   # rows 0 and 1, compacted
+    assert [p.name for p in (tmp_path / "s" / table.PARTS).iterdir()] == ["id2.parquet"]
+    again = _table(tmp_path / "s", resume=True)
+    assert again.read().to_pylist() == t.read().to_pylist() == [{**_row(i), "T1": None, "T2": None, "alpha_m": None,
+                                                                 "alpha_s": None, "case": None, "duration": None,
+                                                                 "scenario": None, "setting": None} for i in range(3)]
+    assert again.finished() == {"id0", "id1", "id2"}
+
+
+def test_a_compaction_writes_the_rows_it_holds_and_reads_no_part_back(tmp_path):
+    t = _table(tmp_path / "s").open()
+    for i in range(3):
+        t.append(_row(i))
+    (tmp_path / "s" / table.PARTS / "id1.parquet").write_bytes(b"not a parquet file")   # never read again
+    t.close()
+    assert [r["rms_e_w"] for r in table.read(tmp_path / "s" / table.RESULTS)] == [0.0, 0.5, 1.0]
+    assert not (tmp_path / "s" / table.PARTS).exists()
+
+
+def test_force_forgets_the_rows_of_the_study_it_replaces(tmp_path):
+    old = _table(tmp_path / "s").open()
+    old.append(_row(0))
+    old.close()
+    new = _table(tmp_path / "s", force=True)
+    assert [r["run_id"] for r in new.read().to_pylist()] == ["id0"]   # the directory as it is, until open
+    new.open()
+    new.append(_row(1))
+    assert [r["run_id"] for r in new.read().to_pylist()] == ["id1"]
