@@ -123,10 +123,11 @@ services:
     # One single-threaded worker process per container: a run is one compiled call holding a core;
     # --scale worker=N gives N of them.
     command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
-    # Only this (a worker reads no TELEOP_* setting): the worker keeps the arrays its runs free for
-    # the next, one heap, arrays up to 256 MB in it, up to 512 MB of it free (teleop.studies.tasks.
-    # WORKER_HEAP; in place of the nanny's MALLOC_TRIM_THRESHOLD_, with which every run mapped and
-    # faulted in its arrays anew: docs/studies.md).
+    # Only this (a worker reads no TELEOP_* setting): glibc's malloc parameters with which a worker
+    # keeps the memory its runs free for the next run, instead of faulting it in again each run
+    # (teleop/studies/heap.py; they replace the nanny's MALLOC_TRIM_THRESHOLD_, with which every
+    # run mapped its arrays anew). The 256 MB mmap threshold needs glibc 2.35 or later (this
+    # image's Debian 12 has 2.36; docs/studies.md).
     environment:
       DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON: "{'MALLOC_ARENA_MAX': 1, 'MALLOC_MMAP_THRESHOLD_': 268435456, 'MALLOC_TRIM_THRESHOLD_': 536870912}"
     depends_on: [scheduler]

@@ -7,7 +7,8 @@ into results.parquet (written aside, renamed over the old one, then the parts it
 Reading takes results.parquet and then the parts, a part replacing a row of the same run id: the
 table is whole after a crash at any point of a compaction. A Table reads its directory once (a
 resumed study's rows) and keeps every row it appends, so a compaction writes what it holds and
-reads nothing back (reading 100 parts cost ~0.3 s of the process that also schedules the runs).
+reads nothing back: Test C's compactions read ~100 parts each (and the first imported
+pyarrow.dataset), ~0.3 s of the process that schedules the runs while the workers ran them.
 
 Columns: run (the position in the study's product), run_id (hash of the resolved scenario), one
 per axis (named as the axis key), the run's metadata (scenario, case, setting, T1, T2, alpha_m,
@@ -136,13 +137,14 @@ class Table:
         return {rid for rid, err in zip(t.column("run_id").to_pylist(), t.column("error").to_pylist()) if err is None}
 
     def compact(self) -> None:
-        parts = sorted(self.parts.glob("*.parquet"))
+        rows = self._held()
         table = self.read()
         tmp = self.out / (RESULTS + ".tmp")
         pq.write_table(table, tmp)
         os.replace(tmp, self.out / RESULTS)
-        for part in parts:
-            part.unlink()
+        for part in self.parts.glob("*.parquet"):
+            if part.stem in rows:   # in the file just written (a part this table never read stays)
+                part.unlink()
         self._pending = 0
 
     def close(self) -> None:

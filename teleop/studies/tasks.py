@@ -80,47 +80,26 @@ def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[s
     return row
 
 
-# A worker keeps the arrays its runs free in its heap, for the next run to reuse: a run's records
-# and workspace are tens of MB, which glibc maps anew for each run and returns at its end, so every
-# run faulted its pages in (and the kernel zeroed them) again: 1 858 minor faults per 100 s run of
-# Test B in a lone process, ~420 in a worker's thread, 0 held; ~6 % of a run (docs/performance.md).
-# WORKER_HEAP is what does it, as glibc's environment variables: every allocation from the one heap
-# (a thread's own arena holds at most 64 MB, and gives up a whole free one), arrays up to the mmap
-# threshold from it, and at most the trim threshold of free memory kept. A local cluster's
-# forkserver sets it (hold_heap, inherited by the workers it forks); the Compose profile's workers
-# have it in their environment; a worker of your own cluster wants the same (docs/studies.md).
-WORKER_HEAP = {"MALLOC_ARENA_MAX": 1, "MALLOC_MMAP_THRESHOLD_": 256 * 2**20, "MALLOC_TRIM_THRESHOLD_": 512 * 2**20}
-_MALLOPT = {"MALLOC_ARENA_MAX": -8, "MALLOC_MMAP_THRESHOLD_": -3, "MALLOC_TRIM_THRESHOLD_": -1}   # mallopt(3)
-# Dask's nanny would also set MALLOC_TRIM_THRESHOLD_ in the process that starts the local cluster
-# (distributed.nanny.pre-spawn-environ), and from there in whatever it starts next.
+# A local worker's heap is set by its forkserver (teleop.studies.heap). Dask's nanny would also
+# set MALLOC_TRIM_THRESHOLD_ in the process that starts the local cluster
+# (distributed.nanny.pre-spawn-environ), and from there in whatever that process starts next.
 LOCAL_WORKER_ENV = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
-
-
-def hold_heap() -> bool:
-    """Set WORKER_HEAP in this process's glibc (before it starts the threads that run tasks: a
-    thread keeps the arena it has); whether it took (False off glibc)."""
-    import ctypes
-
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
-        return False
-    return all(mallopt(_MALLOPT[name], value) == 1 for name, value in WORKER_HEAP.items())
 WARM_ENV = "TELEOP_STUDY_WARM"
 CONNECT_S = 8.0   # how long --cluster waits for its scheduler
 
 
 def _fork_warm(rs: RunSpec | None) -> str | None:
-    """Local workers are forked from a forkserver that has imported the project, set WORKER_HEAP
-    and run `rs` briefly (teleop.studies.forkwarm), so each starts with the kernels loaded instead
-    of importing and loading them itself. The forkserver starts with the first cluster of a process; later ones
-    reuse it. Returns the warm-up file, to remove once the cluster is up."""
+    """Local workers are forked from a forkserver that has set their heap (teleop.studies.heap),
+    imported the project and run `rs` briefly (teleop.studies.forkwarm), so each starts with the
+    kernels loaded instead of importing and loading them itself. The forkserver starts with the
+    first cluster of a process; later ones reuse it. Returns the warm-up file, to remove once the
+    cluster is up."""
     import dask
     from distributed.utils import get_mp_context
 
     dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
     ctx = get_mp_context()
-    ctx.set_forkserver_preload(["distributed", "numpy", "teleop.studies.tasks", "teleop.studies.forkwarm"])
+    ctx.set_forkserver_preload(["teleop.studies.forkwarm"])   # which sets the heap before it imports the rest
     if rs is None:
         return None
     fd, path = tempfile.mkstemp(prefix="teleop-warm-", suffix=".pickle")

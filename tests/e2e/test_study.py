@@ -15,7 +15,7 @@ from cluster import resident_after_freeing
 from teleop.apps.launch import free_port
 from teleop.config import scenario, system
 from teleop.runners import inprocess as runner
-from teleop.studies import table, tasks
+from teleop.studies import heap, table
 
 pytestmark = pytest.mark.e2e
 
@@ -58,14 +58,19 @@ def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, ti
         from dask.distributed import Client
 
         with Client(f"tcp://127.0.0.1:{port}", timeout="10s") as client:   # the heap a worker keeps
-            def heap() -> dict:
-                return {name: os.environ.get(name) for name in tasks.WORKER_HEAP}
+            def environ() -> dict:
+                return {name: os.environ.get(name) for name in heap.WORKER_HEAP}
 
-            assert list(client.run(heap).values()) == [{k: str(v) for k, v in tasks.WORKER_HEAP.items()}] * 2
+            assert list(client.run(environ).values()) == [{k: str(v) for k, v in heap.WORKER_HEAP.items()}] * 2
             # The workers have no tests/helpers: the function goes by value (Dask sends a lambda
             # through cloudpickle, which then sends a function it calls from a module so registered).
             cloudpickle.register_pickle_by_value(cluster)
-            assert client.submit(lambda mb: resident_after_freeing(mb), 48, pure=False).result() >= 40
+            try:
+                for worker in client.scheduler_info()["workers"]:
+                    held = client.submit(lambda mb: resident_after_freeing(mb), 48, workers=[worker], pure=False)
+                    assert held.result() >= 40, worker
+            finally:
+                cloudpickle.unregister_pickle_by_value(cluster)
         path = tmp_path / "study.toml"
         path.write_text(STUDY)
         out = tmp_path / "out"

@@ -37,16 +37,28 @@ def dask_cluster(workers: int):
                 p.wait()
 
 
+def _resident() -> int:
+    """This process's resident memory [MB]."""
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 2**20
+
+
 def resident_after_freeing(mb: int) -> int:
     """How much more this process holds [MB] after making and dropping an array of `mb` (run in a
-    worker: whether it keeps what its runs free, teleop.studies.tasks.WORKER_HEAP)."""
+    worker: whether it keeps what its runs free, teleop.studies.heap)."""
     import numpy as np
 
-    def resident() -> int:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 2**20
-
-    before = resident()
-    a = np.ones(mb * 2**20 // 8)
+    before = _resident()
+    a = np.ones(mb * 2**20 // 8)   # written, so resident (np.zeros would be calloc's untouched pages)
     del a
-    return resident() - before
+    return _resident() - before
+
+
+def given_back_by_trim() -> int:
+    """How much less this process holds [MB] once glibc's malloc_trim(0) has given its free memory
+    back (docs/studies.md: a worker of a cluster that runs on, between studies)."""
+    import ctypes
+
+    before = _resident()
+    ctypes.CDLL(None).malloc_trim(0)
+    return before - _resident()

@@ -45,3 +45,16 @@ def test_force_forgets_the_rows_of_the_study_it_replaces(tmp_path):
     new.open()
     new.append(_row(1))
     assert [r["run_id"] for r in new.read().to_pylist()] == ["id1"]
+
+
+def test_a_resumed_table_compacts_the_rows_of_before_with_its_own(tmp_path):
+    t = _table(tmp_path / "s", compact_every=2).open()
+    for i in range(3):   # rows 0 and 1 compacted, row 2 a part, as a killed study leaves them
+        t.append(_row(i))
+    again = _table(tmp_path / "s", resume=True)
+    assert again.finished() == {"id0", "id1", "id2"}
+    again.open()
+    again.append(_row(3))
+    again.close()
+    assert [r["run_id"] for r in table.read(tmp_path / "s" / table.RESULTS)] == ["id0", "id1", "id2", "id3"]
+    assert not (tmp_path / "s" / table.PARTS).exists()

@@ -1,12 +1,17 @@
 """How a study's runs are cut into Dask tasks: short runs share one, long ones go alone."""
 
+import ast
+import os
+import re
+import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-from cluster import resident_after_freeing
-from teleop.studies import tasks
+from cluster import given_back_by_trim, resident_after_freeing
+from teleop.studies import heap, tasks
 
 
 def _runs(*durations: float) -> list:
@@ -107,33 +112,41 @@ def _environ(name: str) -> str | None:
     return os.environ.get(name)
 
 
-def test_a_local_worker_keeps_glibc_s_malloc_thresholds():
-    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which fixes glibc's mmap threshold too: every run
-    would map and fault in its arrays anew (tasks.LOCAL_WORKER_ENV)."""
+def test_a_local_worker_is_not_given_the_nanny_s_trim_threshold():
+    """Dask's nanny would set MALLOC_TRIM_THRESHOLD_ (tasks.LOCAL_WORKER_ENV), in the worker and in
+    the process that starts the cluster."""
     with tasks.connect(None, 1) as client:
         assert set(client.run(_environ, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+    assert os.environ.get("MALLOC_TRIM_THRESHOLD_") is None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
+def test_hold_sets_every_parameter_of_the_heap():
+    """This host's glibc (2.35 or later) takes every value of heap.WORKER_HEAP (in a process of its
+    own: the heap stays set)."""
+    out = subprocess.run([sys.executable, "-c", "from teleop.studies import heap; print(heap.hold())"],
+                         capture_output=True, text=True, check=True).stdout
+    assert ast.literal_eval(out) == heap.WORKER_HEAP
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
 def test_a_local_worker_keeps_what_its_runs_free_for_the_next():
-    """tasks.WORKER_HEAP, set by the forkserver the workers are forked from: an array of 48 MB
-    (a record of a long run) stays in the heap of a worker's task thread once freed, where glibc's
-    defaults, as in this process, give it back at once (and the next run faults it in again)."""
+    """heap.WORKER_HEAP, set by the forkserver the workers are forked from: an array of 48 MB (a
+    record of a run of a few minutes) stays in the heap of a worker's task thread once freed, where
+    glibc's defaults, as in this process, give it back at once (and the next run faults it in
+    again)."""
     assert resident_after_freeing(48) < 8
     with tasks.connect(None, 1) as client:
         assert client.submit(resident_after_freeing, 48, pure=False).result() >= 40
+        assert client.submit(given_back_by_trim, pure=False).result() >= 40   # docs/studies.md's way back
 
 
 def test_the_compose_workers_keep_the_same_heap():
-    """docker-compose.yml's workers have tasks.WORKER_HEAP in their environment (the nanny sets its
+    """docker-compose.yml's workers have heap.WORKER_HEAP in their environment (the nanny sets its
     pre-spawn environment before it starts the worker's interpreter, whose glibc reads it), and
     docs/studies.md gives a worker of one's own cluster the same."""
-    import ast
-    import re
-    from pathlib import Path
-
     root = Path(__file__).parents[3]
     for name in ("docker-compose.yml", "docs/studies.md"):
         found = re.findall(r'^\s+DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON(?:: |=)"(.*)"$',
                            (root / name).read_text(), re.MULTILINE)
-        assert [ast.literal_eval(env) for env in found] == [tasks.WORKER_HEAP], name
+        assert [ast.literal_eval(env) for env in found] == [heap.WORKER_HEAP], name
