@@ -107,8 +107,6 @@ def test_the_network_of_a_test_c_run_is_its_case_and_seed():
 
 
 def _environ(name: str) -> str | None:
-    import os
-
     return os.environ.get(name)
 
 
