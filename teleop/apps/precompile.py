@@ -12,10 +12,15 @@ the user's own (`teleop simulate`, `teleop launch`), so what is compiled is what
 The schemes compiled are noted in the cache (DONE_FILE), each with a fingerprint of what else
 Numba's cache depends on (the Python and Numba versions, the CPU, the kernel sources): a note
 made by another of those is not taken as done.
+
+Then the kernels a run calls from Python are compiled ahead of time (teleop.kernels.aot), for
+every scheme noted: a command that runs only them does not import Numba. That needs a C compiler;
+where it fails, the commands use Numba's cache, and this command says so and why.
 """
 
 import fcntl
 import hashlib
+import os
 import platform
 import subprocess
 import sys
@@ -127,17 +132,44 @@ def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], j
     return time.perf_counter() - t0
 
 
+def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> str:
+    """teleop.kernels.aot's build of `settings`, in a process of its own (it imports Numba and its
+    ahead-of-time compiler); returns its line, or raises RuntimeError with its last lines of error."""
+    sets = [a for o in overrides for a in ("--set", o)]
+    cmd = [sys.executable, "-m", "teleop.apps.ahead", str(scenario), *sets,
+           *(a for s in settings for a in ("--setting", s))]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        tail = "\n".join(out.stderr.strip().splitlines()[-3:])
+        raise RuntimeError(tail or f"status {out.returncode}")
+    return out.stdout.strip()
+
+
 def main(scenario: Path, overrides: list[str], settings: list[str], force: bool = False) -> int:
     """Compile the kernels of `settings` (scheme names) unless this command has done it before into
-    this version's cache (force: again, whatever the cache says)."""
+    this version's cache (force: again, whatever the cache says), then the module of the kernels a
+    run calls from Python, for every scheme noted, unless it holds them all already."""
+    from teleop.kernels import aot
+
     where = jit.cache_location()
     if not force and set(settings) <= compiled_schemes():
         print(f"teleop compile: the kernels of {', '.join(settings)} are compiled for this version of the sources "
               f"({where}); --force compiles again")
+    else:
+        print(f"teleop compile: compiling the kernels of {', '.join(settings)} for this version of the sources into "
+              f"{where} (in-process and lockstep runs side by side), once...", file=sys.stderr, flush=True)
+        wall = compile_kernels(scenario, overrides, settings)
+        _note_compiled(settings)
+        print(f"teleop compile: done in {wall:.1f} s; every command of this version loads them from {where}")
+    ahead = sorted(compiled_schemes() | set(settings))
+    if "NUMBA_CACHE_DIR" in os.environ or (not force and set(ahead) <= aot.built_schemes()):
         return 0
-    print(f"teleop compile: compiling the kernels of {', '.join(settings)} for this version of the sources into "
-          f"{where} (in-process and lockstep runs side by side), once...", file=sys.stderr, flush=True)
-    wall = compile_kernels(scenario, overrides, settings)
-    _note_compiled(settings)
-    print(f"teleop compile: done in {wall:.1f} s; every command of this version loads them from {where}")
+    t0 = time.perf_counter()
+    try:
+        line = compile_ahead(scenario, overrides, ahead)
+    except RuntimeError as exc:
+        print(f"teleop compile: the kernels a run calls from Python were not compiled ahead of time (commands "
+              f"import Numba and load them from its cache instead, ~0.5 s more each): {exc}", file=sys.stderr)
+        return 0
+    print(f"teleop compile: {line} in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -1,5 +1,12 @@
 """The one place that configures Numba: every compiled function is declared with `kernel`.
 
+A kernel is a `Kernel`: the function as written (`py_func`), compiled by Numba the first time a
+program calls it or compiles a kernel that calls it. Numba is imported then, not before (its
+import and its first load from the cache are ~0.5 s of a command's start-up), so a program that
+runs only what was compiled ahead of time (teleop.kernels.aot: the kernels a run calls from Python,
+compiled by `teleop compile` into an extension module of this version of the sources) never
+imports it.
+
 The on-disk cache is kept per version of the sources, not per checkout:
 - Numba's own index checks only the source file of the cached function, so a kernel that inlines
   a plant from another module would keep running the old plant after that module changed. The
@@ -15,7 +22,7 @@ NUMBA_CACHE_DIR, when set, wins (and Numba's own locators apply).
 scheme's control laws): compiled code, cached on disk like any kernel, with no per-call dispatch.
 """
 
-import gc
+import functools
 import hashlib
 import inspect
 import os
@@ -23,49 +30,16 @@ import sys
 import types
 from pathlib import Path
 
-import numba
-import numba.core.event
-from numba.core.caching import UserProvidedCacheLocator
+# jit's names too (the bench, teleop compile and the tests read them here)
+from teleop.kernels.cache import (  # noqa: F401
+    PACKAGES,
+    ROOT,
+    cache_dir,
+    cache_location,
+    sources_digest,
+)
 
-PACKAGES = ("teleop", "leader_site", "follower_site", "netem")
-ROOT = Path(__file__).resolve().parents[2]     # the directory holding the packages
-_configured = False
-
-
-def cache_dir() -> Path:
-    """~/.cache/teleop/numba-<hash of every kernel source> (XDG_CACHE_HOME honoured)."""
-    digest = hashlib.sha256()
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            source = path.read_bytes()
-            if b"@kernel" in source:
-                digest.update(path.relative_to(ROOT).as_posix().encode())
-                digest.update(source)
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "teleop"
-    return base / f"numba-{digest.hexdigest()[:16]}"
-
-
-class ProjectCacheLocator(UserProvidedCacheLocator):
-    """Numba's locator for numba.config.CACHE_DIR, with the subdirectory named after the module's
-    path inside the project (e.g. leader_site) rather than a hash of where this checkout is."""
-
-    def __init__(self, py_func, py_file):
-        super().__init__(py_func, py_file)
-        rel = Path(py_file).resolve().parent.relative_to(ROOT)
-        self._cache_path = os.path.join(numba.config.CACHE_DIR, *rel.parts)
-
-    @classmethod
-    def from_function(cls, py_func, py_file):
-        try:
-            Path(py_file).resolve().relative_to(ROOT)
-        except ValueError:
-            return None
-        return super().from_function(py_func, py_file)
-
-
-def cache_location() -> Path:
-    """Where this process's kernels are cached: NUMBA_CACHE_DIR when set, else `cache_dir()`."""
-    return Path(os.environ["NUMBA_CACHE_DIR"]) if "NUMBA_CACHE_DIR" in os.environ else cache_dir()
+_numba_module = None   # numba, once a kernel is compiled or loaded by it (_numba)
 
 
 def compiled_before() -> bool:
@@ -83,37 +57,21 @@ def announce_compilation(who: str) -> None:
               file=sys.stderr, flush=True)
 
 
-class _CollectWhileCompiling(numba.core.event.Listener):
-    """The cyclic garbage collector on while Numba compiles, and as it was after: a program turns
-    it off for its start-up (teleop.errors.started), and the compiler makes garbage in cycles (a
-    first compilation of Test B's kernels peaked at 461 MB without the collector, 272 MB with
-    it). Numba's "numba:compile" event comes only when a kernel is not in the cache, and nests
-    (a kernel's callees compile inside it): the outermost one decides."""
+def _numba():
+    """numba, imported and configured the first time a kernel needs it: the compile listener
+    (teleop.kernels.numbacfg.CollectWhileCompiling) and the cache of this version of the sources
+    (teleop.kernels.numbacfg.ProjectCacheLocator), before any kernel is compiled or loaded."""
+    global _numba_module
+    if _numba_module is None:
+        from teleop.kernels import numbacfg
 
-    def __init__(self):
-        self.depth, self.was_on = 0, True
-
-    def on_start(self, event) -> None:
-        if self.depth == 0:
-            self.was_on = gc.isenabled()
-            gc.enable()
-        self.depth += 1
-
-    def on_end(self, event) -> None:
-        self.depth -= 1
-        if self.depth == 0 and not self.was_on:
-            gc.disable()
+        _numba_module = numbacfg.configure(None if "NUMBA_CACHE_DIR" in os.environ else cache_dir(), ROOT)
+    return _numba_module
 
 
-def _configure() -> None:
-    global _configured
-    if not _configured:
-        numba.core.event.register("numba:compile", _CollectWhileCompiling())
-        if "NUMBA_CACHE_DIR" not in os.environ:
-            numba.config.CACHE_DIR = str(cache_dir())
-            # Kernels outside the project (a third-party scheme's) go by Numba's own rule, in the same dir.
-            numba.config.CACHE_LOCATOR_CLASSES = f"{__name__}.ProjectCacheLocator,{UserProvidedCacheLocator.__module__}.UserProvidedCacheLocator"
-        _configured = True
+def numba_imported() -> bool:
+    """Whether this process has needed Numba so far (a run of kernels compiled ahead does not)."""
+    return _numba_module is not None
 
 
 # Options of a kernel compiled without Numba's runtime (NRT): it pays no reference count per array
@@ -128,36 +86,128 @@ NO_RUNTIME = {"_nrt": False}
 # arithmetic). No run divided by zero (it would have stopped): the same bits.
 KERNEL_OPTIONS = {"cache": True, "error_model": "numpy"}
 
+# While set (teleop.kernels.aot.build), the calls from Python of every kernel: (kernel, args).
+_recorded: list | None = None
+
+
+class Kernel:
+    """A compiled function of the project. `py_func` is the function as written; `dispatcher`,
+    Numba's `njit(**KERNEL_OPTIONS, **options)` of it, is made the first time it is needed: a call
+    from Python, or the compilation of a kernel that calls it (Numba types a Kernel as its
+    dispatcher, `_numba_type_`, and inlines it by its `targetoptions`). A call from Python runs the
+    export of this version's ahead-of-time module (teleop.kernels.aot) when it has one for the
+    types of the arguments, else the dispatcher. Any other attribute is the dispatcher's (`stats`,
+    `signatures`, `inspect_asm`)."""
+
+    def __init__(self, py_func, options: dict, made_by: tuple | None = None):
+        self.py_func, self.options = py_func, dict(options)
+        self.key = f"{py_func.__module__}.{py_func.__qualname__}"
+        self._dispatcher = None
+        self._made_by = made_by   # (template, tag, options, bindings) of a specialized kernel: its pickle
+        self._call = self._first_call
+
+    def __repr__(self) -> str:
+        return f"<kernel {self.key}>"
+
+    @property
+    def dispatcher(self):
+        if self._dispatcher is None:
+            self._dispatcher = _numba().njit(**KERNEL_OPTIONS, **self.options)(self.py_func)
+        return self._dispatcher
+
+    @property
+    def _numba_type_(self):
+        return self.dispatcher._numba_type_
+
+    @property
+    def targetoptions(self) -> dict:
+        return self.dispatcher.targetoptions
+
+    def __getattr__(self, name: str):
+        if name.startswith("__") or name in ("py_func", "options", "key", "_dispatcher", "_made_by", "_call"):
+            raise AttributeError(name)
+        return getattr(self.dispatcher, name)
+
+    def __call__(self, *args):
+        return self._call(*args)
+
+    def _first_call(self, *args):
+        from teleop.kernels import aot
+
+        exports = aot.exports(self.key)
+        if _recorded is not None:
+            self._call = self._recording_call
+        elif exports:
+            self._call = functools.partial(_ahead_or_jit, self, exports)
+        else:
+            self._call = self.dispatcher
+        return self._call(*args)
+
+    def _recording_call(self, *args):
+        _recorded.append((self, args))
+        return self.dispatcher(*args)
+
+    def __reduce__(self):
+        if self._made_by is not None:
+            return _respecialize, self._made_by
+        return _module_kernel, (self.py_func.__module__, self.py_func.__qualname__)
+
+
+def _ahead_or_jit(k: Kernel, exports: dict, *args):
+    from teleop.kernels import aot
+
+    fn = exports.get(aot.argument_types(args))
+    return fn(*args) if fn is not None else k.dispatcher(*args)
+
+
+def _module_kernel(module: str, qualname: str) -> Kernel:
+    obj = sys.modules[module] if module in sys.modules else __import__(module, fromlist=["_"])
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
 
 def kernel(fn=None, **options):
-    """numba.njit(**KERNEL_OPTIONS, **options), with the cache configured first. `@kernel` or
+    """A Kernel of `fn`, compiled with KERNEL_OPTIONS and `options`: `@kernel` or
     `@kernel(inline="always")`."""
-    _configure()
     if fn is None:
-        return numba.njit(**KERNEL_OPTIONS, **options)
-    return numba.njit(**KERNEL_OPTIONS)(fn)
+        return lambda f: Kernel(f, options)
+    return Kernel(fn, options)
+
+
+_specialized: dict[tuple, Kernel] = {}   # by name, options and bindings
 
 
 def specialize(template, tag: str, options: dict | None = None, **bindings):
     """A kernel of the plain function `template` in which the global names of `bindings` mean the
-    given objects (kernels, constants): numba.njit(**KERNEL_OPTIONS, **options) of a copy of it.
+    given objects (kernels, constants): a Kernel of a copy of it with `options`.
 
     Numba freezes globals when compiling, so each binding set is its own compiled function; its
     name `<template>__<tag>_<digest>` keeps the cache entries apart (the cache is keyed by name
     and source file) and the digest, of the source files of the bound kernels, recompiles it when
-    one outside this project's packages (a third-party scheme) changes.
+    one outside this project's packages (a third-party scheme) changes. The same template, tag,
+    options and bindings twice in a process are the same Kernel.
     """
-    _configure()
     digest = hashlib.sha256()
     for name in sorted(bindings):
         py_func = getattr(bindings[name], "py_func", None)
         digest.update(name.encode())
         if py_func is not None:
             digest.update(Path(inspect.getfile(py_func)).read_bytes())
-    namespace = dict(template.__globals__)
-    namespace.update(bindings)
-    fn = types.FunctionType(template.__code__, namespace, template.__name__, template.__defaults__,
-                            template.__closure__)
-    fn.__qualname__ = f"{template.__qualname__}__{tag}_{digest.hexdigest()[:12]}"
-    fn.__module__, fn.__doc__ = template.__module__, template.__doc__
-    return numba.njit(**KERNEL_OPTIONS, **(options or {}))(fn)
+    qualname = f"{template.__qualname__}__{tag}_{digest.hexdigest()[:12]}"
+    key = (f"{template.__module__}.{qualname}", tuple(sorted((options or {}).items())),
+           tuple((name, b if isinstance(b, (bool, int, float, str)) else id(b))
+                 for name, b in sorted(bindings.items())))
+    if key not in _specialized:
+        namespace = dict(template.__globals__)
+        namespace.update(bindings)
+        fn = types.FunctionType(template.__code__, namespace, template.__name__, template.__defaults__,
+                                template.__closure__)
+        fn.__qualname__ = qualname
+        fn.__module__, fn.__doc__ = template.__module__, template.__doc__
+        _specialized[key] = Kernel(fn, options or {}, made_by=(template, tag, options, bindings))
+    return _specialized[key]
+
+
+def _respecialize(template, tag, options, bindings) -> Kernel:
+    return specialize(template, tag, options, **bindings)

@@ -1,0 +1,123 @@
+"""The build of teleop.kernels.aot's module (`python -m teleop.apps.ahead SCENARIO --setting S ...`,
+which `teleop compile` runs once the kernels are in Numba's cache): a short in-process run of each
+scheme records the kernels it calls from Python and the types of their arguments, and numba.pycc
+compiles each into an export of one extension module, which replaces the module of before in one
+rename. It runs in a process of its own: it imports Numba and its ahead-of-time compiler."""
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from teleop.kernels import aot, jit
+
+WARM_DURATION_S = 0.05      # simulated seconds of each recording run: long enough to call every kernel
+
+
+def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tuple]:
+    """The kernels a short in-process run of each setting calls from Python, each with the
+    arguments of one call per set of argument types: [(kernel, argument types, args)]."""
+    from netem import profiles
+    from teleop.config import scenario as scenario_mod
+    from teleop.config import system
+    from teleop.runners import inprocess
+
+    sc = scenario_mod.load(scenario, overrides)
+    jit._recorded = []
+    try:
+        for setting in settings:
+            inprocess.forget_networks()
+            profiles._sine_samples.cache_clear()
+            inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S))
+        calls = jit._recorded
+    finally:
+        jit._recorded = None
+    seen, out = set(), []
+    for k, args in calls:
+        types = aot.argument_types(args)
+        if types is not None and (k.key, types) not in seen:
+            seen.add((k.key, types))
+            out.append((k, types, args))
+    return out
+
+
+@contextmanager
+def _kernel_flags():
+    """numba.pycc compiles an export with Numba's default flags: here with KERNEL_OPTIONS's error
+    model (IEEE division, as the kernel's dispatcher compiles it)."""
+    from numba.pycc import compiler
+
+    base = compiler.Flags
+
+    class Flags(base):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.error_model = jit.KERNEL_OPTIONS["error_model"]
+
+    compiler.Flags = Flags
+    try:
+        yield
+    finally:
+        compiler.Flags = base
+
+
+def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
+    """Compile the kernels `record` finds into this version's module and manifest, replacing any
+    module of before in one rename; returns a line saying what was built."""
+    import warnings
+
+    where = jit.cache_dir() / aot.DIR
+    me = aot.host()
+    if me is None:
+        raise RuntimeError("this platform has no /proc/cpuinfo to key the module by")
+    calls = record(scenario, overrides, settings)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # numba.pycc's pending deprecation
+        from numba.pycc import CC
+    where.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix="aot-", dir=where.parent))
+    try:
+        cc = CC(aot.MODULE)
+        cc.output_dir, cc.target_cpu, cc.verbose = str(stage), "host", False
+        entries = []
+        for i, (k, types, args) in enumerate(calls):
+            d = k.dispatcher
+            signature = d.overloads[tuple(d.typeof_pyval(a) for a in args)].signature
+            cc.export(f"k{i}", signature)(k.py_func)
+            entries.append({"kernel": k.key, "types": types, "name": f"k{i}"})
+        with _kernel_flags():
+            cc.compile()
+        built = [p for p in stage.iterdir() if p.name.startswith(aot.MODULE) and p.suffix in (".so", ".pyd")]
+        if len(built) != 1:
+            raise RuntimeError(f"numba.pycc left {len(built)} modules in {stage}")
+        manifest = {"host": me, "file": built[0].name, "schemes": sorted(settings), "exports": entries}
+        (stage / aot.MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        old = where.with_name(f"{aot.DIR}-old-{os.getpid()}")
+        if where.exists():
+            where.rename(old)
+        stage.rename(where)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return f"{len(entries)} kernels of {', '.join(sorted(settings))} compiled ahead into {where}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m teleop.apps.ahead",
+                                description="compile the kernels a run calls from Python ahead of time "
+                                            "(teleop compile runs it)")
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--set", dest="overrides", action="append", default=[])
+    p.add_argument("--setting", dest="settings", action="append", required=True)
+    args = p.parse_args(argv)
+    print(build(args.scenario, args.overrides, args.settings))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""The kernels a run calls from Python, compiled ahead of time into one extension module per version
+of the sources, so that a program which runs only them (`teleop simulate`, a study's worker)
+never imports Numba: its import and its first load of cached kernels are ~0.5 s of a command's
+start-up, more than the 100 s run itself.
+
+- **Built** by `teleop compile` (`python -m teleop.apps.ahead SCENARIO --setting S ...`), once its
+  JIT compilations are in the cache: a short in-process run of each scheme records every kernel
+  it calls from Python with the types of its arguments (teleop.kernels.jit records them), and
+  Numba's ahead-of-time compiler (numba.pycc) compiles each of those into an export of the module
+  `teleop_aot`, for this CPU and with the kernels' own options (KERNEL_OPTIONS: IEEE division).
+  It needs a C compiler; without one the commands go on with Numba's cache.
+- **Kept** beside Numba's cache (teleop.kernels.cache.cache_dir() / "aot"), with a manifest: which
+  export is which kernel for which argument types, and the host it was built for (the
+  interpreter, Numba's installation, the CPU). A manifest of another host is not used.
+- **Used** by `Kernel.__call__`: a call whose arguments have the recorded types (`argument_types`:
+  dtype, dimensions, layout, writability and alignment of each array, the class of each tuple)
+  runs the export; any other call, Numba's dispatcher. The export is the same function compiled
+  by the same compiler for the same CPU, so a run gives the same bits either way
+  (tests/teleop/kernels/test_aot.py compares them).
+
+TELEOP_AOT=off runs every kernel through Numba (to compare, or to rule the module out).
+"""
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import os
+import platform
+import sys
+
+from teleop.kernels.cache import cache_dir
+
+MODULE = "teleop_aot"
+DIR = "aot"                 # in teleop.kernels.cache.cache_dir()
+MANIFEST = "manifest.json"
+ENV = "TELEOP_AOT"          # "off": every kernel through Numba
+
+_exports: dict[str, dict[str, object]] | None = None   # kernel key -> {argument types -> export}
+status = "not looked for yet"   # why the module is used or not, for `teleop compile` and the bench
+
+
+def host() -> str | None:
+    """What an export is valid for beside the sources: the interpreter, Numba's and llvmlite's
+    installations, the CPU (its model and flags). None where the CPU cannot be read cheaply
+    (no /proc/cpuinfo): nothing is built or used there."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = fh.read().split("\n\n")[0].splitlines()
+    except OSError:
+        return None
+    cpu = [ln for ln in cpu if ln.split(":")[0].strip() in ("vendor_id", "model name", "flags")]
+    installs = []
+    for name in ("numba", "llvmlite"):
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None:
+            return None
+        st = os.stat(spec.origin)
+        installs.append((spec.origin, st.st_size, st.st_mtime_ns))
+    what = (sys.implementation.cache_tag, sys.version, platform.machine(), installs, cpu)
+    return hashlib.sha256(repr(what).encode()).hexdigest()[:16]
+
+
+def _type(v):
+    """What Numba's type of an argument depends on, in plain Python (None: a kind not recorded)."""
+    t = type(v)
+    if t is float:
+        return "f"
+    if t is bool:
+        return "b"
+    if t is int:
+        return "i" if -2**63 <= v < 2**63 else None
+    if t.__name__ == "ndarray" and t.__module__ == "numpy":
+        if v.dtype.fields is not None or v.dtype.hasobject:
+            return None
+        f = v.flags
+        return ("a", v.dtype.str, v.ndim, "C" if f.c_contiguous else "F" if f.f_contiguous else "A", f.writeable,
+                f.aligned)
+    if isinstance(v, tuple):
+        items = tuple(_type(x) for x in v)
+        return None if None in items else (f"{t.__module__}.{t.__qualname__}", items)
+    return None
+
+
+def argument_types(args: tuple) -> str | None:
+    """The key of a call's argument types in the manifest (None: one of a kind not recorded)."""
+    types = tuple(_type(a) for a in args)
+    return None if None in types else repr(types)
+
+
+def exports(key: str) -> dict:
+    """The exports of the kernel named `key` ({argument types: function}; empty: none)."""
+    global _exports
+    if _exports is None:
+        _exports = _load()
+    return _exports.get(key, {})
+
+
+def _load() -> dict:
+    global status
+    if os.environ.get(ENV) == "off":
+        status = f"not used ({ENV}=off)"
+        return {}
+    if "NUMBA_CACHE_DIR" in os.environ:
+        status = "not used (NUMBA_CACHE_DIR is set: another cache than this version's)"
+        return {}
+    where = cache_dir() / DIR
+    try:
+        manifest = json.loads((where / MANIFEST).read_text())
+    except FileNotFoundError:
+        status = f"not built for this version of the sources ({where})"
+        return {}
+    except (OSError, ValueError) as exc:
+        status = f"not used: {where / MANIFEST} unreadable ({exc})"
+        return {}
+    if manifest.get("host") != host():
+        status = f"not used: built for another interpreter, Numba or CPU ({where})"
+        return {}
+    path = where / manifest["file"]
+    try:
+        loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(MODULE, path, loader=loader))
+        loader.exec_module(module)
+    except (ImportError, OSError) as exc:
+        status = f"not used: {path} does not load ({exc})"
+        return {}
+    table: dict[str, dict[str, object]] = {}
+    for entry in manifest["exports"]:
+        table.setdefault(entry["kernel"], {})[entry["types"]] = getattr(module, entry["name"])
+    status = f"used: {len(manifest['exports'])} exports of {', '.join(manifest['schemes'])} ({path})"
+    return table
+
+
+def built_schemes() -> set[str]:
+    """The schemes whose run the module of this version holds, if it is usable on this host."""
+    try:
+        manifest = json.loads((cache_dir() / DIR / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return set()
+    return set(manifest.get("schemes", [])) if manifest.get("host") == host() else set()
