@@ -14,7 +14,8 @@ from pathlib import Path
 
 from teleop.kernels import aot, jit
 
-WARM_DURATION_S = 0.05      # simulated seconds of each recording run: long enough to call every kernel
+WARM_DURATION_S = 2.0   # simulated seconds of each recording run: long enough for messages to arrive, so
+                        # that every kernel runs (the link reports of a run of no delivery call fewer)
 
 
 def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tuple]:
@@ -44,24 +45,39 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
     return out
 
 
+# The kernel options an export is compiled with as its dispatcher compiles them ("inline" only
+# concerns a kernel's callers); any other option is refused rather than left out.
+_AS_FLAGS = {"_nrt": "nrt", "error_model": "error_model"}
+_IGNORED = {"cache", "inline"}
+
+
 @contextmanager
-def _kernel_flags():
-    """numba.pycc compiles an export with Numba's default flags: here with KERNEL_OPTIONS's error
-    model (IEEE division, as the kernel's dispatcher compiles it)."""
+def _kernel_flags(kernels: list):
+    """numba.pycc compiles every export with one set of Numba's flags: here each with its kernel's
+    own options (KERNEL_OPTIONS and the kernel's: IEEE division; no reference counting where the
+    kernel has no runtime), by its call to compile_extra."""
     from numba.pycc import compiler
 
-    base = compiler.Flags
+    options = {}
+    for k in kernels:
+        merged = {**jit.KERNEL_OPTIONS, **k.options}
+        unknown = set(merged) - set(_AS_FLAGS) - _IGNORED
+        if unknown:
+            raise RuntimeError(f"{k.key}: option(s) {', '.join(sorted(unknown))} not carried into an export")
+        options[k.py_func] = {flag: merged[o] for o, flag in _AS_FLAGS.items() if o in merged}
+    base = compiler.compile_extra
 
-    class Flags(base):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self.error_model = jit.KERNEL_OPTIONS["error_model"]
+    def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, library):
+        own = flags.copy()
+        for name, value in options[func].items():
+            setattr(own, name, value)
+        return base(typingctx, targetctx, func, args, return_type, own, locals=locals, library=library)
 
-    compiler.Flags = Flags
+    compiler.compile_extra = compile_extra
     try:
         yield
     finally:
-        compiler.Flags = base
+        compiler.compile_extra = base
 
 
 def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
@@ -88,7 +104,7 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
             signature = d.overloads[tuple(d.typeof_pyval(a) for a in args)].signature
             cc.export(f"k{i}", signature)(k.py_func)
             entries.append({"kernel": k.key, "types": types, "name": f"k{i}"})
-        with _kernel_flags():
+        with _kernel_flags([k for k, _, _ in calls]):
             cc.compile()
         built = [p for p in stage.iterdir() if p.name.startswith(aot.MODULE) and p.suffix in (".so", ".pyd")]
         if len(built) != 1:

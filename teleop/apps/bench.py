@@ -99,8 +99,10 @@ def bench_startup(repeat: int) -> None:
         first = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/f"], new, cwd=clone)
         cold = _command_s(["simulate", str(TEST_B), "--duration", "0.1", "--out", f"{tmp}/c"],
                           {**env, "XDG_CACHE_HOME": f"{tmp}/cold-cache"})
+    ahead = subprocess.run([sys.executable, "-c", "from teleop.kernels import aot; aot.exports(''); print(aot.status)"],
+                           capture_output=True, text=True, check=True).stdout.strip()
     print(f"teleop simulate, Test B s2 100 s, whole command, warm cache: median {wall:.2f} s over {repeat} "
-          f"(target <= 1.0 s); a new checkout: its set-up's teleop compile {setup:.1f} s, then its first command "
+          f"(target <= 1.0 s; the kernels compiled ahead of time: {ahead}); a new checkout: its set-up's teleop compile {setup:.1f} s, then its first command "
           f"(0.1 s simulated) {first:.1f} s (target <= 8 s); the first command of a version not compiled ahead "
           f"(it compiles, 0.1 s simulated): {cold:.1f} s")
     _target("teleop simulate 100 s, whole command, warm", wall, 1.0, "s")

@@ -22,6 +22,7 @@ import numpy as np
 
 from netem import loss as lossmod
 from netem import messagelog
+from teleop.kernels.jit import NO_RUNTIME, kernel
 
 QUANTILES = (0.05, 0.5, 0.95, 0.99)
 
@@ -38,10 +39,21 @@ def quantiles_ms(x_s: np.ndarray, sorted_s: np.ndarray | None = None) -> dict:
             "mean": float(np.mean(x)), "max": float(np.max(x))}
 
 
-def _cdf_at_own(s: np.ndarray) -> np.ndarray:
-    """For sorted s, the count of values <= s[i] at each i (searchsorted(s, s, "right"), in one pass)."""
-    last = np.flatnonzero(np.concatenate([s[1:] != s[:-1], [True]]))   # the last index of each run of equals
-    return np.repeat(last + 1, np.diff(last, prepend=-1))
+@kernel(**NO_RUNTIME)
+def _ks_sorted(a, b):
+    """sup |F_a − F_b| of two sorted, non-empty samples: one merge of both, the two empirical
+    distributions compared at each distinct value of either (where the supremum is attained)."""
+    na, nb = a.size, b.size
+    i = j = 0
+    worst = 0.0
+    while i < na or j < nb:
+        x = a[i] if j >= nb or (i < na and a[i] <= b[j]) else b[j]   # the next value of either
+        while i < na and a[i] <= x:
+            i += 1
+        while j < nb and b[j] <= x:
+            j += 1
+        worst = max(worst, abs(i / na - j / nb))   # F_a(x), F_b(x): the counts at or below x
+    return worst
 
 
 def ks_distance(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -49,9 +61,7 @@ def ks_distance(a: np.ndarray, b: np.ndarray) -> float | None:
     point of either)."""
     if a.size == 0 or b.size == 0:
         return None
-    at_a = np.abs(_cdf_at_own(a) / a.size - np.searchsorted(b, a, "right") / b.size)
-    at_b = np.abs(np.searchsorted(a, b, "right") / a.size - _cdf_at_own(b) / b.size)
-    return float(max(np.max(at_a), np.max(at_b)))
+    return float(_ks_sorted(np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)))
 
 
 def mean_burst(lost: np.ndarray) -> float | None:

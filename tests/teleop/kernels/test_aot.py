@@ -67,7 +67,7 @@ def test_a_run_compiled_ahead_imports_no_numba_and_gives_numbas_bits(tmp_path):
                              env=_env(cache, **extra), capture_output=True, text=True, timeout=900, check=False)
         assert out.returncode == 0, out.stderr
         runs[name] = out.stdout.split(" ", 1)
-    assert runs["ahead"][0] == "False" and runs["ahead"][1].startswith("used: 5 exports of B, wave")
+    assert runs["ahead"][0] == "False" and runs["ahead"][1].startswith("used: ") and " exports of B, wave " in runs["ahead"][1]
     assert runs["numba"][0] == "True" and "TELEOP_AOT=off" in runs["numba"][1]
     ahead, jitted = np.load(tmp_path / "ahead.npz"), np.load(tmp_path / "numba.npz")
     assert sorted(ahead.files) == sorted(jitted.files) and len(ahead.files) > 45
