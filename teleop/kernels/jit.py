@@ -30,6 +30,8 @@ import sys
 import types
 from pathlib import Path
 
+from teleop.kernels import aot
+
 # jit's names too (the bench, teleop compile and the tests read them here)
 from teleop.kernels.cache import (  # noqa: F401
     PACKAGES,
@@ -124,7 +126,9 @@ class Kernel:
         return self.dispatcher.targetoptions
 
     def __getattr__(self, name: str):
-        if name.startswith("__") or name in ("py_func", "options", "key", "_dispatcher", "_made_by", "_call"):
+        # Only a public name is the dispatcher's: a probe of another (pickle's, a library's) is not
+        # a reason to import Numba.
+        if name.startswith("_") or name in ("py_func", "options", "key"):
             raise AttributeError(name)
         return getattr(self.dispatcher, name)
 
@@ -132,8 +136,6 @@ class Kernel:
         return self._call(*args)
 
     def _first_call(self, *args):
-        from teleop.kernels import aot
-
         exports = aot.exports(self.key)
         if _recorded is not None:
             self._call = self._recording_call
@@ -154,8 +156,6 @@ class Kernel:
 
 
 def _ahead_or_jit(k: Kernel, exports: dict, *args):
-    from teleop.kernels import aot
-
     fn = exports.get(aot.argument_types(args))
     return fn(*args) if fn is not None else k.dispatcher(*args)
 
