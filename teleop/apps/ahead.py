@@ -85,10 +85,10 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
     module of before in one rename; returns a line saying what was built."""
     import warnings
 
-    where = jit.cache_dir() / aot.DIR
     me = aot.host()
     if me is None:
         raise RuntimeError("this platform has no /proc/cpuinfo to key the module by")
+    where = aot.where(me)
     calls = record(scenario, overrides, settings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # numba.pycc's pending deprecation
@@ -111,7 +111,7 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
             raise RuntimeError(f"numba.pycc left {len(built)} modules in {stage}")
         manifest = {"host": me, "file": built[0].name, "schemes": sorted(settings), "exports": entries}
         (stage / aot.MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-        old = where.with_name(f"{aot.DIR}-old-{os.getpid()}")
+        old = where.with_name(f"{where.name}-old-{os.getpid()}")
         if where.exists():
             where.rename(old)
         stage.rename(where)

@@ -9,9 +9,10 @@ start-up, more than the 100 s run itself.
   Numba's ahead-of-time compiler (numba.pycc) compiles each of those into an export of the module
   `teleop_aot`, for this CPU and with the kernels' own options (KERNEL_OPTIONS: IEEE division).
   It needs a C compiler; without one the commands go on with Numba's cache.
-- **Kept** beside Numba's cache (teleop.kernels.cache.cache_dir() / "aot"), with a manifest: which
-  export is which kernel for which argument types, and the host it was built for (the
-  interpreter, Numba's installation, the CPU). A manifest of another host is not used.
+- **Kept** beside Numba's cache, one directory per host (`where`: cache_dir() / "aot-<host>", the
+  host being the interpreter, Numba's installation and the CPU, so that two interpreters sharing
+  a cache keep a module each), with a manifest: which export is which kernel for which argument
+  types, and the host it was built for (a manifest of another host is not used).
 - **Used** by `Kernel.__call__`: a call whose arguments have the recorded types (`argument_types`:
   dtype, dimensions, layout, writability and alignment of each array, the class of each tuple)
   runs the export; any other call, Numba's dispatcher. The export is the same function compiled
@@ -28,11 +29,12 @@ import json
 import os
 import platform
 import sys
+from pathlib import Path
 
 from teleop.kernels.cache import cache_dir
 
 MODULE = "teleop_aot"
-DIR = "aot"                 # in teleop.kernels.cache.cache_dir()
+DIR = "aot"                 # in teleop.kernels.cache.cache_dir(): DIR-<host> (where)
 MANIFEST = "manifest.json"
 ENV = "TELEOP_AOT"          # "off": every kernel through Numba
 
@@ -59,6 +61,11 @@ def host() -> str | None:
         installs.append((spec.origin, st.st_size, st.st_mtime_ns))
     what = (sys.implementation.cache_tag, sys.version, platform.machine(), installs, cpu)
     return hashlib.sha256(repr(what).encode()).hexdigest()[:16]
+
+
+def where(me: str) -> Path:
+    """The directory of the module built for host `me` (host())."""
+    return cache_dir() / f"{DIR}-{me}"
 
 
 def _type(v):
@@ -104,19 +111,23 @@ def _load() -> dict:
     if "NUMBA_CACHE_DIR" in os.environ:
         status = "not used (NUMBA_CACHE_DIR is set: another cache than this version's)"
         return {}
-    where = cache_dir() / DIR
+    me = host()
+    if me is None:
+        status = "not used: this platform has no /proc/cpuinfo to key the module by"
+        return {}
+    here = where(me)
     try:
-        manifest = json.loads((where / MANIFEST).read_text())
+        manifest = json.loads((here / MANIFEST).read_text())
     except FileNotFoundError:
-        status = f"not built for this version of the sources ({where})"
+        status = f"not built for this version of the sources and this host ({here})"
         return {}
     except (OSError, ValueError) as exc:
-        status = f"not used: {where / MANIFEST} unreadable ({exc})"
+        status = f"not used: {here / MANIFEST} unreadable ({exc})"
         return {}
-    if manifest.get("host") != host():
-        status = f"not used: built for another interpreter, Numba or CPU ({where})"
+    if manifest.get("host") != me:
+        status = f"not used: built for another interpreter, Numba or CPU ({here})"
         return {}
-    path = where / manifest["file"]
+    path = here / manifest["file"]
     try:
         loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
         module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(MODULE, path, loader=loader))
@@ -133,8 +144,11 @@ def _load() -> dict:
 
 def built_schemes() -> set[str]:
     """The schemes whose run the module of this version holds, if it is usable on this host."""
+    me = host()
+    if me is None:
+        return set()
     try:
-        manifest = json.loads((cache_dir() / DIR / MANIFEST).read_text())
+        manifest = json.loads((where(me) / MANIFEST).read_text())
     except (OSError, ValueError):
         return set()
-    return set(manifest.get("schemes", [])) if manifest.get("host") == host() else set()
+    return set(manifest.get("schemes", [])) if manifest.get("host") == me else set()

@@ -131,7 +131,7 @@ def test_a_module_built_for_another_host_or_turned_off_is_not_used(monkeypatch, 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.delenv(aot.ENV, raising=False)
-    where = jit.cache_dir() / aot.DIR
+    where = aot.where(aot.host())
     where.mkdir(parents=True)
     manifest = {"host": "another", "file": "teleop_aot.so", "schemes": ["B"],
                 "exports": [{"kernel": _twice.key, "types": "()", "name": "k0"}]}
