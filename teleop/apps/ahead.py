@@ -1,14 +1,15 @@
 """The build of teleop.kernels.aot's module (`python -m teleop.apps.ahead SCENARIO --setting S ...`,
-which `teleop compile` runs once the kernels are in Numba's cache): a short in-process run of each
-scheme records the kernels it calls from Python and the types of their arguments, and numba.pycc
-compiles each into an export of one extension module, which replaces the module of before in one
-rename. It runs in a process of its own: it imports Numba and its ahead-of-time compiler."""
+which `teleop compile` runs once the kernels are in Numba's cache, with TELEOP_AOT=off and under
+its lock): a short in-process run of each scheme records the kernels it calls from Python and the
+types of their arguments, and numba.pycc compiles each into an export of one extension module,
+whose directory then takes the place of the one of before. It runs in a process of its own: it
+imports Numba and its ahead-of-time compiler."""
 
 import json
 import os
 import shutil
 import sys
-import tempfile
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -27,15 +28,14 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
     from teleop.runners import inprocess
 
     sc = scenario_mod.load(scenario, overrides)
-    jit._recorded = []
+    jit.record_calls(True)   # every kernel, even one called before, records its calls from here
     try:
         for setting in settings:
             inprocess.forget_networks()
             profiles._sine_samples.cache_clear()
             inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S))
-        calls = jit._recorded
     finally:
-        jit._recorded = None
+        calls = jit.record_calls(False)
     seen, out = set(), []
     for k, args in calls:
         types = aot.argument_types(args)
@@ -52,10 +52,13 @@ _IGNORED = {"cache", "inline"}
 
 
 @contextmanager
-def _kernel_flags(kernels: list):
-    """numba.pycc compiles every export with one set of Numba's flags: here each with its kernel's
-    own options (KERNEL_OPTIONS and the kernel's: IEEE division; no reference counting where the
-    kernel has no runtime), by its call to compile_extra."""
+def _as_the_jit_compiles(kernels: list):
+    """numba.pycc compiles every export with one set of Numba's flags, and for a CPU's name alone
+    (the features its model implies, which a virtual machine may not all have): here each export
+    with its kernel's own options (KERNEL_OPTIONS and the kernel's: IEEE division; no reference
+    counting where the kernel has no runtime), by its call to compile_extra, and for this CPU's
+    name and its features as the JIT detects them."""
+    from numba.core import codegen
     from numba.pycc import compiler
 
     options = {}
@@ -73,16 +76,25 @@ def _kernel_flags(kernels: list):
             setattr(own, name, value)
         return base(typingctx, targetctx, func, args, return_type, own, locals=locals, library=library)
 
+    features = codegen.AOTCPUCodegen._customize_tm_features
     compiler.compile_extra = compile_extra
+    codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     try:
         yield
     finally:
         compiler.compile_extra = base
+        codegen.AOTCPUCodegen._customize_tm_features = features
+
+
+def c_compiler() -> str | None:
+    """The C compiler numba.pycc will call ($CC, else cc), if there is one."""
+    return shutil.which(os.environ.get("CC", "cc").split()[0])
 
 
 def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
-    """Compile the kernels `record` finds into this version's module and manifest, replacing any
-    module of before in one rename; returns a line saying what was built."""
+    """Compile the kernels `record` finds into this version's module and manifest, and put the
+    directory in place of the one of before (two renames, the old one removed after; a reader
+    between them finds no module and uses Numba); returns a line saying what was built."""
     import warnings
 
     me = aot.host()
@@ -94,24 +106,31 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
         warnings.simplefilter("ignore")   # numba.pycc's pending deprecation
         from numba.pycc import CC
     where.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix="aot-", dir=where.parent))
+    for left in where.parent.glob(f".{where.name}-*"):   # a build or a swap killed half-way
+        shutil.rmtree(left, ignore_errors=True)
+    token = uuid.uuid4().hex[:12]
+    stage = where.with_name(f".{where.name}-{token}")
+    stage.mkdir()
     try:
-        cc = CC(aot.MODULE)
+        module = f"{aot.MODULE}_{token}"   # its own name: a reader never pairs it with another manifest
+        cc = CC(module)
         cc.output_dir, cc.target_cpu, cc.verbose = str(stage), "host", False
         entries = []
         for i, (k, types, args) in enumerate(calls):
             d = k.dispatcher
-            signature = d.overloads[tuple(d.typeof_pyval(a) for a in args)].signature
-            cc.export(f"k{i}", signature)(k.py_func)
+            argtypes = tuple(d.typeof_pyval(a) for a in args)
+            d.compile(argtypes)   # the overload of exactly these types (a call may have run a converted one)
+            cc.export(f"k{i}", d.overloads[argtypes].signature)(k.py_func)
             entries.append({"kernel": k.key, "types": types, "name": f"k{i}"})
-        with _kernel_flags([k for k, _, _ in calls]):
+        with _as_the_jit_compiles([k for k, _, _ in calls]):
             cc.compile()
-        built = [p for p in stage.iterdir() if p.name.startswith(aot.MODULE) and p.suffix in (".so", ".pyd")]
+        built = [p for p in stage.iterdir() if p.name.startswith(module) and p.suffix in (".so", ".pyd")]
         if len(built) != 1:
             raise RuntimeError(f"numba.pycc left {len(built)} modules in {stage}")
-        manifest = {"host": me, "file": built[0].name, "schemes": sorted(settings), "exports": entries}
+        manifest = {"format": aot.FORMAT, "host": me, "module": module, "file": built[0].name,
+                    "schemes": sorted(settings), "exports": entries}
         (stage / aot.MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-        old = where.with_name(f"{where.name}-old-{os.getpid()}")
+        old = where.with_name(f".{where.name}-old-{token}")
         if where.exists():
             where.rename(old)
         stage.rename(where)

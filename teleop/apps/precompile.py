@@ -133,12 +133,20 @@ def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], j
 
 
 def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> str:
-    """teleop.kernels.aot's build of `settings`, in a process of its own (it imports Numba and its
-    ahead-of-time compiler); returns its line, or raises RuntimeError with its last lines of error."""
+    """teleop.apps.ahead's build of `settings`, in a process of its own (it imports Numba and its
+    ahead-of-time compiler; TELEOP_AOT=off: it loads no module of before) and under the cache's
+    lock (one build at a time); returns its line, or raises RuntimeError with its last lines of
+    error (at once where there is no C compiler)."""
+    from teleop.apps import ahead
+    from teleop.kernels import aot
+
+    if ahead.c_compiler() is None:
+        raise RuntimeError(f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH")
     sets = [a for o in overrides for a in ("--set", o)]
     cmd = [sys.executable, "-m", "teleop.apps.ahead", str(scenario), *sets,
            *(a for s in settings for a in ("--setting", s))]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    with _locked():
+        out = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, aot.ENV: "off"})
     if out.returncode != 0:
         tail = "\n".join(out.stderr.strip().splitlines()[-3:])
         raise RuntimeError(tail or f"status {out.returncode}")

@@ -28,6 +28,7 @@ import inspect
 import os
 import sys
 import types
+import weakref
 from pathlib import Path
 
 from teleop.kernels import aot
@@ -88,8 +89,20 @@ NO_RUNTIME = {"_nrt": False}
 # arithmetic). No run divided by zero (it would have stopped): the same bits.
 KERNEL_OPTIONS = {"cache": True, "error_model": "numpy"}
 
-# While set (teleop.kernels.aot.build), the calls from Python of every kernel: (kernel, args).
+# While set (record_calls), the calls from Python of every kernel: (kernel, args).
 _recorded: list | None = None
+_made: "weakref.WeakSet[Kernel]" = weakref.WeakSet()   # every Kernel (record_calls resets their calls)
+
+
+def record_calls(on: bool) -> list:
+    """Start (on) or stop recording the calls from Python of every kernel (teleop/apps/ahead.py);
+    stopping returns them, [(kernel, args)]. Either way each kernel decides afresh at its next
+    call how to run it."""
+    global _recorded
+    calls, _recorded = _recorded or [], ([] if on else None)
+    for k in list(_made):
+        k._call = k._first_call
+    return calls
 
 
 class Kernel:
@@ -102,11 +115,13 @@ class Kernel:
     `signatures`, `inspect_asm`)."""
 
     def __init__(self, py_func, options: dict, made_by: tuple | None = None):
+        functools.update_wrapper(self, py_func, updated=())   # its name, module, docstring, __wrapped__
         self.py_func, self.options = py_func, dict(options)
         self.key = f"{py_func.__module__}.{py_func.__qualname__}"
         self._dispatcher = None
         self._made_by = made_by   # (template, tag, options, bindings) of a specialized kernel: its pickle
         self._call = self._first_call
+        _made.add(self)
 
     def __repr__(self) -> str:
         return f"<kernel {self.key}>"
@@ -114,7 +129,7 @@ class Kernel:
     @property
     def dispatcher(self):
         if self._dispatcher is None:
-            self._dispatcher = _numba().njit(**KERNEL_OPTIONS, **self.options)(self.py_func)
+            self._dispatcher = _numba().njit(**{**KERNEL_OPTIONS, **self.options})(self.py_func)
         return self._dispatcher
 
     @property
@@ -132,32 +147,47 @@ class Kernel:
             raise AttributeError(name)
         return getattr(self.dispatcher, name)
 
-    def __call__(self, *args):
-        return self._call(*args)
+    def __call__(self, *args, **kws):
+        return self._call(*args, **kws) if kws else self._call(*args)
 
-    def _first_call(self, *args):
-        exports = aot.exports(self.key)
+    def _first_call(self, *args, **kws):
         if _recorded is not None:
             self._call = self._recording_call
-        elif exports:
-            self._call = functools.partial(_ahead_or_jit, self, exports)
         else:
-            self._call = self.dispatcher
-        return self._call(*args)
+            exports = aot.exports(self.key)
+            self._call = functools.partial(_ahead_or_jit, self, exports) if exports else self.dispatcher
+        return self._call(*args, **kws)
 
-    def _recording_call(self, *args):
-        _recorded.append((self, args))
-        return self.dispatcher(*args)
+    def _recording_call(self, *args, **kws):
+        if not kws:
+            _recorded.append((self, args))
+        return self.dispatcher(*args, **kws)
 
     def __reduce__(self):
         if self._made_by is not None:
             return _respecialize, self._made_by
-        return _module_kernel, (self.py_func.__module__, self.py_func.__qualname__)
+        try:
+            named = _module_kernel(self.py_func.__module__, self.py_func.__qualname__)
+        except (ImportError, AttributeError):
+            named = None
+        if named is self:
+            return _module_kernel, (self.py_func.__module__, self.py_func.__qualname__)
+        import cloudpickle  # Dask's; only a kernel not reachable by its name needs it
+
+        return _kernel_by_value, (cloudpickle.dumps(self.py_func), self.options)
 
 
-def _ahead_or_jit(k: Kernel, exports: dict, *args):
-    fn = exports.get(aot.argument_types(args))
-    return fn(*args) if fn is not None else k.dispatcher(*args)
+def _kernel_by_value(py_func: bytes, options: dict) -> "Kernel":
+    """A kernel pickled with its function (cloudpickle's bytes of it); not cached on disk: a
+    function rebuilt from its bytes has no source file to key the cache by."""
+    import pickle
+
+    return Kernel(pickle.loads(py_func), {**options, "cache": False})
+
+
+def _ahead_or_jit(k: Kernel, exports: dict, *args, **kws):
+    fn = None if kws else exports.get(aot.argument_types(args))
+    return fn(*args) if fn is not None else k.dispatcher(*args, **kws)
 
 
 def _module_kernel(module: str, qualname: str) -> Kernel:
@@ -184,20 +214,25 @@ def specialize(template, tag: str, options: dict | None = None, **bindings):
 
     Numba freezes globals when compiling, so each binding set is its own compiled function; its
     name `<template>__<tag>_<digest>` keeps the cache entries apart (the cache is keyed by name
-    and source file) and the digest, of the source files of the bound kernels, recompiles it when
-    one outside this project's packages (a third-party scheme) changes. The same template, tag,
+    and source file) and the digest, of the bound kernels' names and source files and of the
+    bound constants' values, recompiles it when one of them changes (a third-party scheme's law,
+    which a bound tick names). The same template, tag,
     options and bindings twice in a process are the same Kernel.
     """
     digest = hashlib.sha256()
     for name in sorted(bindings):
-        py_func = getattr(bindings[name], "py_func", None)
+        bound = bindings[name]
         digest.update(name.encode())
-        if py_func is not None:
-            digest.update(Path(inspect.getfile(py_func)).read_bytes())
+        if isinstance(bound, Kernel):   # its name (a specialized one's names its own bindings) and its file
+            digest.update(bound.key.encode())
+            digest.update(Path(inspect.getfile(bound.py_func)).read_bytes())
+        elif getattr(bound, "py_func", None) is not None:
+            digest.update(Path(inspect.getfile(bound.py_func)).read_bytes())
+        else:   # a constant: Numba freezes its value into the code
+            digest.update(f"{type(bound).__qualname__}:{bound!r}".encode())
     qualname = f"{template.__qualname__}__{tag}_{digest.hexdigest()[:12]}"
-    key = (f"{template.__module__}.{qualname}", tuple(sorted((options or {}).items())),
-           tuple((name, b if isinstance(b, (bool, int, float, str)) else id(b))
-                 for name, b in sorted(bindings.items())))
+    key = (f"{template.__module__}.{qualname}", repr(sorted((options or {}).items())),
+           tuple((name, id(b) if isinstance(b, Kernel) else (type(b), repr(b))) for name, b in sorted(bindings.items())))
     if key not in _specialized:
         namespace = dict(template.__globals__)
         namespace.update(bindings)

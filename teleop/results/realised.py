@@ -42,12 +42,15 @@ def quantiles_ms(x_s: np.ndarray, sorted_s: np.ndarray | None = None) -> dict:
 @kernel(**NO_RUNTIME)
 def _ks_sorted(a, b):
     """sup |F_a − F_b| of two sorted, non-empty samples: one merge of both, the two empirical
-    distributions compared at each distinct value of either (where the supremum is attained)."""
+    distributions compared at each distinct value of either (where the supremum is attained),
+    up to the first NaN."""
     na, nb = a.size, b.size
     i = j = 0
     worst = 0.0
     while i < na or j < nb:
         x = a[i] if j >= nb or (i < na and a[i] <= b[j]) else b[j]   # the next value of either
+        if x != x:   # NaN, sorted last: no value is at or below it (and the merge would not move)
+            break
         while i < na and a[i] <= x:
             i += 1
         while j < nb and b[j] <= x:

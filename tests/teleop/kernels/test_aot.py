@@ -23,18 +23,22 @@ ROOT = Path(__file__).resolve().parents[3]
 TEST_B = ROOT / "scenarios" / "test_b.toml"
 
 RUN = """
+import json
 import sys
 import numpy as np
 from teleop.config import scenario, system
 from teleop.kernels import aot, jit
 from teleop.runners import inprocess
 sc = scenario.load(sys.argv[1], [])
-arrays = {}
+arrays, metrics = {}, {}
 for setting in ("B", "wave"):
     result = inprocess.simulate(system.spec(sc, "s2", setting, duration_s=2.0))
     arrays.update({f"{setting}_{k}": v for k, v in result.trajectory.items()})
+    metrics[setting] = {k: v for k, v in result.metrics.items() if k != "events"}
 np.savez(sys.argv[2], **arrays)
-print(jit.numba_imported(), aot.status)
+with open(sys.argv[2] + ".json", "w") as fh:
+    json.dump(metrics, fh, sort_keys=True)
+print("numba" in sys.modules, aot.status)
 """
 
 
@@ -72,6 +76,8 @@ def test_a_run_compiled_ahead_imports_no_numba_and_gives_numbas_bits(tmp_path):
     ahead, jitted = np.load(tmp_path / "ahead.npz"), np.load(tmp_path / "numba.npz")
     assert sorted(ahead.files) == sorted(jitted.files) and len(ahead.files) > 45
     assert [k for k in ahead.files if ahead[k].tobytes() != jitted[k].tobytes()] == []
+    # the metrics (the link reports' KS distance among them, an export too), to the last digit
+    assert (tmp_path / "ahead.npz.json").read_text() == (tmp_path / "numba.npz.json").read_text()
 
 
 ARRAYS = st.builds(
@@ -133,11 +139,12 @@ def test_a_module_built_for_another_host_or_turned_off_is_not_used(monkeypatch, 
     monkeypatch.delenv(aot.ENV, raising=False)
     where = aot.where(aot.host())
     where.mkdir(parents=True)
-    manifest = {"host": "another", "file": "teleop_aot.so", "schemes": ["B"],
+    manifest = {"format": aot.FORMAT, "host": "another", "module": "teleop_aot_x", "file": "teleop_aot_x.so",
+                "schemes": ["B"],
                 "exports": [{"kernel": _twice.key, "types": "()", "name": "k0"}]}
     (where / aot.MANIFEST).write_text(json.dumps(manifest))
     monkeypatch.setattr(aot, "_exports", None)
-    assert aot.exports(_twice.key) == {} and "another interpreter, Numba or CPU" in aot.status
+    assert aot.exports(_twice.key) == {} and "another interpreter, Numba, CPU" in aot.status
     assert aot.built_schemes() == set()
     (where / aot.MANIFEST).write_text(json.dumps({**manifest, "host": aot.host()}))
     assert aot.built_schemes() == {"B"}
@@ -148,6 +155,26 @@ def test_a_module_built_for_another_host_or_turned_off_is_not_used(monkeypatch, 
     assert aot.exports(_twice.key) == {} and aot.status == f"not used ({aot.ENV}=off)"
 
 
+def test_a_damaged_manifest_or_numbas_own_settings_leave_every_kernel_to_numba(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    for name in ("NUMBA_CACHE_DIR", aot.ENV, *aot.NUMBA_SETTINGS):
+        monkeypatch.delenv(name, raising=False)
+    where = aot.where(aot.host())
+    where.mkdir(parents=True)
+    for text in ("[1, 2]", json.dumps({"format": aot.FORMAT, "host": aot.host()}), "{"):
+        (where / aot.MANIFEST).write_text(text)
+        monkeypatch.setattr(aot, "_exports", None)
+        assert aot.exports(_twice.key) == {} and aot.status.startswith("not used")
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    monkeypatch.setattr(aot, "_exports", None)
+    assert aot.exports(_twice.key) == {} and "NUMBA_DISABLE_JIT set" in aot.status
+
+
+def test_a_kernel_keeps_its_functions_name_and_takes_keywords():
+    assert _twice.__name__ == "_twice" and _twice.__wrapped__ is _twice.py_func
+    assert _twice(x=2.0) == 4.0
+
+
 def test_kernels_pickle_as_themselves():
     from teleop import schemes
     from teleop.runners import inprocess
@@ -155,6 +182,9 @@ def test_kernels_pickle_as_themselves():
     run = inprocess.run_kernel(schemes.get("B"))
     assert pickle.loads(pickle.dumps(run)) is run
     assert pickle.loads(pickle.dumps(_twice)) is _twice
+    made = jit.Kernel(_twice.py_func, {})   # not the module's kernel of that name: by value
+    again = pickle.loads(pickle.dumps(made))
+    assert again is not made and again.key == made.key and again(1.0) == 2.0
 
 
 def test_teleop_compile_goes_on_when_nothing_can_be_compiled_ahead(monkeypatch, capsys, tmp_path):

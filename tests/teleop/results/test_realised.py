@@ -26,3 +26,9 @@ def test_the_ks_distance_is_the_supremum_at_the_sample_points_to_the_bit(a, b):
 def test_the_ks_distance_of_disjoint_samples_is_one_and_of_an_empty_one_none():
     assert realised.ks_distance(np.array([1.0, 2.0]), np.array([3.0])) == 1.0
     assert realised.ks_distance(np.array([]), np.array([3.0])) is None
+
+
+def test_the_ks_distance_stops_at_nan_rather_than_loop():
+    """A NaN sorts last; the merge ends there (with its counts over the whole samples)."""
+    assert realised.ks_distance(np.array([1.0, np.nan]), np.array([1.0, 2.0])) == 0.5
+    assert realised.ks_distance(np.array([np.nan]), np.array([np.nan])) == 0.0
