@@ -139,21 +139,9 @@ def _load_module() -> dict:
     if "NUMBA_CACHE_DIR" in os.environ:
         status = "not used (NUMBA_CACHE_DIR is set: another cache than this version's)"
         return {}
-    me = host()
-    if me is None:
-        status = "not used: this platform has no /proc/cpuinfo to key the module by"
-        return {}
-    here = where(me)
-    try:
-        manifest = json.loads((here / MANIFEST).read_text())
-    except FileNotFoundError:
-        status = f"not built for this version of the sources and this host ({here})"
-        return {}
-    except (OSError, ValueError) as exc:
-        status = f"not used: {here / MANIFEST} unreadable ({exc})"
-        return {}
-    if manifest.get("format") != FORMAT or manifest.get("host") != me:
-        status = f"not used: built for another interpreter, Numba, CPU or layout ({here})"
+    manifest, here = _manifest()
+    if manifest is None:
+        status = here
         return {}
     # The module's name is the build's own (teleop_aot_<token>, in the manifest): a manifest read
     # before a rebuild replaced the directory names a file the new one does not hold, so it fails
@@ -174,14 +162,24 @@ def _load_module() -> dict:
     return table
 
 
-def built_schemes() -> set[str]:
-    """The schemes whose run the module of this version holds, if it is usable on this host."""
+def _manifest() -> tuple[dict | None, Path | str]:
+    """(this host's manifest, its directory), or (None, why there is none usable here)."""
     me = host()
     if me is None:
-        return set()
+        return None, "not used: this platform has no /proc/cpuinfo to key the module by"
+    here = where(me)
     try:
-        manifest = json.loads((where(me) / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return set()
-    usable = isinstance(manifest, dict) and manifest.get("format") == FORMAT and manifest.get("host") == me
-    return set(manifest.get("schemes", [])) if usable else set()
+        manifest = json.loads((here / MANIFEST).read_text())
+    except FileNotFoundError:
+        return None, f"not built for this version of the sources and this host ({here})"
+    except (OSError, ValueError) as exc:
+        return None, f"not used: {here / MANIFEST} unreadable ({exc})"
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or manifest.get("host") != me:
+        return None, f"not used: built for another interpreter, Numba, CPU or layout ({here})"
+    return manifest, here
+
+
+def built_schemes() -> set[str]:
+    """The schemes whose run the module of this version holds, if it is usable on this host."""
+    manifest, _ = _manifest()
+    return set(manifest.get("schemes", [])) if manifest is not None else set()

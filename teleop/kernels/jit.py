@@ -72,11 +72,6 @@ def _numba():
     return _numba_module
 
 
-def numba_imported() -> bool:
-    """Whether this process has needed Numba so far (a run of kernels compiled ahead does not)."""
-    return _numba_module is not None
-
-
 # Options of a kernel compiled without Numba's runtime (NRT): it pays no reference count per array
 # it touches (they were most of a tick's time: docs/performance.md) and cannot allocate (Numba
 # refuses to compile an allocation in it), so its caller allocates what it works in. The per-tick
