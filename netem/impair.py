@@ -214,7 +214,7 @@ def schedule_all(sizes, lost, period_ns, seed, stream, dcode, dparams, dkt, dkd,
     return out
 
 
-@kernel(**NO_RUNTIME)
+@kernel(**NO_RUNTIME, nogil=True)   # a run's two directions are decided at once (teleop/runners/inprocess.py)
 def _schedule_all(sizes, lost, period_ns, seed, stream, dcode, dparams, dkt, dkd, ip, ist, fst, out):
     for j in range(sizes.shape[0]):
         schedule(j, j * period_ns, sizes[j], lost[j], seed, stream, dcode, dparams, dkt, dkd, ip, ist, fst, out[j])

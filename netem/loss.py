@@ -59,7 +59,7 @@ def loss_mask(code, params, seed, stream, windows, n, period_ns) -> np.ndarray:
     return out
 
 
-@kernel(**NO_RUNTIME)
+@kernel(**NO_RUNTIME, nogil=True)   # a run's two directions are decided at once (teleop/runners/inprocess.py)
 def _loss_mask(code, params, seed, stream, windows, period_ns, chain, out):
     for j in range(out.shape[0]):
         out[j] = is_lost(code, params, seed, stream, j, (j * period_ns) * 1e-9, windows, chain)

@@ -20,8 +20,9 @@ WARM_DURATION_S = 2.0   # simulated seconds of each recording run: long enough f
 
 
 def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tuple]:
-    """The kernels a short in-process run of each setting calls from Python, each with the
-    arguments of one call per set of argument types: [(kernel, argument types, args)]."""
+    """The kernels a short in-process run of each setting calls from Python (in one thread and in
+    two), each with the arguments of one call per set of argument types: [(kernel, argument types,
+    args)]."""
     from netem import profiles
     from teleop.config import scenario as scenario_mod
     from teleop.config import system
@@ -31,9 +32,10 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
     jit.record_calls(True)   # every kernel, even one called before, records its calls from here
     try:
         for setting in settings:
-            inprocess.forget_networks()
-            profiles._sine_samples.cache_clear()
-            inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S))
+            for threads in (1, 2):   # the run in one thread, and the sites in a thread each
+                inprocess.forget_networks()
+                profiles._sine_samples.cache_clear()
+                inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S), threads=threads)
     finally:
         calls = jit.record_calls(False)
     seen, out = set(), []
@@ -46,8 +48,9 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
 
 
 # The kernel options an export is compiled with as its dispatcher compiles them ("inline" only
-# concerns a kernel's callers); any other option is refused rather than left out.
-_AS_FLAGS = {"_nrt": "nrt", "error_model": "error_model"}
+# concerns a kernel's callers; "nogil": its wrapper releases the GIL around the call); any other
+# option is refused rather than left out.
+_AS_FLAGS = {"_nrt": "nrt", "error_model": "error_model", "nogil": "release_gil"}
 _IGNORED = {"cache", "inline"}
 
 

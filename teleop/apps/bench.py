@@ -44,29 +44,41 @@ def print_targets() -> None:
         print(f"  {figure:<{width}}  {got:>12}  {target:>14}  {verdict}")
 
 
-def _lone_run(rs) -> None:
+def _lone_run(rs, threads: int = 1) -> float:
     """simulate(rs) as a lone command meets it: nothing a run before it decided is kept (its
-    network, its sine profiles' samplings)."""
+    network, its sine profiles' samplings). Returns its wall time [s]."""
     from netem import profiles
 
     runner.forget_networks()
     profiles._sine_samples.cache_clear()
-    runner.simulate(rs)
+    t0 = time.perf_counter()
+    runner.simulate(rs, threads=threads)
+    return time.perf_counter() - t0
 
 
 def bench_inprocess(repeat: int) -> None:
     sc = scenario.load(SCENARIOS / "test_b.toml")
     rs = system.spec(sc, "s2", "B")
-    runner.simulate(system.spec(sc, "s2", "B", duration_s=0.1))  # load the compiled kernels
-    wall = median_s(lambda: _lone_run(rs), repeat)
+    for threads in (1, 2):   # load the compiled kernels
+        runner.simulate(system.spec(sc, "s2", "B", duration_s=0.1), threads=threads)
+    # One thread and two (what `teleop simulate` runs on this machine), alternated: the host's swings
+    # fall on both alike.
+    walls = {1: [], 2: []}
+    for _ in range(repeat):
+        for threads in walls:
+            walls[threads].append(_lone_run(rs, threads))
+    wall, one = statistics.median(walls[2]), statistics.median(walls[1])
     fine = scenario.load(SCENARIOS / "test_b.toml", [f"run.substeps={2 * sc.run.substeps}"])
     m1 = runner.simulate(rs).metrics
     m2 = runner.simulate(system.spec(fine, "s2", "B")).metrics
     worst = max(abs(m1[k] - m2[k]) / abs(m2[k]) for k in ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w"))
     print(f"in-process Test B s2, {rs.duration_s:g} s at h = {1e3 / sc.run.exchange_hz / sc.run.substeps:g} ms: "
-          f"median {wall:.3f} s wall over {repeat} runs = {rs.duration_s / wall:.0f}x real time "
-          f"(target <= 0.20 s); halving h moves the Figure 8 metrics by at most {100 * worst:.3f} % (target < 1 %)")
-    _target("in-process 100 s Test B s2 (simulate())", wall, 0.20, "s", ".3f")
+          f"simulate(threads=2), each site in a thread of its own, median {wall:.3f} s wall over {repeat} runs = "
+          f"{rs.duration_s / wall:.0f}x real time (target <= 0.20 s); in one thread {one:.3f} s (ratio "
+          f"{one / wall:.2f}, alternated); halving h moves the Figure 8 metrics by at most {100 * worst:.3f} % "
+          f"(target < 1 %)")
+    _target("in-process 100 s Test B s2 (simulate(threads=2))", wall, 0.20, "s", ".3f")
+    RESULTS.append(("in-process 100 s Test B s2 in one thread (reference)", f"{one:.3f} s", "-", True))
 
 
 def _command_s(args: list[str], env: dict | None = None, cwd: Path | None = None) -> float:
@@ -115,7 +127,7 @@ def bench_startup(repeat: int) -> None:
 def bench_schemes(repeat: int) -> None:
     """The in-process 100 s run of Test B s2 under every built-in scheme: a scheme's laws are
     compiled into the run (teleop/schemes), so the paper's scheme (B) runs at the speed of the
-    inprocess row, and the others at theirs."""
+    inprocess row's one thread, and the others at theirs (in one thread)."""
     from teleop import schemes
 
     sc = scenario.load(SCENARIOS / "test_b.toml")

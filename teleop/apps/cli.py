@@ -147,7 +147,7 @@ def cmd_simulate(args) -> int:
 
     _compiling(args)
     t0 = time.perf_counter()
-    result = runner.simulate(rs, args.run_id)
+    result = runner.simulate(rs, args.run_id, args.threads or runner.default_threads())
     elapsed = time.perf_counter() - t0
     if args.figures or args.rerun.mode != "off":
         started()   # figures and recordings make objects in cycles, as long as the run (teleop.errors.started)
@@ -409,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the run id; with rate= it sets the messages' wire size (a lockstep launch with the same id "
                         "imposes the same); default simulate")
     _out_args(p)
+    p.add_argument("--threads", type=int, choices=(1, 2),
+                   help="2: each site in a thread of its own, where the delays let them run apart (the same "
+                        "results); default 2 where this process may use two CPUs or more, else 1")
     p.add_argument("--figures", action="store_true",
                    help="also draw evolution.png (Figures 5-6), weights.png (Figure 7) and path.png")
     add_rerun_args(p, default="off")

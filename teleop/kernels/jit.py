@@ -200,6 +200,37 @@ def kernel(fn=None, **options):
     return Kernel(fn, options)
 
 
+class Intrinsic:
+    """A function written in LLVM IR for kernels to call (numba.extending.intrinsic), made the
+    first time a kernel that calls it is compiled: `define` imports what it needs of Numba and
+    returns the intrinsic, which Numba types by `_numba_type_`."""
+
+    def __init__(self, define):
+        functools.update_wrapper(self, define, updated=())
+        self._define, self._made = define, None
+
+    def __repr__(self) -> str:
+        return f"<intrinsic {self._define.__module__}.{self._define.__qualname__}>"
+
+    @property
+    def made(self):
+        if self._made is None:
+            _numba()
+            self._made = self._define()
+        return self._made
+
+    @property
+    def _numba_type_(self):
+        from numba.core.registry import cpu_target
+
+        made = self.made
+        cpu_target.typing_context.refresh()   # the registry it was declared in, since Numba's last refresh
+        return cpu_target.typing_context.resolve_value_type(made)
+
+    def __call__(self, *args):
+        raise TypeError(f"{self!r} is LLVM IR for kernels; Python cannot call it")
+
+
 _specialized: dict[tuple, Kernel] = {}   # by name, options and bindings
 
 

@@ -9,13 +9,23 @@ Per exchange tick j (time t_j = j·period), exactly as the networked sites do it
    the first, it holds zero (the empty delay line of SPEC §6) or the other's initial state;
 3. each site integrates its plant and controller to t_{j+1}: one call of teleop.link.exchange (supervise,
    leader_tick or follower_tick, record), the same call a networked site makes.
+
+A site's tick j needs of the other only the messages released by t_j, which the other sent a
+delay earlier, so the two sites need not run tick by tick side by side: each may run ahead of the
+other by as many ticks as the link's delay allows (`_runnable`). In one thread (`_run`) they take
+turns, each running every tick it may; with threads=2 (`teleop simulate` on two cores or more)
+each runs in a thread of its own (`_site_thread`), publishing its progress as it goes
+(teleop/kernels/atomic.py). A site computes the same ticks from the same messages either way, so
+every run is the same bits in one thread or two, and the same as a networked site's.
 """
 
 import collections
 import copy
 import hashlib
+import os
 import pickle
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +36,7 @@ from netem import impair
 from netem.loss import STREAMS, loss_mask
 from teleop.config import system
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
+from teleop.kernels.atomic import load_acquire, store_release
 from teleop.kernels.jit import NO_RUNTIME, kernel, specialize
 from teleop.link import supervision as sv
 from teleop.link.exchange import ARRIVED_WIDTH, CHAN_WIDTH, exchanges, law_tag, tick_time
@@ -34,6 +45,12 @@ from teleop.results import realised, trajectory
 from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
 
 MAX_EVENTS = 4096
+# Where each site publishes how many of its ticks it has run, in a `progress` array (leader, follower):
+# 64 bytes apart, so that one site's publishing does not take the cache line the other writes.
+PROGRESS = (0, 8)
+# Every PUBLISH ticks (and at a call's last): the other thread, when it waits, reads the cache line
+# a site publishes in, which then has to come back for the next; once a tick, that was 40 % of it.
+PUBLISH = 16
 
 
 @kernel
@@ -72,73 +89,211 @@ def _event(events, n_events, t, site, ev):
         n_events[0] = k + 1
 
 
-def _run(n_ticks, period_ns, n_sub,
-         x_m, c_m, pp_m, sp_m, lp_m, tau_h_w, sv_m,
-         s_f, c_f, pp_f, sp_f, lp_f, f_e_w, sv_f,
-         p1, p2, rel1, rel2, order1, order2, drop1, drop2, hold_initial, alive,
-         rec_m, rec_f, events, n_events, counts1, counts2, work):
-    """The whole run, both sites; LEADER_EXCHANGE and FOLLOWER_EXCHANGE (the scheme's, from
-    teleop.link.exchange.exchanges) are bound by `run_kernel`. Compiled without Numba's runtime,
-    as the exchanges are: `work` (see `workspace`) holds every array it needs. alive: what the
-    exchanges are told of the peer's liveliness, True (in-process nothing can die); an argument,
-    not the constant, so that Numba types it as a networked site's (a bool, not the literal True)
-    and one compiled exchange serves both."""
-    (msg_m, msg_f, remote_at_f, remote_at_l, chan_m, chan_f, sup_m, kf_m, sup_f, kf_f, arrived_m, arrived_f,
-     used_m, used_f, ev) = work
-    h = period_ns * 1e-9 / n_sub
+@kernel(inline="always")
+def _runnable(earliest, other_done, period_ns, n_ticks):
+    """How many of its ticks a site may have run while the other has run `other_done`: every tick
+    before the first release of a message the other has not sent yet. The other's tick k−1 writes
+    its message k, so messages 0..other_done exist; earliest[m] is the first release of any message
+    from m on (earliest[0] is the first of all), and tick j takes those released by t_j."""
+    if other_done + 1 >= earliest.shape[0]:
+        return n_ticks
+    return min(n_ticks, (earliest[other_done + 1] + period_ns - 1) // period_ns)
+
+
+@kernel(**NO_RUNTIME)
+def _start(x_m, sp_m, s_f, sp_f, hold_initial, remote_at_l, remote_at_f, msg_m, msg_f):
+    """Before tick 0: each site's first message (its state at t_0), and, with hold_initial, what
+    each holds of the other before the first arrives (the other's initial state)."""
     if hold_initial:
         lsite.outgoing(x_m, sp_m, remote_at_f)
         fsite.outgoing(s_f, sp_f, remote_at_l)
     lsite.outgoing(x_m, sp_m, msg_m[0])
     fsite.outgoing(s_f, sp_f, msg_f[0])
-    held_m = -1
-    held_f = -1
-    due_m = -1
-    due_f = -1
-    next_m = 0
-    next_f = 0
-    for j in range(n_ticks):
+
+
+def _site_ticks(j0, j1, done, period_ns, n_sub, state, c, pp, sp, lp, windows, par, delay, rel, order, drop,
+                msgs_in, msgs_out, alive, cursor, counts, events, n_events, rec, held, chan, sup, kf, arrived, used,
+                ev):
+    """One site's ticks j0..j1−1 (EXCHANGE, the site's, and SITE, 0 for the leader and 1 for the
+    follower, are bound by `site_kernels`): receive what the other's messages (msgs_in) release by
+    t_j, run the exchange, note its event, and publish how many ticks it has run (in
+    done[PROGRESS[site]], with store_release: its messages are written before) every PUBLISH ticks
+    and at the last. cursor = [position in order, held, due] between calls. The other site must
+    have run every tick whose message one of these takes (`_runnable`); the two sites share
+    nothing else, so they may run in either order or at once. alive: True (in-process nothing
+    dies), an argument so that Numba types it as a networked site's (a bool, not a literal) and
+    one compiled exchange serves both."""
+    h = period_ns * 1e-9 / n_sub
+    mine = PROGRESS[int(SITE)]
+    p, got, due = cursor[0], cursor[1], cursor[2]
+    for j in range(j0, j1):
         t_ns = j * period_ns
         t0 = tick_time(j, period_ns)
-        next_m, held_m, due_m, n_m = _receive(j, period_ns, rel2, drop2, order2, msg_m, next_m, held_m, due_m,
-                                              arrived_m, counts2)
-        next_f, held_f, due_f, n_f = _receive(j, period_ns, rel1, drop1, order1, msg_f, next_f, held_f, due_f,
-                                              arrived_f, counts1)
-        age_f = (t_ns - held_f * period_ns) * 1e-9 if held_f >= 0 else np.nan
-        age_m = (t_ns - held_m * period_ns) * 1e-9 if held_m >= 0 else np.nan
-        LEADER_EXCHANGE(arrived_f, n_f, remote_at_l, x_m, c_m, pp_m, sp_m, lp_m, tau_h_w, sv_m, sup_m, kf_m, chan_m, t0, h,
-                        n_sub, alive, p1[0], p1[1], p1[2], p1[3], age_f, float(due_f), used_m, ev, rec_m[j], msg_m[j + 1])
-        _event(events, n_events, t0, 0, ev)
-        FOLLOWER_EXCHANGE(arrived_m, n_m, remote_at_f, s_f, c_f, pp_f, sp_f, lp_f, f_e_w, sv_f, sup_f, kf_f, chan_f, t0, h,
-                          n_sub, alive, p2[0], p2[1], p2[2], p2[3], age_m, float(due_m), used_f, ev, rec_f[j], msg_f[j + 1])
-        _event(events, n_events, t0, 1, ev)
+        p, got, due, n = _receive(j, period_ns, rel, drop, order, msgs_in, p, got, due, arrived, counts)
+        age = (t_ns - got * period_ns) * 1e-9 if got >= 0 else np.nan
+        EXCHANGE(arrived, n, held, state, c, pp, sp, lp, windows, par, sup, kf, chan, t0, h, n_sub, alive,
+                 delay[0], delay[1], delay[2], delay[3], age, float(due), used, ev, rec[j], msgs_out[j + 1])
+        _event(events, n_events, t0, SITE, ev)
+        if (j + 1) % PUBLISH == 0 or j + 1 == j1:
+            store_release(done, mine, j + 1)
+    cursor[0], cursor[1], cursor[2] = p, got, due
 
 
-def workspace(n_ticks: int, sv_m, sv_f) -> tuple:
-    """Every array `_run` works in: the messages each site sent (row j: the body sent at t_j;
-    leader → follower through d2, follower → leader through d1), what each holds of the other,
-    the channel energies, the supervisors' and estimators' states, the delivered rows of a tick
-    (room for every message: a link that comes back releases its backlog in one tick; only the
-    rows a burst uses are ever touched), what the laws get, the event slot."""
-    sup_m, kf_m = sv.new_state(sv_m)
-    sup_f, kf_f = sv.new_state(sv_f)
-    return (np.empty((n_ticks + 1, BODY_WIDTH)), np.empty((n_ticks + 1, BODY_WIDTH)), np.zeros(BODY_WIDTH),
-            np.zeros(BODY_WIDTH), np.zeros(CHAN_WIDTH), np.zeros(CHAN_WIDTH), sup_m, kf_m, sup_f, kf_f,
-            np.empty((n_ticks + 1, ARRIVED_WIDTH)), np.empty((n_ticks + 1, ARRIVED_WIDTH)), np.empty(REMOTE_WIDTH),
-            np.empty(REMOTE_WIDTH), np.zeros(4))
+def _site_thread(n_ticks, earliest, done, patience, args):
+    """A site's ticks in a thread of its own, the other site's in another (TICKS, its
+    `_site_ticks`, and SITE are bound by `thread_kernels`): it runs, from where it is, every tick the
+    other's published progress allows (`_runnable`; args: TICKS's arguments after done), and
+    waits for more by reading that progress again. Returns whether it ran every tick; False after
+    `patience` reads in a row found nothing new (the other thread is not running: its caller
+    waits in Python, where it can see the other fail, and calls again)."""
+    mine = PROGRESS[int(SITE)]
+    theirs = PROGRESS[1 - int(SITE)]
+    period_ns = args[0]
+    at = done[mine]
+    waited = 0
+    while at < n_ticks:
+        upto = _runnable(earliest, load_acquire(done, theirs), period_ns, n_ticks)
+        if upto <= at:
+            waited += 1
+            if waited > patience:
+                return False
+            continue
+        waited = 0
+        TICKS(at, upto, done, *args)
+        at = upto
+    return True
+
+
+def _run(n_ticks, period_ns, leader, follower, earliest1, earliest2, done):
+    """The whole run in one thread: the sites take turns, each running every tick it may
+    (`_runnable`) before the other's turn. LEADER_TICKS and FOLLOWER_TICKS (`_site_ticks` of each
+    site) are bound by `run_kernel`; leader and follower are their arguments after (j0, j1, done)."""
+    done_m = 0
+    done_f = 0
+    while done_m < n_ticks or done_f < n_ticks:
+        upto = _runnable(earliest1, done_f, period_ns, n_ticks)
+        if upto > done_m:
+            LEADER_TICKS(done_m, upto, done, *leader)
+            done_m = upto
+        upto = _runnable(earliest2, done_m, period_ns, n_ticks)
+        if upto > done_f:
+            FOLLOWER_TICKS(done_f, upto, done, *follower)
+            done_f = upto
+
+
+def site_workspace(n_ticks: int, par) -> tuple:
+    """Every array a site's ticks work in but its record (the arguments of `_site_ticks` from
+    `held` on): what it holds of the other, its channel energy [E_in, E_out], its supervisor's and
+    estimator's states, the delivered rows of a tick (room for every message: a link that comes
+    back releases its backlog in one tick; only the rows a burst uses are ever touched), what its
+    law gets, its event slot."""
+    held, chan, sup, kf, used, ev = apart(np.zeros(BODY_WIDTH), np.zeros(CHAN_WIDTH), *sv.new_state(par),
+                                          np.zeros(REMOTE_WIDTH), np.zeros(4))
+    return held, chan, sup, kf, np.empty((n_ticks + 1, ARRIVED_WIDTH)), used, ev
+
+
+def apart(*arrays: np.ndarray) -> list[np.ndarray]:
+    """Copies of small arrays, each in cache lines of its own, 128 bytes at least from any other
+    allocation: the two sites' threads write their own state every tick, and arrays that malloc
+    had put side by side made them write the same cache lines (false sharing)."""
+    slots = [-(-a.nbytes // 64) * 64 for a in arrays]
+    buf = np.zeros(sum(slots) + 320, np.uint8)
+    at = 128 + (-(buf.ctypes.data + 128) % 64)
+    out = []
+    for a, slot in zip(arrays, slots):
+        view = buf[at:at + a.nbytes].view(a.dtype).reshape(a.shape)
+        view[...] = a
+        out.append(view)
+        at += slot
+    return out
 
 
 _kernels: dict = {}
 
 
-def run_kernel(scheme):
-    """The compiled run of a scheme (`_run` with its exchanges), once per pair of laws."""
-    key = (scheme.leader.law, scheme.follower.law)
+def site_kernels(scheme) -> tuple:
+    """(leader's, follower's) `_site_ticks` with the site's exchange of the scheme (compiled
+    without Numba's runtime, as the exchanges are), once per pair of laws."""
+    key = ("ticks", scheme.leader.law, scheme.follower.law)
     if key not in _kernels:
         leader, follower = exchanges(scheme)
-        _kernels[key] = specialize(_run, law_tag(scheme.leader.law, scheme.follower.law), NO_RUNTIME,
-                                   LEADER_EXCHANGE=leader, FOLLOWER_EXCHANGE=follower)
+        _kernels[key] = (specialize(_site_ticks, "leader_" + law_tag(scheme.leader.law), NO_RUNTIME, EXCHANGE=leader,
+                                    SITE=0.0),
+                         specialize(_site_ticks, "follower_" + law_tag(scheme.follower.law), NO_RUNTIME,
+                                    EXCHANGE=follower, SITE=1.0))
     return _kernels[key]
+
+
+def thread_kernels(scheme) -> tuple:
+    """(leader's, follower's) `_site_thread` of the scheme, compiled without the GIL (each runs
+    in a thread of its own), once per pair of laws."""
+    key = ("threads", scheme.leader.law, scheme.follower.law)
+    if key not in _kernels:
+        leader, follower = site_kernels(scheme)
+        options = {**NO_RUNTIME, "nogil": True}
+        _kernels[key] = (specialize(_site_thread, "leader_" + law_tag(scheme.leader.law), options, TICKS=leader,
+                                    SITE=0.0),
+                         specialize(_site_thread, "follower_" + law_tag(scheme.follower.law), options,
+                                    TICKS=follower, SITE=1.0))
+    return _kernels[key]
+
+
+def run_kernel(scheme):
+    """The compiled run of a scheme in one thread (`_run` with its sites' ticks), once per pair of laws."""
+    key = ("run", scheme.leader.law, scheme.follower.law)
+    if key not in _kernels:
+        leader, follower = site_kernels(scheme)
+        _kernels[key] = specialize(_run, law_tag(scheme.leader.law, scheme.follower.law), NO_RUNTIME,
+                                   LEADER_TICKS=leader, FOLLOWER_TICKS=follower)
+    return _kernels[key]
+
+
+# Two threads, one site each, when each site may run ahead of the other by MIN_LEAD ticks at least
+# (a delay of MIN_LEAD periods at the least: Test B's is 200): below that, a site would wait for
+# the other's next publishing (PUBLISH) again and again.
+MIN_LEAD = 4 * PUBLISH
+PATIENCE = 100_000   # reads of the other's progress in a row (a few ms) before a thread waits in Python
+
+
+def default_threads() -> int:
+    """`teleop simulate`'s threads: 2 where this process may run on two CPUs or more, else 1."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return 2 if cpus >= 2 else 1
+
+
+def leads(earliest: tuple[np.ndarray, np.ndarray], period_ns: int, n_ticks: int) -> tuple[int, int]:
+    """(leader's, follower's) smallest lead over the run: how many ticks past the other's each
+    may always run (`_runnable`, before its cap at the run's end), at least 1."""
+    out = []
+    for first in earliest:
+        done = np.arange(first.size - 1)
+        runnable = (first[1:] + period_ns - 1) // period_ns
+        out.append(int(np.min(runnable - done)) if done.size else n_ticks)
+    return out[0], out[1]
+
+
+def _run_in_threads(n_ticks: int, kernels: tuple, args: tuple, earliest: tuple, progress: np.ndarray) -> None:
+    """The run with each site in a thread of its own (this one the leader's, `_site_thread`): each
+    publishes its progress as it goes and runs whatever the other's allows. The results are
+    `_run`'s, bit for bit: a site computes the same ticks from the same messages however the two
+    threads interleave."""
+    failed: list[BaseException] = []
+
+    def site(me: int) -> None:
+        try:
+            while not kernels[me](n_ticks, earliest[me], progress, PATIENCE, args[me]):
+                if failed:
+                    return
+                time.sleep(1e-4)
+        except BaseException as exc:
+            failed.append(exc)
+
+    follower = threading.Thread(target=site, args=(1,), name="teleop-follower-site", daemon=True)
+    follower.start()
+    site(0)
+    follower.join()
+    if failed:
+        raise failed[0]
 
 
 @dataclass(frozen=True)
@@ -204,12 +359,14 @@ _networks_lock = threading.Lock()   # a Dask worker may run tasks on several thr
 @dataclass(frozen=True)
 class Network:
     """What the link does to a run's messages, both directions: the decisions (Imposed), the order
-    of their releases, and the link's reports (realised.simulated) by number of reordered
-    messages, added the first time a run asks for one. Shared by the runs of one network, which
-    only read its arrays."""
+    of their releases, the first release of any message from each on (earliest[m] = min of
+    release_ns[m:], which `_runnable` reads), and the link's reports (realised.simulated) by
+    number of reordered messages, added the first time a run asks for one. Shared by the runs of
+    one network, which only read its arrays."""
 
     imposed: dict[str, Imposed]
     order: dict[str, np.ndarray]
+    earliest: dict[str, np.ndarray]
     reports: dict[tuple[str, int], tuple[dict, tuple]]
 
     def report(self, rs: system.RunSpec, link: system.LinkSetup, direction: str, reordered: int) -> tuple[dict, tuple]:
@@ -224,7 +381,8 @@ class Network:
     def nbytes(self) -> int:
         """The memory its arrays hold (a view counts as the array it views)."""
         arrays = [a for imp in self.imposed.values() for a in vars(imp).values()]
-        arrays += [*self.order.values(), *(a for _, series in self.reports.values() for a in series)]
+        arrays += [*self.order.values(), *self.earliest.values()]
+        arrays += [a for _, series in self.reports.values() for a in series]
         held = {id(base): base.nbytes for a in arrays for base in [a if a.base is None else a.base]}
         return sum(held.values())
 
@@ -238,18 +396,53 @@ def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> byte
                                          link.impair1, link.impair2))).digest()
 
 
-def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> Network:
-    """The link's decisions for a run (impose, both directions), made once per network and process
-    (network_key)."""
+def concurrently(calls: list, threads: int) -> list:
+    """The results of calls (functions of no arguments), in order; with threads >= 2 the last runs
+    in a thread of its own beside the others (numpy and the kernels compiled without the GIL run
+    side by side). An exception of any is raised once all are done."""
+    if threads < 2 or len(calls) < 2:
+        return [call() for call in calls]
+    out: list = [None]
+    failed: list[BaseException] = []
+
+    def last() -> None:
+        try:
+            out[0] = calls[-1]()
+        except BaseException as exc:
+            failed.append(exc)
+
+    helper = threading.Thread(target=last, name="teleop-simulate-helper", daemon=True)
+    helper.start()
+    try:
+        first = [call() for call in calls[:-1]]
+    finally:
+        helper.join()
+    if failed:
+        raise failed[0]
+    return [*first, out[0]]
+
+
+def _decide(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: str) -> tuple:
+    """A direction's part of a Network: (Imposed, order of release, earliest release from each on)."""
+    imposed = impose(rs, link, direction, run_id)
+    order = np.argsort(imposed.release_ns, kind="stable").astype(np.int64)
+    earliest = np.minimum.accumulate(imposed.release_ns[::-1])[::-1].copy()
+    if np.any(earliest < np.arange(earliest.size) * rs.period_ns):   # what lets the sites take turns (`_runnable`)
+        raise RuntimeError(f"{direction}: a message is released before it is sent")
+    return imposed, order, earliest
+
+
+def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str, threads: int = 1) -> Network:
+    """The link's decisions for a run (impose, both directions; with threads >= 2 side by side),
+    made once per network and process (network_key)."""
     key = network_key(rs, link, run_id)
     with _networks_lock:
         kept = _networks.pop(key, None)
         if kept is not None:
             _networks[key] = kept   # the newest again
             return kept
-    imposed = {d: impose(rs, link, d, run_id) for d in ("d1", "d2")}
-    order = {d: np.argsort(imposed[d].release_ns, kind="stable").astype(np.int64) for d in imposed}
-    made = Network(imposed, order, {})
+    decided = concurrently([lambda d=d: _decide(rs, link, d, run_id) for d in ("d1", "d2")], threads)
+    made = Network(*({d: out[k] for d, out in zip(("d1", "d2"), decided)} for k in range(3)), {})
     with _networks_lock:
         _networks[key] = made
         sizes = {k: net.nbytes for k, net in _networks.items()}
@@ -265,39 +458,64 @@ def forget_networks() -> None:
         _networks.clear()
 
 
-def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID) -> Result:
+def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1) -> Result:
     """Run one scenario in-process; returns the aligned trajectory and the Figure 8 metrics (with
     `link`: per direction, what was imposed and how Assumption 3 holds). run_id: only the wire size
-    of the messages, under a rate limit (a lockstep run with the same id imposes the same)."""
+    of the messages, under a rate limit (a lockstep run with the same id imposes the same).
+    threads=2: each site in a thread of its own where the delays let them run apart (MIN_LEAD),
+    the same bits as one thread (a study's workers run one, each on a core of its own)."""
     L, F, link = system.leader(rs), system.follower(rs), system.link(rs)
     n = rs.n_ticks
-    x_m, s_f = L.x0.copy(), F.s0.copy()
+    # Each site's state and FLNN weights, its cursor ([position in order, held, due]), its count of
+    # reordered messages and of events, apart from the other site's (`apart`).
+    cursor, count = np.array([0, -1, -1], np.int64), np.zeros(1, np.int64)
+    x_m, c_m, cursor_m, reordered_m, n_events_m = apart(L.x0, L.c0, cursor, count, count)
+    s_f, c_f, cursor_f, reordered_f, n_events_f = apart(F.s0, F.c0, cursor, count, count)
     # At least two rows, so that they are a column-major record whatever n (numpy calls a record of
     # one row C-contiguous too, and Numba would compile another run for it); n of them are used.
     rec_m = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "leader"))
     rec_f = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "follower"))
-    net = network(rs, link, run_id)
+    net = network(rs, link, run_id, threads)
     imposed, order = net.imposed, net.order
-    counts = {d: np.zeros(1, np.int64) for d in imposed}
-    events = np.zeros((MAX_EVENTS, 5))
-    n_events = np.zeros(1, np.int64)
+    events_m, events_f = np.zeros((MAX_EVENTS, 5)), np.zeros((MAX_EVENTS, 5))
     sv_m, sv_f = system.supervision(rs, "leader"), system.supervision(rs, "follower")
-    run_kernel(rs.scheme)(n, rs.period_ns, rs.scenario.run.substeps,
-               x_m, L.c0, L.plant, L.site, L.control, L.tau_h_windows, sv_m,
-               s_f, F.c0, F.plant, F.site, F.control, F.f_e_windows, sv_f,
-               link.d1.compiled(), link.d2.compiled(), imposed["d1"].release_ns, imposed["d2"].release_ns,
-               order["d1"], order["d2"], imposed["d1"].unusable, imposed["d2"].unusable, link.hold_initial, True,
-               rec_m, rec_f, events, n_events, counts["d1"], counts["d2"], workspace(n, sv_m, sv_f))
-    if n_events[0] > MAX_EVENTS:
-        raise RuntimeError(f"the link changed state {n_events[0]} times, more than the {MAX_EVENTS} recorded")
-    t = np.arange(n) * (rs.period_ns * 1e-9)
-    traj = trajectory.assemble(rs.scheme, t, rec_m[:n], rec_f[:n])
-    # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to, reason].
-    evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in events[:n_events[0]]]
+    # Row j of a site's messages is the body it sent at t_j (leader -> follower through d2,
+    # follower -> leader through d1).
+    msg_m, msg_f = np.empty((n + 1, BODY_WIDTH)), np.empty((n + 1, BODY_WIDTH))
+    work_m, work_f = site_workspace(n, sv_m), site_workspace(n, sv_f)
+    _start(x_m, L.site, s_f, F.site, link.hold_initial, work_m[0], work_f[0], msg_m, msg_f)
+    sub, alive = rs.scenario.run.substeps, True
+    leader = (rs.period_ns, sub, x_m, c_m, L.plant, L.site, L.control, L.tau_h_windows, sv_m, link.d1.compiled(),
+              imposed["d1"].release_ns, order["d1"], imposed["d1"].unusable, msg_f, msg_m, alive, cursor_m,
+              reordered_m, events_m, n_events_m, rec_m, *work_m)
+    follower = (rs.period_ns, sub, s_f, c_f, F.plant, F.site, F.control, F.f_e_windows, sv_f, link.d2.compiled(),
+                imposed["d2"].release_ns, order["d2"], imposed["d2"].unusable, msg_m, msg_f, alive, cursor_f,
+                reordered_f, events_f, n_events_f, rec_f, *work_f)
+    earliest = (net.earliest["d1"], net.earliest["d2"])
+    progress = apart(np.zeros(max(PROGRESS) + 1, np.int64))[0]
+    if threads >= 2 and min(leads(earliest, rs.period_ns, n)) >= MIN_LEAD:
+        _run_in_threads(n, thread_kernels(rs.scheme), (leader, follower), earliest, progress)
+    else:
+        run_kernel(rs.scheme)(n, rs.period_ns, leader, follower, *earliest, progress)
+    changes = int(n_events_m[0] + n_events_f[0])
+    if changes > MAX_EVENTS:
+        raise RuntimeError(f"the link changed state {changes} times, more than the {MAX_EVENTS} recorded")
+
+    def run_metrics() -> tuple[dict, dict]:
+        t = np.arange(n) * (rs.period_ns * 1e-9)
+        traj = trajectory.assemble(rs.scheme, t, rec_m[:n], rec_f[:n])
+        # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to,
+        # reason]; a site has one event a tick at most, so (t, site) orders them as the ticks made them.
+        rows = np.concatenate([events_m[:n_events_m[0]], events_f[:n_events_f[0]]])
+        evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in rows[np.lexsort((rows[:, 1], rows[:, 0]))]]
+        return traj, {**figure8(traj, rs.scenario.coupling.k_g),
+                      **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs,
+                      "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)}
+
+    def link_reports() -> dict:
+        return {d: net.report(rs, link, d, int(count[0])) for d, count in (("d1", reordered_m), ("d2", reordered_f))}
+
+    (traj, metrics), reports = concurrently([run_metrics, link_reports], threads)
     a3 = system.assumption3(rs, link)
-    reports = {d: net.report(rs, link, d, int(counts[d][0])) for d in ("d1", "d2")}
-    metrics = {**figure8(traj, rs.scenario.coupling.k_g),
-               **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs,
-               "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True),
-               "link": {d: {"assumption3": a3[d], "realised": reports[d][0]} for d in ("d1", "d2")}}
+    metrics["link"] = {d: {"assumption3": a3[d], "realised": reports[d][0]} for d in ("d1", "d2")}
     return Result(rs, traj, metrics, {d: reports[d][1] for d in reports})
