@@ -61,8 +61,8 @@ def bench_inprocess(repeat: int) -> None:
     rs = system.spec(sc, "s2", "B")
     for threads in (1, 2):   # load the compiled kernels
         runner.simulate(system.spec(sc, "s2", "B", duration_s=0.1), threads=threads)
-    # One thread and two (what `teleop simulate` runs on this machine), alternated: the host's swings
-    # fall on both alike.
+    # One thread (a study's workers) and two (`teleop simulate` where it may use two CPUs), alternated:
+    # the host's swings fall on both alike.
     walls = {1: [], 2: []}
     for _ in range(repeat):
         for threads in walls:

@@ -411,7 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     _out_args(p)
     p.add_argument("--threads", type=int, choices=(1, 2),
                    help="2: each site in a thread of its own, where the delays let them run apart (the same "
-                        "results); default 2 where this process may use two CPUs or more, else 1")
+                        "results); default 2 where this process may use two CPUs or more and other work does not "
+                        "keep them busy, else 1")
     p.add_argument("--figures", action="store_true",
                    help="also draw evolution.png (Figures 5-6), weights.png (Figure 7) and path.png")
     add_rerun_args(p, default="off")

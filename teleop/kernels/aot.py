@@ -29,6 +29,7 @@ import importlib.machinery
 import importlib.util
 import json
 import os
+import threading
 import platform
 import sys
 from pathlib import Path
@@ -108,11 +109,17 @@ def argument_types(args: tuple) -> str | None:
     return None if None in types else repr(types)
 
 
+_loading = threading.Lock()
+
+
 def exports(key: str) -> dict:
-    """The exports of the kernel named `key` ({argument types: function}; empty: none)."""
+    """The exports of the kernel named `key` ({argument types: function}; empty: none). The module
+    is loaded once, whichever thread asks first (a run's helper threads may)."""
     global _exports
     if _exports is None:
-        _exports = _load()
+        with _loading:
+            if _exports is None:
+                _exports = _load()
     return _exports.get(key, {})
 
 

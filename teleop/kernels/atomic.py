@@ -9,10 +9,19 @@ A thread writes its data, then its progress with store_release; the other reads 
 load_acquire, then the data, and finds it written (C11's release and acquire orderings, LLVM's
 `store atomic ... release` and `load atomic ... acquire`). A plain load in a waiting loop may be
 hoisted out of the loop by the compiler, and plain stores may be reordered: neither happens to
-these. On x86-64 both are plain moves that the compiler keeps in place.
+these. On x86-64 both are plain moves that the compiler keeps in place. Where the kernels run as
+Python (NUMBA_DISABLE_JIT), they are the plain index, which the GIL orders.
 """
 
 from teleop.kernels.jit import Intrinsic
+
+
+def _read(a, i):
+    return a[i]
+
+
+def _write(a, i, v):
+    a[i] = v
 
 
 def _element_pointer(context, builder, array_type, array, index):
@@ -22,14 +31,14 @@ def _element_pointer(context, builder, array_type, array, index):
     return cgutils.get_item_pointer(context, builder, array_type, ary, [index], wraparound=False)
 
 
-@Intrinsic
+@Intrinsic.of(_read)
 def load_acquire():
     from numba import types
     from numba.extending import intrinsic
 
     @intrinsic
     def load_acquire(typingctx, a, i):
-        if not (isinstance(a, types.Array) and a.dtype == types.int64 and a.ndim == 1
+        if not (isinstance(a, types.Array) and a.dtype == types.int64 and a.ndim == 1 and a.aligned
                 and isinstance(i, types.Integer)):
             return None
         sig = types.int64(a, i)
@@ -43,14 +52,14 @@ def load_acquire():
     return load_acquire
 
 
-@Intrinsic
+@Intrinsic.of(_write)
 def store_release():
     from numba import types
     from numba.extending import intrinsic
 
     @intrinsic
     def store_release(typingctx, a, i, v):
-        if not (isinstance(a, types.Array) and a.dtype == types.int64 and a.ndim == 1
+        if not (isinstance(a, types.Array) and a.dtype == types.int64 and a.ndim == 1 and a.aligned and a.mutable
                 and isinstance(i, types.Integer) and isinstance(v, types.Integer)):
             return None
         sig = types.none(a, i, v)

@@ -14,6 +14,8 @@
 teleop/net/wire.py carries the same fields (its STATE_FIELDS pos, vel, wave, force, energy).
 """
 
+# Its constants are compiled into the kernels: teleop.kernels.cache hashes this file with theirs.
+
 POS, RATE, WAVE, FORCE, ENERGY = 0, 2, 4, 6, 8
 BODY_WIDTH = 9
 OBSERVED = 9

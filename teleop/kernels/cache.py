@@ -12,14 +12,20 @@ PACKAGES = ("teleop", "leader_site", "follower_site", "netem")
 ROOT = Path(__file__).resolve().parents[2]     # the directory holding the packages
 
 
+# What marks a source compiled into the kernels: a kernel, an intrinsic, or constants they freeze
+# (a module of those says so in a comment holding the last marker).
+MARKERS = (b"@kernel", b"@Intrinsic", b"compiled into the kernels: teleop.kernels.cache")
+
+
 @functools.cache
 def sources_digest() -> str:
-    """A hash of every source that declares a kernel (path and text), read once per process."""
+    """A hash of every source compiled into the kernels (MARKERS; path and text), read once per
+    process."""
     digest = hashlib.sha256()
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             source = path.read_bytes()
-            if b"@kernel" in source:
+            if any(marker in source for marker in MARKERS):
                 digest.update(path.relative_to(ROOT).as_posix().encode())
                 digest.update(source)
     return digest.hexdigest()[:16]

@@ -27,6 +27,7 @@ import hashlib
 import inspect
 import os
 import sys
+import threading
 import types
 import weakref
 from pathlib import Path
@@ -43,6 +44,9 @@ from teleop.kernels.cache import (  # noqa: F401
 )
 
 _numba_module = None   # numba, once a kernel is compiled or loaded by it (_numba)
+# Held while Numba is configured or a kernel's dispatcher or intrinsic is made: a run's threads may
+# call kernels for the first time at once (reentrant: making a dispatcher configures Numba).
+_setting_up = threading.RLock()
 
 
 def compiled_before() -> bool:
@@ -65,10 +69,11 @@ def _numba():
     (teleop.kernels.numbacfg.CollectWhileCompiling) and the cache of this version of the sources
     (teleop.kernels.numbacfg.ProjectCacheLocator), before any kernel is compiled or loaded."""
     global _numba_module
-    if _numba_module is None:
-        from teleop.kernels import numbacfg
+    with _setting_up:
+        if _numba_module is None:
+            from teleop.kernels import numbacfg
 
-        _numba_module = numbacfg.configure(None if "NUMBA_CACHE_DIR" in os.environ else cache_dir(), ROOT)
+            _numba_module = numbacfg.configure(None if "NUMBA_CACHE_DIR" in os.environ else cache_dir(), ROOT)
     return _numba_module
 
 
@@ -124,7 +129,9 @@ class Kernel:
     @property
     def dispatcher(self):
         if self._dispatcher is None:
-            self._dispatcher = _numba().njit(**{**KERNEL_OPTIONS, **self.options})(self.py_func)
+            with _setting_up:
+                if self._dispatcher is None:
+                    self._dispatcher = _numba().njit(**{**KERNEL_OPTIONS, **self.options})(self.py_func)
         return self._dispatcher
 
     @property
@@ -203,20 +210,30 @@ def kernel(fn=None, **options):
 class Intrinsic:
     """A function written in LLVM IR for kernels to call (numba.extending.intrinsic), made the
     first time a kernel that calls it is compiled: `define` imports what it needs of Numba and
-    returns the intrinsic, which Numba types by `_numba_type_`."""
+    returns the intrinsic, which Numba types by `_numba_type_`. `python` does the same in Python,
+    where a kernel runs as Python (NUMBA_DISABLE_JIT). `@Intrinsic.of(python)` declares one."""
 
-    def __init__(self, define):
+    def __init__(self, define, python):
         functools.update_wrapper(self, define, updated=())
-        self._define, self._made = define, None
+        self._define, self._python, self._made = define, python, None
+
+    @classmethod
+    def of(cls, python):
+        return lambda define: cls(define, python)
 
     def __repr__(self) -> str:
-        return f"<intrinsic {self._define.__module__}.{self._define.__qualname__}>"
+        return f"<intrinsic {self.__module__}.{self.__qualname__}>"
+
+    def __reduce__(self):
+        return _module_kernel, (self.__module__, self.__qualname__)
 
     @property
     def made(self):
         if self._made is None:
-            _numba()
-            self._made = self._define()
+            with _setting_up:
+                if self._made is None:
+                    _numba()
+                    self._made = self._define()
         return self._made
 
     @property
@@ -228,7 +245,7 @@ class Intrinsic:
         return cpu_target.typing_context.resolve_value_type(made)
 
     def __call__(self, *args):
-        raise TypeError(f"{self!r} is LLVM IR for kernels; Python cannot call it")
+        return self._python(*args)
 
 
 _specialized: dict[tuple, Kernel] = {}   # by name, options and bindings

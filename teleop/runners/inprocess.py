@@ -27,6 +27,7 @@ import pickle
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -46,8 +47,9 @@ from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
 
 MAX_EVENTS = 4096
 # Where each site publishes how many of its ticks it has run, in a `progress` array (leader, follower):
-# 64 bytes apart, so that one site's publishing does not take the cache line the other writes.
-PROGRESS = (0, 8)
+# 128 bytes apart (a pair of cache lines, which the CPU fetches together), so that one site's
+# publishing does not take the lines the other writes.
+PROGRESS = (0, 16)
 # Every PUBLISH ticks (and at a call's last): the other thread, when it waits, reads the cache line
 # a site publishes in, which then has to come back for the next; once a tick, that was 40 % of it.
 PUBLISH = 16
@@ -144,8 +146,8 @@ def _site_thread(n_ticks, earliest, done, patience, args):
     `_site_ticks`, and SITE are bound by `thread_kernels`): it runs, from where it is, every tick the
     other's published progress allows (`_runnable`; args: TICKS's arguments after done), and
     waits for more by reading that progress again. Returns whether it ran every tick; False after
-    `patience` reads in a row found nothing new (the other thread is not running: its caller
-    waits in Python, where it can see the other fail, and calls again)."""
+    `patience` reads since it last ran a tick (the other thread is slow or not running: its
+    caller sleeps in Python, which frees the core and sees the other fail, and calls again)."""
     mine = PROGRESS[int(SITE)]
     theirs = PROGRESS[1 - int(SITE)]
     period_ns = args[0]
@@ -193,9 +195,12 @@ def site_workspace(n_ticks: int, par) -> tuple:
 
 
 def apart(*arrays: np.ndarray) -> list[np.ndarray]:
-    """Copies of small arrays, each in cache lines of its own, 128 bytes at least from any other
+    """Copies of small vectors, each in cache lines of its own, 128 bytes at least from any other
     allocation: the two sites' threads write their own state every tick, and arrays that malloc
-    had put side by side made them write the same cache lines (false sharing)."""
+    had put side by side made them write the same cache lines (false sharing). A copy has the
+    vector's Numba type (1-D, C, aligned, writeable), so the compiled code is the same."""
+    if any(a.ndim != 1 for a in arrays):
+        raise ValueError("apart copies vectors only (a copy of another shape would change its layout)")
     slots = [-(-a.nbytes // 64) * 64 for a in arrays]
     buf = np.zeros(sum(slots) + 320, np.uint8)
     at = 128 + (-(buf.ctypes.data + 128) % 64)
@@ -252,13 +257,48 @@ def run_kernel(scheme):
 # (a delay of MIN_LEAD periods at the least: Test B's is 200): below that, a site would wait for
 # the other's next publishing (PUBLISH) again and again.
 MIN_LEAD = 4 * PUBLISH
-PATIENCE = 100_000   # reads of the other's progress in a row (a few ms) before a thread waits in Python
+# Reads of the other's progress (~7 ns each here, ~70 µs in all) before a waiting thread sleeps in
+# Python for NAP_S: long enough for the waits of a healthy run (the faster site waits ~20 µs for
+# each of the other's publishings), short enough not to hold a core the other needs on a busy machine.
+PATIENCE = 10_000
+NAP_S = 5e-5
+
+
+def usable_cpus() -> float:
+    """The CPUs this process may run on: its affinity, less a cgroup's quota (a container's --cpus)."""
+    cpus = float(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    try:
+        quota, period = Path("/sys/fs/cgroup/cpu.max").read_text().split()[:2]
+        if quota != "max":
+            cpus = min(cpus, int(quota) / int(period))
+    except (OSError, ValueError):
+        pass
+    return cpus
+
+
+BUSY_PRESSURE = 10.0   # % of the last 10 s in which runnable tasks waited for a CPU
+
+
+def cpus_busy(pressure: Path = Path("/proc/pressure/cpu")) -> bool:
+    """Whether other work keeps this machine's CPUs busy now: runnable tasks waited for a CPU more
+    than BUSY_PRESSURE % of the last 10 s (Linux's pressure stall information, /proc/pressure/cpu),
+    or, where it is not to be read, the load average of the last minute is above the CPUs less one."""
+    try:
+        some = pressure.read_text().split("\n", 1)[0].split()
+        return float(dict(field.split("=") for field in some[1:])["avg10"]) > BUSY_PRESSURE
+    except (OSError, ValueError, KeyError, IndexError):
+        pass
+    try:
+        return os.getloadavg()[0] > usable_cpus() - 1
+    except OSError:
+        return False
 
 
 def default_threads() -> int:
-    """`teleop simulate`'s threads: 2 where this process may run on two CPUs or more, else 1."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return 2 if cpus >= 2 else 1
+    """`teleop simulate`'s threads: 2 where this process may use two CPUs or more and other work is
+    not keeping them busy, else 1. The sites' threads need a CPU each at once: when they do not
+    get them, each waits for the other, and one thread is faster (measured: docs/performance.md)."""
+    return 2 if usable_cpus() >= 2 and not cpus_busy() else 1
 
 
 def leads(earliest: tuple[np.ndarray, np.ndarray], period_ns: int, n_ticks: int) -> tuple[int, int]:
@@ -284,16 +324,18 @@ def _run_in_threads(n_ticks: int, kernels: tuple, args: tuple, earliest: tuple, 
             while not kernels[me](n_ticks, earliest[me], progress, PATIENCE, args[me]):
                 if failed:
                     return
-                time.sleep(1e-4)
+                time.sleep(NAP_S)
         except BaseException as exc:
             failed.append(exc)
 
+    for k, first, a in zip(kernels, earliest, args):   # each found (or compiled) here first, by a call of
+        k(0, first, progress, 0, a)                     # no ticks: no thread then waits on the other's
     follower = threading.Thread(target=site, args=(1,), name="teleop-follower-site", daemon=True)
     follower.start()
     site(0)
-    follower.join()
+    follower.join()   # (after a Ctrl-C in the leader's thread too: the follower has the leader's messages to finish with)
     if failed:
-        raise failed[0]
+        raise failed[0] if len(failed) == 1 else ExceptionGroup("both sites' threads failed", failed)
 
 
 @dataclass(frozen=True)
@@ -427,8 +469,10 @@ def _decide(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: 
     imposed = impose(rs, link, direction, run_id)
     order = np.argsort(imposed.release_ns, kind="stable").astype(np.int64)
     earliest = np.minimum.accumulate(imposed.release_ns[::-1])[::-1].copy()
-    if np.any(earliest < np.arange(earliest.size) * rs.period_ns):   # what lets the sites take turns (`_runnable`)
-        raise RuntimeError(f"{direction}: a message is released before it is sent")
+    # What lets the site behind always run its next tick (`_runnable`): message k is not released
+    # before t_{k-1} (it is never before it is sent, t_k; a loss's release may be a rounding earlier).
+    if np.any(earliest <= (np.arange(earliest.size) - 1) * rs.period_ns):
+        raise RuntimeError(f"{direction}: a message is released a period or more before it is sent")
     return imposed, order, earliest
 
 

@@ -1,6 +1,10 @@
 """The in-process run with each site in a thread of its own (simulate(threads=2)): the same bits as
-one thread, whatever the link does; the turns the sites take (`_runnable`); a thread that fails."""
+one thread, whatever the link does and however the threads wait; the turns the sites take
+(`_runnable`); a thread that fails; the kernels run as Python."""
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +17,8 @@ from teleop.kernels import atomic
 from teleop.kernels.jit import Kernel, kernel
 from teleop.runners import inprocess as runner
 
-TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
+ROOT = Path(__file__).resolve().parents[3]
+TEST_B = ROOT / "scenarios" / "test_b.toml"
 
 LINKS = {
     "test B": [],
@@ -105,3 +110,48 @@ def test_atomic_loads_and_stores_order_memory():
     fresh(a)
     ir = fresh.inspect_llvm(fresh.signatures[0])
     assert "load atomic i64" in ir and " acquire" in ir and "store atomic i64" in ir and " release" in ir
+
+
+def test_threads_that_give_up_waiting_and_sleep_give_the_same_bits(monkeypatch):
+    rs = system.spec(scenario.load(TEST_B, LINKS["jitter, reorder, duplicates, losses, dropouts"]), "s2", "B",
+                     duration_s=6.0)
+    one = runner.simulate(rs, threads=1)
+    for patience in (0, 1, 5):   # every wait, or nearly, goes back to Python and sleeps
+        monkeypatch.setattr(runner, "PATIENCE", patience)
+        _same(one, runner.simulate(rs, threads=2))
+
+
+def test_a_run_with_the_kernels_as_python():
+    """NUMBA_DISABLE_JIT: the kernels, and the atomics, run as Python (slowly: a short run)."""
+    code = ("from teleop.config import scenario, system; from teleop.runners import inprocess as r; "
+            f"rs = system.spec(scenario.load({str(TEST_B)!r}), 's2', 'B', duration_s=0.03); "
+            "a, b = r.simulate(rs, threads=1), r.simulate(rs, threads=2); "
+            "print(a.trajectory['q_m'].shape, all(a.trajectory[k].tobytes() == b.trajectory[k].tobytes() for k in a.trajectory))")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["(30,", "2)", "True"]
+
+
+def test_apart_keeps_vectors_and_refuses_other_shapes():
+    x, y = np.arange(3.0), np.arange(5, dtype=np.int64)
+    a, b = runner.apart(x, y)
+    assert a.tolist() == x.tolist() and b.tolist() == y.tolist() and a.flags.c_contiguous and b.flags.writeable
+    assert abs(a.ctypes.data - b.ctypes.data) >= 64 and a.ctypes.data % 64 == 0
+    with pytest.raises(ValueError, match="vectors only"):
+        runner.apart(np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize("text, busy", [("some avg10=37.83 avg60=18.31 avg300=16.73 total=215054047\n"
+                                         "full avg10=0.00 avg60=0.00 avg300=0.00 total=0\n", True),
+                                        ("some avg10=1.50 avg60=0.20 avg300=0.05 total=12\n", False)])
+def test_the_cpus_are_busy_when_tasks_wait_for_them(tmp_path, text, busy):
+    (tmp_path / "cpu").write_text(text)
+    assert runner.cpus_busy(tmp_path / "cpu") is busy
+
+
+def test_without_pressure_information_the_load_average_says(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "usable_cpus", lambda: 2.0)
+    for load, busy in ((0.4, False), (1.6, True)):
+        monkeypatch.setattr(runner.os, "getloadavg", lambda load=load: (load, load, load))
+        assert runner.cpus_busy(tmp_path / "absent") is busy
