@@ -333,9 +333,9 @@ def _run_in_threads(n_ticks: int, kernels: tuple, args: tuple, earliest: tuple, 
     follower = threading.Thread(target=site, args=(1,), name="teleop-follower-site", daemon=True)
     follower.start()
     site(0)
-    follower.join()   # (after a Ctrl-C in the leader's thread too: the follower has the leader's messages to finish with)
+    follower.join()   # after a Ctrl-C in the leader's thread too: the follower stops at its next wait
     if failed:
-        raise failed[0] if len(failed) == 1 else ExceptionGroup("both sites' threads failed", failed)
+        raise failed[0] if len(failed) == 1 else BaseExceptionGroup("both sites' threads failed", failed)
 
 
 @dataclass(frozen=True)
