@@ -9,8 +9,9 @@ of named columns).
 Sinks: `--rerun save|connect [URL]|spawn|off`, the same flag in every program (`sink.py`).
 
 Timelines: `sim_time` (duration, the tick time t_j = j·period, exact in ns) on everything;
-`wall_time` (timestamp) where it differs: the wall clock at which a site committed each row (the
-end of its tick) and at which the proxy forwarded each message.
+`wall_time` (timestamp) on a site's rows and events where it differs: the wall clock at which the
+site committed each row (the end of its tick). The proxy's messages are on `sim_time` only
+(their wall clocks are the proxy's log's, `messages.parquet`; their achieved delay is a series).
 
 Entities. A site's row columns (trajectory.columns(scheme, site)) are one Scalars entity,
 /<site>/series, in row order, then the derived series of the paper's comparison (entities.py:

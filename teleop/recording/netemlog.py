@@ -2,7 +2,9 @@
 achieved delay (NaN but for messages forwarded in real time), one entity per direction
 (entities.netem_path: a second entity for the achieved delay cost every message a row id and
 two timestamps more, 1.9 MB per direction in a 100 s real-time run), buffered and sent every
-NETEM_FLUSH messages."""
+NETEM_FLUSH messages, on the `sim_time` timeline only: the wall clocks of a message are the
+proxy's log's (netem/messagelog.py, `messages.parquet`), and a `wall_time` timeline beside them
+here was a second copy, 1.2 MB of a 100 s real-time run."""
 
 import time
 
@@ -24,7 +26,6 @@ class NetemLog:
     def __init__(self, rec: Recording, realtime: bool):
         self.rec, self.realtime = rec, realtime
         self.buf = {d: np.empty((NETEM_FLUSH, self.FIELDS), dtype=np.int64) for d in ("d1", "d2")}
-        self.wall = {d: np.empty(NETEM_FLUSH, dtype=np.int64) for d in ("d1", "d2")}
         self.n = {"d1": 0, "d2": 0}
         self.dropped = {"d1": 0, "d2": 0}
         self.latest_t_ns = 0     # the newest send time seen: when a profile change takes effect
@@ -41,7 +42,6 @@ class NetemLog:
         row[1] = release_ns - send_t_ns
         row[2] = forward_wall_ns - send_wall_ns if (self.realtime and forward_wall_ns and not dropped) else -1
         row[3] = 1 if dropped else 0
-        self.wall[direction][k] = forward_wall_ns or send_wall_ns
         self.n[direction] = k + 1
         if k + 1 == NETEM_FLUSH:
             self.flush(direction)
@@ -49,14 +49,13 @@ class NetemLog:
     def flush(self, direction: str | None = None) -> None:
         for d in ([direction] if direction else ["d1", "d2"]):
             if self.n[d]:
-                self.rec.guard(self._send, d, self.buf[d][:self.n[d]], self.wall[d][:self.n[d]])
+                self.rec.guard(self._send, d, self.buf[d][:self.n[d]])
                 self.n[d] = 0
 
-    def _send(self, d: str, rows: np.ndarray, wall: np.ndarray) -> None:
+    def _send(self, d: str, rows: np.ndarray) -> None:
         rec = self.rec
-        order = np.argsort(rows[:, 0], kind="stable")
-        rows, wall = rows[order], wall[order]
-        times = rec._times(rows[:, 0], wall)
+        rows = rows[np.argsort(rows[:, 0], kind="stable")]
+        times = rec._times(rows[:, 0], None)
         drops = self.dropped[d] + np.cumsum(rows[:, 3])
         self.dropped[d] = int(drops[-1])
         achieved = np.where(rows[:, 2] >= 0, rows[:, 2] * 1e-9, np.nan)
