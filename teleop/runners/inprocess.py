@@ -216,31 +216,27 @@ def apart(*arrays: np.ndarray) -> list[np.ndarray]:
 _kernels: dict = {}
 
 
+def _each_site(kind: str, template, scheme, options: dict, name: str, bound: tuple) -> tuple:
+    """(leader's, follower's) `template` with SITE (0.0, 1.0) and `name` bound to bound's item of
+    the site, once per kind and pair of laws (specialize reads the bound kernels' files)."""
+    key = (kind, scheme.leader.law, scheme.follower.law)
+    if key not in _kernels:
+        parts = zip(sv.SITES, (scheme.leader, scheme.follower), bound)
+        _kernels[key] = tuple(specialize(template, f"{site}_{law_tag(part.law)}", options, SITE=float(i), **{name: b})
+                              for i, (site, part, b) in enumerate(parts))
+    return _kernels[key]
+
+
 def site_kernels(scheme) -> tuple:
     """(leader's, follower's) `_site_ticks` with the site's exchange of the scheme (compiled
     without Numba's runtime, as the exchanges are), once per pair of laws."""
-    key = ("ticks", scheme.leader.law, scheme.follower.law)
-    if key not in _kernels:
-        leader, follower = exchanges(scheme)
-        _kernels[key] = (specialize(_site_ticks, "leader_" + law_tag(scheme.leader.law), NO_RUNTIME, EXCHANGE=leader,
-                                    SITE=0.0),
-                         specialize(_site_ticks, "follower_" + law_tag(scheme.follower.law), NO_RUNTIME,
-                                    EXCHANGE=follower, SITE=1.0))
-    return _kernels[key]
+    return _each_site("ticks", _site_ticks, scheme, NO_RUNTIME, "EXCHANGE", exchanges(scheme))
 
 
 def thread_kernels(scheme) -> tuple:
     """(leader's, follower's) `_site_thread` of the scheme, compiled without the GIL (each runs
     in a thread of its own), once per pair of laws."""
-    key = ("threads", scheme.leader.law, scheme.follower.law)
-    if key not in _kernels:
-        leader, follower = site_kernels(scheme)
-        options = {**NO_RUNTIME, "nogil": True}
-        _kernels[key] = (specialize(_site_thread, "leader_" + law_tag(scheme.leader.law), options, TICKS=leader,
-                                    SITE=0.0),
-                         specialize(_site_thread, "follower_" + law_tag(scheme.follower.law), options,
-                                    TICKS=follower, SITE=1.0))
-    return _kernels[key]
+    return _each_site("threads", _site_thread, scheme, {**NO_RUNTIME, "nogil": True}, "TICKS", site_kernels(scheme))
 
 
 def run_kernel(scheme):
@@ -316,26 +312,22 @@ def _run_in_threads(n_ticks: int, kernels: tuple, args: tuple, earliest: tuple, 
     """The run with each site in a thread of its own (this one the leader's, `_site_thread`): each
     publishes its progress as it goes and runs whatever the other's allows. The results are
     `_run`'s, bit for bit: a site computes the same ticks from the same messages however the two
-    threads interleave."""
-    failed: list[BaseException] = []
+    threads interleave. A thread that fails stops the other at its next wait."""
+    stop = threading.Event()
 
     def site(me: int) -> None:
         try:
             while not kernels[me](n_ticks, earliest[me], progress, PATIENCE, args[me]):
-                if failed:
+                if stop.is_set():
                     return
                 time.sleep(NAP_S)
-        except BaseException as exc:
-            failed.append(exc)
+        except BaseException:
+            stop.set()
+            raise
 
     for k, first, a in zip(kernels, earliest, args):   # each found (or compiled) here first, by a call of
         k(0, first, progress, 0, a)                     # no ticks: no thread then waits on the other's
-    follower = threading.Thread(target=site, args=(1,), name="teleop-follower-site", daemon=True)
-    follower.start()
-    site(0)
-    follower.join()   # after a Ctrl-C in the leader's thread too: the follower stops at its next wait
-    if failed:
-        raise failed[0] if len(failed) == 1 else BaseExceptionGroup("both sites' threads failed", failed)
+    concurrently([lambda: site(0), lambda: site(1)], 2, "teleop-follower-site")
 
 
 @dataclass(frozen=True)
@@ -438,10 +430,11 @@ def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> byte
                                          link.impair1, link.impair2))).digest()
 
 
-def concurrently(calls: list, threads: int) -> list:
+def concurrently(calls: list, threads: int, name: str = "teleop-simulate-helper") -> list:
     """The results of calls (functions of no arguments), in order; with threads >= 2 the last runs
-    in a thread of its own beside the others (numpy and the kernels compiled without the GIL run
-    side by side). An exception of any is raised once all are done."""
+    in a thread of its own (`name`) beside the others (numpy and the kernels compiled without the
+    GIL run side by side). Once all are done, the first exception is raised, with a note of any
+    other."""
     if threads < 2 or len(calls) < 2:
         return [call() for call in calls]
     out: list = [None]
@@ -453,13 +446,17 @@ def concurrently(calls: list, threads: int) -> list:
         except BaseException as exc:
             failed.append(exc)
 
-    helper = threading.Thread(target=last, name="teleop-simulate-helper", daemon=True)
+    helper = threading.Thread(target=last, name=name, daemon=True)
     helper.start()
+    first: list = []
     try:
         first = [call() for call in calls[:-1]]
-    finally:
-        helper.join()
+    except BaseException as exc:
+        failed.insert(0, exc)
+    helper.join()   # after a Ctrl-C here too: the helper's call ends on its own
     if failed:
+        for other in failed[1:]:
+            failed[0].add_note(f"and, beside it: {type(other).__name__}: {other}")
         raise failed[0]
     return [*first, out[0]]
 

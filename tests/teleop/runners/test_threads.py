@@ -155,3 +155,15 @@ def test_without_pressure_information_the_load_average_says(tmp_path, monkeypatc
     for load, busy in ((0.4, False), (1.6, True)):
         monkeypatch.setattr(runner.os, "getloadavg", lambda load=load: (load, load, load))
         assert runner.cpus_busy(tmp_path / "absent") is busy
+
+
+def test_side_by_side_calls_raise_the_first_error_with_a_note_of_the_other():
+    def fails(text):
+        def call():
+            raise RuntimeError(text)
+        return call
+
+    with pytest.raises(RuntimeError, match="here") as info:
+        runner.concurrently([fails("here"), fails("in the helper")], 2)
+    assert info.value.__notes__ == ["and, beside it: RuntimeError: in the helper"]
+    assert runner.concurrently([lambda: 1, lambda: 2], 2) == [1, 2] == runner.concurrently([lambda: 1, lambda: 2], 1)
