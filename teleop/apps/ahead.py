@@ -23,7 +23,6 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
     """The kernels a short in-process run of each setting calls from Python (in one thread and in
     two), each with the arguments of one call per set of argument types: [(kernel, argument types,
     args)]."""
-    from netem import profiles
     from teleop.config import scenario as scenario_mod
     from teleop.config import system
     from teleop.runners import inprocess
@@ -34,7 +33,6 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
         for setting in settings:
             for threads in (1, 2):   # the run in one thread, and the sites in a thread each
                 inprocess.forget_networks()
-                profiles._sine_samples.cache_clear()
                 inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S), threads=threads)
     finally:
         calls = jit.record_calls(False)

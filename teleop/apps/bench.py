@@ -47,10 +47,7 @@ def print_targets() -> None:
 def _lone_run(rs, threads: int = 1) -> float:
     """simulate(rs) as a lone command meets it: nothing a run before it decided is kept (its
     network, its sine profiles' samplings). Returns its wall time [s]."""
-    from netem import profiles
-
     runner.forget_networks()
-    profiles._sine_samples.cache_clear()
     t0 = time.perf_counter()
     runner.simulate(rs, threads=threads)
     return time.perf_counter() - t0

@@ -33,7 +33,7 @@ import numpy as np
 
 from follower_site import site as fsite
 from leader_site import site as lsite
-from netem import impair
+from netem import impair, profiles
 from netem.loss import STREAMS, loss_mask
 from teleop.config import system
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
@@ -494,9 +494,11 @@ def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str, threads: in
 
 
 def forget_networks() -> None:
-    """Drop the kept networks (the bench times a run as a lone command meets it)."""
+    """Drop what runs before decided and kept: the networks, the sine profiles' samplings (the
+    bench times a run, and teleop compile records one, as a lone command meets it)."""
     with _networks_lock:
         _networks.clear()
+    profiles._sine_samples.cache_clear()
 
 
 def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1) -> Result:
