@@ -6,12 +6,13 @@ the rest on the cluster, write each row as it comes, then the figures and the su
     DIR/study.png, DIR/<metric>.png, DIR/summary.md    (teleop.studies.plots)
 """
 
+import importlib
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from teleop.studies import plots, spec, table, tasks
+from teleop.studies import spec, table, tasks
 
 
 @dataclass(frozen=True)
@@ -59,9 +60,10 @@ def axis_cells(study: spec.Study, schema):
 
 def run_study(study: spec.Study, out: Path, resume: bool = False, cluster: str | None = None,
               workers: int | None = None, force: bool = False, figures: bool = True,
-              runs: list[spec.Run] | None = None) -> Outcome:
+              runs: list[spec.Run] | None = None, imports: tuple[str, ...] = ()) -> Outcome:
     """Run (or finish, with resume) the study into out. Every run is resolved first: a bad study
-    raises StudyError before anything is written or started."""
+    raises StudyError before anything is written or started. imports: modules the caller's own
+    outputs need, imported while the cluster starts, with the figures' (matplotlib: ~0.5 s)."""
     runs = spec.resolve(study) if runs is None else runs
     schema = table.schema({a.key: a.values for a in study.axes}, study.metrics)
     if workers is not None and workers < 1:
@@ -75,7 +77,9 @@ def run_study(study: spec.Study, out: Path, resume: bool = False, cluster: str |
           file=sys.stderr)
     t0 = time.perf_counter()
     if todo:
-        with tasks.connect(cluster, workers, warm=todo[0].spec) as client:
+        modules = imports + (("teleop.studies.plots",) if figures else ())
+        load = (lambda: [importlib.import_module(m) for m in modules]) if modules else None
+        with tasks.connect(cluster, workers, warm=todo[0].spec, meanwhile=load) as client:
             results.open()   # the cluster is there: from here on the study writes
             n = tasks.warm_workers(client, todo[0].spec)
             print(f"  {n} workers ready ({time.perf_counter() - t0:.1f} s: cluster and kernels)", file=sys.stderr)
@@ -90,6 +94,8 @@ def run_study(study: spec.Study, out: Path, resume: bool = False, cluster: str |
     results.close()
     rows = results.read().to_pylist()
     if figures:
+        from teleop.studies import plots
+
         plots.write_figures(study, rows, out)
         (out / "summary.md").write_text(plots.summary(study, rows, wall))
     n_failed = sum(r["error"] is not None for r in rows)

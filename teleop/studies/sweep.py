@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from teleop.config import scenario
-from teleop.results import figures
 from teleop.results.metrics import COMPARISON_KEYS, FIGURE8_KEYS
 from teleop.results.outputs import OutputError, check_target, staged, write_json
 from teleop.studies import engine, spec
@@ -96,7 +95,8 @@ def run_sweep(path: Path, overrides: list[str], out: Path, seeds: int | None, jo
           f"on {jobs} workers", file=sys.stderr)
     t0 = time.perf_counter()
     with staged(out, force) as stage:
-        outcome = engine.run_study(st, stage, cluster=cluster, workers=jobs, figures=False, runs=runs)
+        outcome = engine.run_study(st, stage, cluster=cluster, workers=jobs, figures=False, runs=runs,
+                                   imports=("teleop.results.figures",))
         failed = [r for r in outcome.rows if r["error"] is not None]
         if failed:
             raise RuntimeError(f"Test C: {len(failed)} runs failed, the first ({failed[0]['case']} "
@@ -105,6 +105,8 @@ def run_sweep(path: Path, overrides: list[str], out: Path, seeds: int | None, jo
         elapsed = time.perf_counter() - t0
         write_json(stage / "test_c.json", {"wall_s": elapsed, "jobs": jobs, "rows": rows})
         (stage / "test_c.md").write_text(summarize(rows, cases, settings))
+        from teleop.results import figures
+
         figures.figure8(rows, cases, settings, stage / "figure8.png")
         (stage / "comparison.md").write_text(comparison(rows, cases, settings))
         figures.comparison(rows, cases, settings, stage / "comparison.png")

@@ -18,9 +18,10 @@ import pickle
 import socket
 import tempfile
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -128,10 +129,36 @@ def _first_line(exc: BaseException) -> str:
 
 
 @contextmanager
+def _meanwhile(work: Callable[[], object] | None) -> Iterator[None]:
+    """work() in a thread of its own while the body runs, then waited for (its error raised)."""
+    if work is None:
+        yield
+        return
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            work()
+        except BaseException as exc:  # noqa: BLE001  raised in the caller's thread below
+            errors.append(exc)
+
+    thread = threading.Thread(target=run, name="teleop-study-meanwhile", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        thread.join()
+    if errors:
+        raise errors[0]
+
+
+@contextmanager
 def connect(address: str | None, workers: int | None, warm: RunSpec | None = None,
-            join_timeout_s: float = 60.0) -> Iterator:
+            join_timeout_s: float = 60.0, meanwhile: Callable[[], object] | None = None) -> Iterator:
     """A Dask Client: to the scheduler at `address`, or to a new LocalCluster of `workers`
-    processes (default: one per core), forked from a process that has loaded the kernels on `warm`."""
+    processes (default: one per core), forked from a process that has loaded the kernels on `warm`.
+    meanwhile: what this process does while the cluster starts, in a thread of its own (the
+    imports of a study's figures: the cluster's processes import and load in parallel)."""
     from dask.distributed import Client, LocalCluster
 
     if workers is not None and workers < 1:
@@ -141,7 +168,7 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
 
         path = _fork_warm(warm)
         try:
-            with dask.config.set(LOCAL_WORKER_ENV):
+            with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                        dashboard_address=":0",
                                        # a worker whose heartbeat meets the scheduler's shutdown logs a
@@ -176,7 +203,8 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
         print(f"--cluster {address}: note: {_versions(str(w.message))}", file=sys.stderr)
     try:
         try:
-            client.wait_for_workers(workers or 1, timeout=join_timeout_s)
+            with _meanwhile(meanwhile):
+                client.wait_for_workers(workers or 1, timeout=join_timeout_s)
         except (TimeoutError, OSError) as exc:
             raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
                                f"within {join_timeout_s:g} s ({_first_line(exc)})") from None

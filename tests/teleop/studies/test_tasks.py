@@ -148,3 +148,35 @@ def test_the_compose_workers_keep_the_same_heap():
         found = re.findall(r'^\s+DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON(?:: |=)"(.*)"$',
                            (root / name).read_text(), re.MULTILINE)
         assert [ast.literal_eval(env) for env in found] == [heap.WORKER_HEAP], name
+
+
+def test_what_a_study_does_meanwhile_runs_beside_the_body_and_raises_there():
+    import threading
+
+    started, body_done = threading.Event(), threading.Event()
+
+    def work() -> None:
+        started.set()
+        assert body_done.wait(10)   # it runs while the body does, in a thread of its own
+
+    with tasks._meanwhile(work):
+        assert started.wait(10)
+        body_done.set()
+
+    def broken() -> None:
+        raise ValueError("no module named matplotlib")
+
+    with pytest.raises(ValueError, match="matplotlib"):
+        with tasks._meanwhile(broken):
+            pass
+    with tasks._meanwhile(None):   # nothing to do: no thread
+        pass
+
+
+def test_a_study_imports_matplotlib_only_for_its_figures():
+    """The commands that run studies import it while the cluster starts (engine.run_study), not
+    when they are imported: a worker forked by the cluster imports its parent's main module again."""
+    code = ("import sys; import teleop.apps.cli, teleop.studies.sweep, teleop.studies.engine; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
