@@ -80,6 +80,10 @@ def _weights(traj: dict[str, np.ndarray], out_dir: Path, title: str) -> Path:
     return weights
 
 
+# GRID: Test C's figures place their axes by fixed margins (subplots_adjust), not tight_layout:
+# their labels are the same every time (cases on x, a metric's numbers on y), and tight_layout
+# draws the whole figure once more to measure them, ~40 % of each figure's time (0.9 of Test C's
+# 1.4 s of figures, measured).
 def _spread_by_case(ax, rows: list[dict], key: str, cases: list[str], settings: list[str], label: str) -> None:
     """One line per setting on ax: the mean of key per case, bars from its min to its max, the
     settings side by side (label: the legend's text, with {setting})."""
@@ -104,7 +108,7 @@ def figure8(rows: list[dict], cases: list[str], settings: list[str], out_path: P
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Test C: RMS over initial conditions and V seeds (bars: min-max)")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.05, top=0.91, wspace=0.2, hspace=0.25)   # see GRID
     fig.savefig(out_path, dpi=90)
     plt.close(fig)
 
@@ -150,6 +154,6 @@ def comparison(rows: list[dict], cases: list[str], settings: list[str], out_path
     axes.flat[-1].axis("off")
     axes.flat[0].legend(fontsize=8)
     fig.suptitle("Schemes over the Test C cases: mean over initial conditions and seeds (bars: min-max)")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.05, top=0.9, wspace=0.22, hspace=0.3)   # see GRID
     fig.savefig(out_path, dpi=90)
     plt.close(fig)
