@@ -20,7 +20,6 @@ from teleop.apps.tickprofile import median_s
 from teleop.config import scenario, system
 from teleop.runners import inprocess as runner
 from teleop.results.outputs import write_text_atomic
-from teleop.studies.sweep import run_sweep
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 TEST_B = SCENARIOS / "test_b.toml"
@@ -136,16 +135,37 @@ def bench_schemes(repeat: int) -> None:
     print(f"in-process Test B s2, 100 s, by scheme (median of {repeat}): " + ", ".join(cells))
 
 
-def bench_sweep(jobs: int) -> None:
+# Test C in a process of its own, timed from the call of run_sweep (what `teleop sweep` does after
+# its imports) to its outputs written: nothing this process imported or started before (a cluster,
+# matplotlib) helps or hinders it, and its main module is not this one, which each worker the
+# cluster forks would import again (teleop.studies.tasks: multiprocessing runs the main module of
+# the process that starts the cluster in each worker).
+_SWEEP = """
+import json, sys, tempfile, time
+from pathlib import Path
+from teleop.studies.sweep import run_sweep
+with tempfile.TemporaryDirectory() as tmp:
+    t0 = time.perf_counter()
+    rows = run_sweep(Path(sys.argv[1]), [], Path(tmp) / "c", seeds=int(sys.argv[3]), jobs=int(sys.argv[2]),
+                     duration_s=json.loads(sys.argv[4]), force=False)
+    print(json.dumps({"wall": time.perf_counter() - t0, "runs": len(rows)}))
+"""
+
+
+def bench_sweep(jobs: int, seeds: int = 5, duration_s: float | None = None) -> None:
     path = SCENARIOS / "test_c.toml"
     sc = scenario.load(path)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        rows = run_sweep(path, [], Path(tmp) / "c", seeds=5, jobs=jobs, duration_s=None, force=False)
-        wall = time.perf_counter() - t0
-    print(f"Test C sweep, {len(rows)} runs of {sc.run.duration_s:g} s on {jobs} workers: {wall:.1f} s wall "
-          f"(target <= 12 s), {wall / len(rows) * jobs:.2f} s per run per worker")
-    _target(f"Test C, {len(rows)} runs of 100 s on {jobs} workers", wall, 12.0, "s", ".1f")
+    done = subprocess.run([sys.executable, "-c", _SWEEP, str(path), str(jobs), str(seeds), json.dumps(duration_s)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"the Test C sweep failed:\n{done.stderr}")
+    found = json.loads(done.stdout.splitlines()[-1])
+    wall, n_runs = found["wall"], found["runs"]
+    print(f"Test C sweep, {n_runs} runs of {duration_s or sc.run.duration_s:g} s on {jobs} workers: {wall:.1f} s wall "
+          f"(target <= 12 s; from the call of run_sweep in a new process to its outputs), "
+          f"{wall / n_runs * jobs:.2f} s per run per worker")
+    _target(f"Test C, {n_runs} runs of {duration_s or sc.run.duration_s:g} s on {jobs} workers", wall, 12.0, "s",
+            ".1f")
 
 
 def _pool(runs, metrics, jobs: int) -> list[dict]:

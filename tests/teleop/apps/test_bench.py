@@ -29,6 +29,14 @@ def test_flood_row(capsys):
     host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
 
 
+def test_sweep_row_runs_test_c_in_a_process_of_its_own(capsys, monkeypatch):
+    monkeypatch.setattr(bench, "RESULTS", [])
+    bench.bench_sweep(1, seeds=1, duration_s=0.2)
+    out = capsys.readouterr().out
+    assert "Test C sweep, 21 runs of 0.2 s on 1 workers:" in out, out
+    assert bench.RESULTS[0][0] == "Test C, 21 runs of 0.2 s on 1 workers"
+
+
 def test_the_targets_table_says_met_or_missed(capsys, monkeypatch):
     monkeypatch.setattr(bench, "RESULTS", [])
     bench._target("in-process 100 s", 0.123, 0.20, "s", ".3f")
