@@ -230,6 +230,10 @@ def warm_workers(client, rs: RunSpec) -> int:
 # runs, so that the runs make TASKS_PER_WORKER tasks per worker and the last ones still spread
 # over every worker. A unit of more runs than `most` is cut into even parts; units of `most` runs
 # may make fewer tasks (Test C with one seed on two workers: `most` 3, its 7 networks 7 tasks).
+# The last units, one per worker, that simulate more than TASK_SIMULATED_S are cut into their runs,
+# so that the workers finish within about a run of each other, not a unit: Test C's units of three
+# 100 s runs had one of two workers idle for up to one unit's time at the end (0.36 s of 9.8 s
+# measured); the cost is that both workers may decide those units' networks.
 TASK_SIMULATED_S = 20.0
 TASKS_PER_WORKER = 4
 
@@ -242,8 +246,11 @@ def batches(runs: list, workers: int, key=None) -> list[list]:
     for i, run in enumerate(runs):
         units.setdefault(i if key is None else key(run), []).append(run)
     out, task, simulated = [], [], 0.0
-    for unit in units.values():
+    tail = len(units) - max(1, workers)   # the units from here on end the study
+    for u, unit in enumerate(units.values()):
         n_parts = -(-len(unit) // most)
+        if u >= tail and sum(run.spec.duration_s for run in unit) > TASK_SIMULATED_S:
+            n_parts = len(unit)
         for k in range(n_parts):
             part = unit[k * len(unit) // n_parts:(k + 1) * len(unit) // n_parts]
             length = sum(run.spec.duration_s for run in part)

@@ -59,13 +59,24 @@ def _keyed(durations: list[float], keys: list) -> list:
 
 def test_runs_that_share_a_network_are_one_task_whatever_their_length():
     """Test C's order: case × setting × seed; a network is a case and a seed, its three settings
-    five runs apart. Each network's runs become one task, in the order of its first run."""
+    five runs apart. Each network's runs become one task, in the order of its first run, but the
+    last network of each worker's, whose runs are tasks of their own."""
     keys = [(case, seed) for case in range(7) for setting in range(3) for seed in range(5)]
     runs = _keyed([100.0] * 105, keys)
     got = tasks.batches(runs, 2, key=lambda run: run.net)
-    assert len(got) == 35 and all(len({r.net for r in task}) == 1 and len(task) == 3 for task in got)
-    assert [task[0].net for task in got] == list(dict.fromkeys(keys))
+    assert [len(task) for task in got] == [3] * 33 + [1] * 6
+    assert all(len({r.net for r in task}) == 1 for task in got)
+    assert list(dict.fromkeys(task[0].net for task in got)) == list(dict.fromkeys(keys))
     assert sorted(_flat(got)) == list(range(105))
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_the_last_long_units_are_cut_into_their_runs_one_per_worker(workers):
+    runs = _keyed([30.0] * 120, [k // 3 for k in range(120)])   # 40 networks of 3 runs of 30 s
+    got = tasks.batches(runs, workers, key=lambda run: run.net)
+    assert [len(task) for task in got] == [3] * (40 - workers) + [1] * (3 * workers)
+    short = _keyed([1.0] * 120, [k // 3 for k in range(120)])   # 3 s a unit: nothing to even out
+    assert all(len(task) > 1 for task in tasks.batches(short, workers, key=lambda run: run.net))
 
 
 def test_short_runs_of_one_network_share_tasks_up_to_the_most_a_task_holds():
