@@ -86,27 +86,56 @@ def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[s
 # (distributed.nanny.pre-spawn-environ), and from there in whatever that process starts next.
 LOCAL_WORKER_ENV = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 WARM_ENV = "TELEOP_STUDY_WARM"
+PRELOAD = ["teleop.studies.forkwarm"]   # the forkserver's one preload, which sets the heap before it imports the rest
 CONNECT_S = 8.0   # how long --cluster waits for its scheduler
+
+
+def _nanny_environ() -> dict[str, str]:
+    """What Dask's nanny puts in os.environ before it starts the first worker process, and so in
+    the forkserver's (distributed.nanny.pre-spawn-environ, with LOCAL_WORKER_ENV: one thread for
+    each numerical library, ...; PYTHONHASHSEED fixed where unset, as the nanny fixes it, so that
+    every worker hashes alike), read from Dask's configuration without importing distributed: its
+    defaults are its distributed.yaml, which distributed.config loads the same way on import."""
+    import importlib.util
+
+    import dask.config
+    import yaml
+
+    origin = importlib.util.find_spec("distributed").origin
+    dask.config.update_defaults(yaml.safe_load((Path(origin).parent / "distributed.yaml").read_text()))
+    with dask.config.set(LOCAL_WORKER_ENV):   # (get gives the config's own dict, which leaving this restores)
+        env = {k: os.environ.get(k, str(v)) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+               if v is not None}
+    if env.get("PYTHONHASHSEED") in (None, "0"):
+        env["PYTHONHASHSEED"] = "6640"   # the nanny's value
+    return env
 
 
 def _fork_warm(rs: RunSpec | None) -> str | None:
     """Local workers are forked from a forkserver that has set their heap (teleop.studies.heap),
     imported the project and run `rs` briefly (teleop.studies.forkwarm), so each starts with the
     kernels loaded instead of importing and loading them itself. The forkserver starts with the
-    first cluster of a process; later ones reuse it. Returns the warm-up file, to remove once the
-    cluster is up."""
-    import dask
-    from distributed.utils import get_mp_context
+    first cluster of a process, here, before this process imports Dask's distributed (~0.3 s, the
+    forkserver importing it meanwhile), with the environment the nanny gives the workers
+    (`_nanny_environ`); later clusters reuse it. Returns the warm-up file, to remove once the
+    cluster is up (the forkserver reads it as it starts)."""
+    import multiprocessing.forkserver
 
-    dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
-    ctx = get_mp_context()
-    ctx.set_forkserver_preload(["teleop.studies.forkwarm"])   # which sets the heap before it imports the rest
-    if rs is None:
-        return None
-    fd, path = tempfile.mkstemp(prefix="teleop-warm-", suffix=".pickle")
-    with os.fdopen(fd, "wb") as fh:
-        pickle.dump(dataclasses.replace(rs, duration_s=WARM_DURATION_S), fh)
-    os.environ[WARM_ENV] = path
+    path = None
+    if rs is not None:
+        fd, path = tempfile.mkstemp(prefix="teleop-warm-", suffix=".pickle")
+        with os.fdopen(fd, "wb") as fh:
+            pickle.dump(dataclasses.replace(rs, duration_s=WARM_DURATION_S), fh)
+        os.environ[WARM_ENV] = path
+    try:
+        os.environ.update(_nanny_environ())
+        multiprocessing.get_context("forkserver").set_forkserver_preload(PRELOAD)
+        multiprocessing.forkserver.ensure_running()
+    except BaseException:
+        os.environ.pop(WARM_ENV, None)
+        if path:
+            Path(path).unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -159,15 +188,17 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
     processes (default: one per core), forked from a process that has loaded the kernels on `warm`.
     meanwhile: what this process does while the cluster starts, in a thread of its own (the
     imports of a study's figures: the cluster's processes import and load in parallel)."""
-    from dask.distributed import Client, LocalCluster
-
     if workers is not None and workers < 1:
         raise ClusterError(f"--workers must be ≥ 1, got {workers}")
     if address is None:
-        import dask
-
         path = _fork_warm(warm)
         try:
+            import dask
+            from dask.distributed import Client, LocalCluster
+            from distributed.utils import get_mp_context
+
+            dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+            get_mp_context().set_forkserver_preload(PRELOAD)   # over Dask's list, for a forkserver started again
             with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                        dashboard_address=":0",
@@ -184,6 +215,8 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
         finally:
             cluster.close()
         return
+    from dask.distributed import Client
+
     # A scheduler that is starting (a Compose one just `up`: Docker's proxy accepts and closes
     # before it listens) is waited for, up to CONNECT_S.
     deadline = time.monotonic() + CONNECT_S

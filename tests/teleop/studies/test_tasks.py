@@ -129,6 +129,20 @@ def test_a_local_worker_is_not_given_the_nanny_s_trim_threshold():
     assert os.environ.get("MALLOC_TRIM_THRESHOLD_") is None
 
 
+def test_the_forkserver_gets_the_environment_the_nanny_gives_a_worker():
+    """The forkserver starts before Dask is imported (tasks._fork_warm), with what Dask's nanny
+    would have set before it started the first worker: the same as a Nanny's, in every worker."""
+    import dask
+    from distributed import Nanny
+
+    with dask.config.set(tasks.LOCAL_WORKER_ENV):
+        expected = Nanny("tcp://127.0.0.1:1").pre_spawn_env
+    assert tasks._nanny_environ() == expected and expected["OPENBLAS_NUM_THREADS"] == "1"
+    with tasks.connect(None, 2) as client:
+        for name, value in expected.items():
+            assert set(client.run(_environ, name).values()) == {value}, name
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
 def test_hold_sets_every_parameter_of_the_heap():
     """This host's glibc (2.35 or later) takes every value of heap.WORKER_HEAP (in a process of its
