@@ -83,6 +83,9 @@ def supervision_metrics(traj: dict[str, np.ndarray], period_s: float, truth_know
     return out
 
 
+STOPPING_KEYS = ("stop_distance_m", "stop_time_s")   # stopping's
+
+
 def stopping(traj: dict[str, np.ndarray], period_s: float) -> dict[str, float]:
     """The follower's safe stops: stop_time_s, the time its link supervisor spent in safe stop, and
     stop_distance_m, the path the robot travelled meanwhile (from the stop's start, braking, to

@@ -501,12 +501,17 @@ def forget_networks() -> None:
     profiles._sine_samples.cache_clear()
 
 
-def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1) -> Result:
+REPORTS = ("supervision", "link")   # the metrics that simulate(reports=False) leaves out
+
+
+def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1, reports: bool = True) -> Result:
     """Run one scenario in-process; returns the aligned trajectory and the Figure 8 metrics (with
     `link`: per direction, what was imposed and how Assumption 3 holds). run_id: only the wire size
     of the messages, under a rate limit (a lockstep run with the same id imposes the same).
     threads=2: each site in a thread of its own where the delays let them run apart (MIN_LEAD),
-    the same bits as one thread (a study's workers run one, each on a core of its own)."""
+    the same bits as one thread (a study's workers run one, each on a core of its own).
+    reports=False: without the REPORTS metrics and the link's series (a study's run whose metrics
+    need neither: ~4 % of a Test C run); the other metrics are the same."""
     L, F, link = system.leader(rs), system.follower(rs), system.link(rs)
     n = rs.n_ticks
     # Each site's state and FLNN weights, its cursor ([position in order, held, due]), its count of
@@ -551,14 +556,19 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
         # reason]; a site has one event a tick at most, so (t, site) orders them as the ticks made them.
         rows = np.concatenate([events_m[:n_events_m[0]], events_f[:n_events_f[0]]])
         evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in rows[np.lexsort((rows[:, 1], rows[:, 0]))]]
-        return traj, {**figure8(traj, rs.scenario.coupling.k_g),
-                      **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs,
-                      "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)}
+        found = {**figure8(traj, rs.scenario.coupling.k_g),
+                 **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs}
+        if reports:
+            found["supervision"] = supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)
+        return traj, found
 
     def link_reports() -> dict:
         return {d: net.report(rs, link, d, int(count[0])) for d, count in (("d1", reordered_m), ("d2", reordered_f))}
 
-    (traj, metrics), reports = concurrently([run_metrics, link_reports], threads)
+    if not reports:
+        traj, metrics = run_metrics()
+        return Result(rs, traj, metrics)
+    (traj, metrics), realised_by = concurrently([run_metrics, link_reports], threads)
     a3 = system.assumption3(rs, link)
-    metrics["link"] = {d: {"assumption3": a3[d], "realised": reports[d][0]} for d in ("d1", "d2")}
-    return Result(rs, traj, metrics, {d: reports[d][1] for d in reports})
+    metrics["link"] = {d: {"assumption3": a3[d], "realised": realised_by[d][0]} for d in ("d1", "d2")}
+    return Result(rs, traj, metrics, {d: realised_by[d][1] for d in realised_by})

@@ -43,7 +43,7 @@ from teleop import schemes
 from teleop.config import scenario, system
 from teleop.config.scenario import Scenario, ScenarioError
 from teleop.link.supervision import STATES
-from teleop.results.metrics import FIGURE8_KEYS
+from teleop.results.metrics import FIGURE8_KEYS, STOPPING_KEYS
 
 SPECIAL_AXES = ("case", "setting", "seed", "delay_bound", "dropout_s")
 SITES = ("leader", "follower")
@@ -56,7 +56,7 @@ METRICS = (FIGURE8_KEYS + ("path_length_m", "final_distance_m", "task_time_s")
               "observed_energy_min_J.follower")
            + tuple(f"supervision.{site}.time_in_state_s.{state}" for site in SITES for state in STATES)
            + tuple(f"supervision.{site}.{key}" for site in SITES for key in _SUPERVISION_KEYS)
-           + ("stop_distance_m", "stop_time_s"))
+           + STOPPING_KEYS)
 
 
 class StudyError(ValueError):

@@ -60,17 +60,21 @@ def _metric(metrics: dict, name: str):
 
 def run_task(index: int, run_id: str, point: dict, rs: RunSpec, metrics: tuple[str, ...]) -> dict:
     """One run: its row (axis values, metadata, metrics, wall time, worker, error)."""
-    from teleop.results.metrics import stopping
+    from teleop.results.metrics import STOPPING_KEYS, stopping
     from teleop.runners import inprocess as runner
 
     warm_up(rs)
     row = {"run": index, "run_id": run_id, **point}
     for key, value in run_metadata(rs).items():
         row.setdefault(key, value)
+    groups = {name.split(".")[0] for name in metrics}
     t0 = time.perf_counter()
     try:
-        result = runner.simulate(rs, runner.SIMULATE_RUN_ID)   # the id its Run.network was keyed with
-        found = {**result.metrics, **stopping(result.trajectory, rs.period_ns * 1e-9)}
+        # the id its Run.network was keyed with; the reports only for a metric of theirs
+        result = runner.simulate(rs, runner.SIMULATE_RUN_ID, reports=bool(groups & set(runner.REPORTS)))
+        found = dict(result.metrics)
+        if groups & set(STOPPING_KEYS):
+            found.update(stopping(result.trajectory, rs.period_ns * 1e-9))
         for name in metrics:
             row.setdefault(name, _metric(found, name))
         row["error"] = None

@@ -119,3 +119,16 @@ def test_networks_kept_are_bounded_in_memory(test_b, monkeypatch):
     _run(sc, case="s2", setting="B", duration_s=2.0, seed=9)
     assert len(runner._networks) == 0
     runner.forget_networks()
+
+
+def test_a_run_without_reports_has_the_same_other_metrics(test_b):
+    """simulate(reports=False), what a study's run does when no metric of it is in REPORTS: the
+    trajectory and every other metric as with them."""
+    sc = scenario.load(SCENARIOS / "test_b.toml", ["link.loss_d2=bernoulli:p=0.05"])
+    rs = system.spec(sc, case="s2", setting="B", duration_s=2.0)
+    full, lean = runner.simulate(rs), runner.simulate(rs, reports=False)
+    assert set(full.metrics) - set(lean.metrics) == set(runner.REPORTS)
+    assert lean.metrics == {k: v for k, v in full.metrics.items() if k not in runner.REPORTS}
+    for key, value in full.trajectory.items():
+        assert np.array_equal(value, lean.trajectory[key], equal_nan=True), key
+    assert lean.link_series is None

@@ -205,3 +205,26 @@ def test_a_study_imports_matplotlib_only_for_its_figures():
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def test_a_run_computes_the_reports_and_stops_only_for_metrics_of_theirs(monkeypatch):
+    from teleop.config import scenario, system
+    from teleop.results.metrics import stopping
+    from teleop.runners import inprocess as runner
+
+    rs = system.spec(scenario.load(Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"),
+                     case="s2", setting="B", duration_s=1.0)
+    full = runner.simulate(rs)
+    tasks.warm_up(rs)   # its run is not one of the rows'
+    asked = []
+    simulate = runner.simulate
+    monkeypatch.setattr(runner, "simulate", lambda *a, **k: asked.append(k["reports"]) or simulate(*a, **k))
+    wanted = ("rms_e_w", "supervision.follower.safe_stops", "link.d1.realised.counts.sent", "stop_time_s")
+    row = tasks.run_task(0, "x", {}, rs, wanted)
+    assert row["error"] is None and asked == [True]
+    assert row["supervision.follower.safe_stops"] == full.metrics["supervision"]["follower"]["safe_stops"]
+    assert row["link.d1.realised.counts.sent"] == full.metrics["link"]["d1"]["realised"]["counts"]["sent"]
+    assert row["stop_time_s"] == stopping(full.trajectory, rs.period_ns * 1e-9)["stop_time_s"]
+    lean = tasks.run_task(0, "x", {}, rs, ("rms_e_w", "path_length_m"))
+    assert asked == [True, False] and lean["error"] is None
+    assert (lean["rms_e_w"], lean["path_length_m"]) == (full.metrics["rms_e_w"], full.metrics["path_length_m"])
