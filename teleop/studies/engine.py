@@ -71,7 +71,7 @@ def run_study(study: spec.Study, out: Path, resume: bool = False, cluster: str |
     results = table.Table(out, schema, study.describe(), resume=resume, force=force)
     done = results.finished() if resume else set()
     todo = [r for r in runs if r.run_id not in done]
-    where = cluster or (f"a local cluster of {workers} workers" if workers else "a local cluster, one worker per core")
+    where = cluster or (f"a local cluster of {workers} workers" if workers else "a local cluster, one worker per CPU")
     print(f"study {study.name}: {len(runs)} runs ({' × '.join(f'{len(a.values)} {a.key}' for a in study.axes)})"
           + (f", {len(runs) - len(todo)} already done" if resume else "") + f", {len(todo)} to run on {where}",
           file=sys.stderr)

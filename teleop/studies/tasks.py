@@ -1,7 +1,7 @@
 """Runs as Dask tasks (the only dask.distributed user): the cluster, the runs cut into tasks (a run
 of 100 s is a task, short runs share one: `batches`), the rows.
 
-By default a LocalCluster on this machine: one worker process per core, one thread each (a run is
+By default a LocalCluster on this machine: one worker process per CPU it may use, one thread each (a run is
 one compiled call holding its core). `--cluster tcp://HOST:8786` submits to a running scheduler
 instead (`dask scheduler` and `dask worker`, or the Compose profile `study`); its workers need only
 the project installed. Each worker process loads the compiled kernels once (the warm-up, also done
@@ -161,6 +161,14 @@ def _first_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def default_workers() -> int:
+    """A local cluster's workers unless told: one per CPU this process may use (its affinity and
+    its cgroup's quota, a container's --cpus: teleop.runners.inprocess.usable_cpus), at least one."""
+    from teleop.runners.inprocess import usable_cpus
+
+    return max(1, int(usable_cpus()))
+
+
 @contextmanager
 def _meanwhile(work: Callable[[], object] | None) -> Iterator[None]:
     """work() in a thread of its own while the body runs, then waited for (its error raised)."""
@@ -189,7 +197,7 @@ def _meanwhile(work: Callable[[], object] | None) -> Iterator[None]:
 def connect(address: str | None, workers: int | None, warm: RunSpec | None = None,
             join_timeout_s: float = 60.0, meanwhile: Callable[[], object] | None = None) -> Iterator:
     """A Dask Client: to the scheduler at `address`, or to a new LocalCluster of `workers`
-    processes (default: one per core), forked from a process that has loaded the kernels on `warm`.
+    processes (default: `default_workers`), forked from a process that has loaded the kernels on `warm`.
     meanwhile: what this process does while the cluster starts, in a thread of its own (the
     imports of a study's figures: the cluster's processes import and load in parallel)."""
     if workers is not None and workers < 1:
@@ -204,7 +212,7 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
             dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
             get_mp_context().set_forkserver_preload(PRELOAD)   # over Dask's list, for a forkserver started again
             with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
-                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                                        dashboard_address=":0",
                                        # a worker whose heartbeat meets the scheduler's shutdown logs a
                                        # traceback at ERROR; a run's own failure is its row's error

@@ -228,3 +228,11 @@ def test_a_run_computes_the_reports_and_stops_only_for_metrics_of_theirs(monkeyp
     lean = tasks.run_task(0, "x", {}, rs, ("rms_e_w", "path_length_m"))
     assert asked == [True, False] and lean["error"] is None
     assert (lean["rms_e_w"], lean["path_length_m"]) == (full.metrics["rms_e_w"], full.metrics["path_length_m"])
+
+
+def test_a_local_cluster_has_a_worker_per_usable_cpu(monkeypatch):
+    from teleop.runners import inprocess
+
+    for cpus, workers in ((8.0, 8), (2.0, 2), (1.5, 1), (0.5, 1)):
+        monkeypatch.setattr(inprocess, "usable_cpus", lambda c=cpus: c)
+        assert tasks.default_workers() == workers
