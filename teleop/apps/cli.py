@@ -438,7 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cluster", metavar="tcp://HOST:8786",
                    help="submit to this running Dask scheduler; default: a local cluster on this machine")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="local worker processes (default: one per CPU this process may use); with --cluster, wait for N to join")
+                   help="local worker processes (default: one per CPU this process may use); with --cluster, wait for N "
+                        "to join")
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("launch", help="the networked co-simulation: proxy, leader and follower processes")
