@@ -137,9 +137,8 @@ def bench_schemes(repeat: int) -> None:
 
 # Test C in a process of its own, timed from the call of run_sweep (what `teleop sweep` does after
 # its imports) to its outputs written: nothing this process imported or started before (a cluster,
-# matplotlib) helps or hinders it, and its main module is not this one, which each worker the
-# cluster forks would import again (teleop.studies.tasks: multiprocessing runs the main module of
-# the process that starts the cluster in each worker).
+# matplotlib) helps or hinders it, and its main module is not this one: started as `python -m`, a
+# main module is imported again in every process the cluster's forkserver forks.
 _SWEEP = """
 import json, sys, tempfile, time
 from pathlib import Path

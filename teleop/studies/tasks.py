@@ -105,8 +105,9 @@ def _nanny_environ() -> dict[str, str]:
     import dask.config
     import yaml
 
-    origin = importlib.util.find_spec("distributed").origin
-    dask.config.update_defaults(yaml.safe_load((Path(origin).parent / "distributed.yaml").read_text()))
+    if "distributed" not in sys.modules:   # which loaded them
+        origin = importlib.util.find_spec("distributed").origin
+        dask.config.update_defaults(yaml.safe_load((Path(origin).parent / "distributed.yaml").read_text()))
     with dask.config.set(LOCAL_WORKER_ENV):   # (get gives the config's own dict, which leaving this restores)
         env = {k: os.environ.get(k, str(v)) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
                if v is not None}
@@ -211,12 +212,18 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
 
             dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
             get_mp_context().set_forkserver_preload(PRELOAD)   # over Dask's list, for a forkserver started again
-            with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
-                cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                                       dashboard_address=":0",
-                                       # a worker whose heartbeat meets the scheduler's shutdown logs a
-                                       # traceback at ERROR; a run's own failure is its row's error
-                                       silence_logs=logging.CRITICAL)
+            cluster = None
+            try:
+                with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
+                    cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1,
+                                           processes=True, dashboard_address=":0",
+                                           # a worker whose heartbeat meets the scheduler's shutdown logs a
+                                           # traceback at ERROR; a run's own failure is its row's error
+                                           silence_logs=logging.CRITICAL)
+            except BaseException:
+                if cluster is not None:   # up, but what this process did meanwhile failed
+                    cluster.close()
+                raise
         finally:
             os.environ.pop(WARM_ENV, None)
             if path:
@@ -247,12 +254,12 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
     for w in caught:
         print(f"--cluster {address}: note: {_versions(str(w.message))}", file=sys.stderr)
     try:
-        try:
-            with _meanwhile(meanwhile):
+        with _meanwhile(meanwhile):   # its own error is its own, not the scheduler's
+            try:
                 client.wait_for_workers(workers or 1, timeout=join_timeout_s)
-        except (TimeoutError, OSError) as exc:
-            raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
-                               f"within {join_timeout_s:g} s ({_first_line(exc)})") from None
+            except (TimeoutError, OSError) as exc:
+                raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
+                                   f"within {join_timeout_s:g} s ({_first_line(exc)})") from None
         yield client
     finally:
         client.close()
@@ -276,7 +283,8 @@ def warm_workers(client, rs: RunSpec) -> int:
 # over every worker. A unit of more runs than `most` is cut into even parts; units of `most` runs
 # may make fewer tasks (Test C with one seed on two workers: `most` 3, its 7 networks 7 tasks).
 # The last units, one per worker, that simulate more than TASK_SIMULATED_S are cut into their runs,
-# so that the workers finish within about a run of each other, not a unit: Test C's units of three
+# which then pack as single runs do, so that the workers finish within about a run of each other,
+# not a unit: Test C's units of three
 # 100 s runs had one of two workers idle for up to one unit's time at the end (0.36 s of 9.8 s
 # measured); the cost is that both workers may decide those units' networks.
 TASK_SIMULATED_S = 20.0

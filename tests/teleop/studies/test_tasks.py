@@ -129,18 +129,40 @@ def test_a_local_worker_is_not_given_the_nanny_s_trim_threshold():
     assert os.environ.get("MALLOC_TRIM_THRESHOLD_") is None
 
 
-def test_the_forkserver_gets_the_environment_the_nanny_gives_a_worker():
+def _forkserver_environ() -> dict[str, str]:
+    """The environment a worker's parent, the forkserver, started with."""
+    raw = Path(f"/proc/{os.getppid()}/environ").read_bytes()
+    return dict(item.decode().split("=", 1) for item in raw.split(b"\0") if b"=" in item)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
+def test_the_forkserver_gets_the_environment_the_nanny_gives_a_worker(tmp_path):
     """The forkserver starts before Dask is imported (tasks._fork_warm), with what Dask's nanny
-    would have set before it started the first worker: the same as a Nanny's, in every worker."""
+    would have set before it started the first worker: the same as a Nanny's (its numerical
+    libraries read theirs as the forkserver imports them, before any worker exists)."""
     import dask
     from distributed import Nanny
 
     with dask.config.set(tasks.LOCAL_WORKER_ENV):
-        expected = Nanny("tcp://127.0.0.1:1").pre_spawn_env
+        expected = Nanny("tcp://127.0.0.1:1", local_directory=str(tmp_path)).pre_spawn_env
     assert tasks._nanny_environ() == expected and expected["OPENBLAS_NUM_THREADS"] == "1"
     with tasks.connect(None, 2) as client:
-        for name, value in expected.items():
-            assert set(client.run(_environ, name).values()) == {value}, name
+        for env in client.run(_forkserver_environ).values():
+            assert {name: env.get(name) for name in expected} == expected
+            assert "MALLOC_TRIM_THRESHOLD_" not in env
+
+
+def test_a_cluster_whose_meanwhile_fails_is_closed():
+    from distributed.core import Status
+    from distributed.deploy.spec import SpecCluster
+
+    def broken() -> None:
+        raise ValueError("no module named matplotlib")
+
+    with pytest.raises(ValueError, match="matplotlib"):
+        with tasks.connect(None, 1, meanwhile=broken):
+            pass
+    assert all(c.status == Status.closed for c in list(SpecCluster._instances))
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heap")
