@@ -159,12 +159,11 @@ def bench_sweep(jobs: int, seeds: int = 5, duration_s: float | None = None) -> N
     if done.returncode != 0:
         raise RuntimeError(f"the Test C sweep failed:\n{done.stderr}")
     found = json.loads(done.stdout.splitlines()[-1])
-    wall, n_runs = found["wall"], found["runs"]
-    print(f"Test C sweep, {n_runs} runs of {duration_s or sc.run.duration_s:g} s on {jobs} workers: {wall:.1f} s wall "
+    wall, n_runs, length = found["wall"], found["runs"], duration_s or sc.run.duration_s
+    print(f"Test C sweep, {n_runs} runs of {length:g} s on {jobs} workers: {wall:.1f} s wall "
           f"(target <= 12 s; from the call of run_sweep in a new process to its outputs), "
           f"{wall / n_runs * jobs:.2f} s per run per worker")
-    _target(f"Test C, {n_runs} runs of {duration_s or sc.run.duration_s:g} s on {jobs} workers", wall, 12.0, "s",
-            ".1f")
+    _target(f"Test C, {n_runs} runs of {length:g} s on {jobs} workers", wall, 12.0, "s", ".1f")
 
 
 def _pool(runs, metrics, jobs: int) -> list[dict]:

@@ -81,8 +81,8 @@ def _weights(traj: dict[str, np.ndarray], out_dir: Path, title: str) -> Path:
 
 
 # GRID: Test C's figures place their axes by fixed margins (subplots_adjust), not tight_layout:
-# their labels are the same every time (cases on x, a metric's numbers on y), and tight_layout
-# draws the whole figure once more to measure them, ~40 % of each figure's time (0.9 of Test C's
+# their labels change little (cases on x, a metric's numbers on y), and tight_layout draws the
+# whole figure once more to measure them, ~40 % of each figure's time (0.9 of Test C's
 # 1.4 s of figures, measured).
 def _spread_by_case(ax, rows: list[dict], key: str, cases: list[str], settings: list[str], label: str) -> None:
     """One line per setting on ax: the mean of key per case, bars from its min to its max, the

@@ -1,8 +1,8 @@
 """Runs as Dask tasks (the only dask.distributed user): the cluster, the runs cut into tasks (a run
 of 100 s is a task, short runs share one: `batches`), the rows.
 
-By default a LocalCluster on this machine: one worker process per CPU it may use, one thread each (a run is
-one compiled call holding its core). `--cluster tcp://HOST:8786` submits to a running scheduler
+By default a LocalCluster on this machine: one worker process per CPU it may use, one thread each
+(a run is one compiled call holding its core). `--cluster tcp://HOST:8786` submits to a running scheduler
 instead (`dask scheduler` and `dask worker`, or the Compose profile `study`); its workers need only
 the project installed. Each worker process loads the compiled kernels once (the warm-up, also done
 by a worker's first task if it joined late) and keeps them for every run it is given; the Numba
@@ -18,7 +18,6 @@ import pickle
 import socket
 import tempfile
 import sys
-import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -170,28 +169,15 @@ def default_workers() -> int:
     return max(1, int(usable_cpus()))
 
 
-@contextmanager
-def _meanwhile(work: Callable[[], object] | None) -> Iterator[None]:
-    """work() in a thread of its own while the body runs, then waited for (its error raised)."""
-    if work is None:
-        yield
-        return
-    errors: list[BaseException] = []
+MEANWHILE = "teleop-study-meanwhile"   # the thread connect's `meanwhile` runs in
 
-    def run() -> None:
-        try:
-            work()
-        except BaseException as exc:  # noqa: BLE001  raised in the caller's thread below
-            errors.append(exc)
 
-    thread = threading.Thread(target=run, name="teleop-study-meanwhile", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        thread.join()
-    if errors:
-        raise errors[0]
+def _beside(call: Callable[[], object], meanwhile: Callable[[], object] | None) -> None:
+    """call(), with meanwhile() in a thread of its own beside it (inprocess.concurrently: both
+    waited for, the first error raised)."""
+    from teleop.runners.inprocess import concurrently
+
+    concurrently([call] + ([meanwhile] if meanwhile else []), 2, MEANWHILE)
 
 
 @contextmanager
@@ -213,13 +199,18 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
             dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
             get_mp_context().set_forkserver_preload(PRELOAD)   # over Dask's list, for a forkserver started again
             cluster = None
-            try:
-                with dask.config.set(LOCAL_WORKER_ENV), _meanwhile(meanwhile):
+
+            def start() -> None:
+                nonlocal cluster
+                with dask.config.set(LOCAL_WORKER_ENV):
                     cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1,
                                            processes=True, dashboard_address=":0",
                                            # a worker whose heartbeat meets the scheduler's shutdown logs a
                                            # traceback at ERROR; a run's own failure is its row's error
                                            silence_logs=logging.CRITICAL)
+
+            try:
+                _beside(start, meanwhile)
             except BaseException:
                 if cluster is not None:   # up, but what this process did meanwhile failed
                     cluster.close()
@@ -253,13 +244,15 @@ def connect(address: str | None, workers: int | None, warm: RunSpec | None = Non
             time.sleep(0.5)
     for w in caught:
         print(f"--cluster {address}: note: {_versions(str(w.message))}", file=sys.stderr)
+    def joined() -> None:
+        try:
+            client.wait_for_workers(workers or 1, timeout=join_timeout_s)
+        except (TimeoutError, OSError) as exc:
+            raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
+                               f"within {join_timeout_s:g} s ({_first_line(exc)})") from None
+
     try:
-        with _meanwhile(meanwhile):   # its own error is its own, not the scheduler's
-            try:
-                client.wait_for_workers(workers or 1, timeout=join_timeout_s)
-            except (TimeoutError, OSError) as exc:
-                raise ClusterError(f"--cluster {address}: fewer than {workers or 1} workers joined the scheduler "
-                                   f"within {join_timeout_s:g} s ({_first_line(exc)})") from None
+        _beside(joined, meanwhile)   # an error of meanwhile is its own, not the scheduler's
         yield client
     finally:
         client.close()
@@ -284,9 +277,9 @@ def warm_workers(client, rs: RunSpec) -> int:
 # may make fewer tasks (Test C with one seed on two workers: `most` 3, its 7 networks 7 tasks).
 # The last units, one per worker, that simulate more than TASK_SIMULATED_S are cut into their runs,
 # which then pack as single runs do, so that the workers finish within about a run of each other,
-# not a unit: Test C's units of three
-# 100 s runs had one of two workers idle for up to one unit's time at the end (0.36 s of 9.8 s
-# measured); the cost is that both workers may decide those units' networks.
+# not a unit: Test C's units of three 100 s runs had one of two workers idle for up to one unit's
+# time at the end (0.36 s of 9.8 s measured); the cost is that both workers may decide those
+# units' networks.
 TASK_SIMULATED_S = 20.0
 TASKS_PER_WORKER = 4
 

@@ -201,23 +201,28 @@ def test_what_a_study_does_meanwhile_runs_beside_the_body_and_raises_there():
     import threading
 
     started, body_done = threading.Event(), threading.Event()
+    where = []
 
     def work() -> None:
         started.set()
+        where.append(threading.current_thread().name)
         assert body_done.wait(10)   # it runs while the body does, in a thread of its own
 
-    with tasks._meanwhile(work):
+    def body() -> None:
         assert started.wait(10)
         body_done.set()
+
+    tasks._beside(body, work)
+    assert where == [tasks.MEANWHILE]
 
     def broken() -> None:
         raise ValueError("no module named matplotlib")
 
     with pytest.raises(ValueError, match="matplotlib"):
-        with tasks._meanwhile(broken):
-            pass
-    with tasks._meanwhile(None):   # nothing to do: no thread
-        pass
+        tasks._beside(lambda: None, broken)
+    ran = []
+    tasks._beside(lambda: ran.append(threading.current_thread().name), None)   # nothing to do: no thread
+    assert ran == [threading.current_thread().name]
 
 
 def test_a_study_imports_matplotlib_only_for_its_figures():
