@@ -4,8 +4,9 @@ A command is a line of a fenced block (```) that starts with `teleop `, `make ` 
 (a `$ ` prompt is dropped, a trailing `# comment` too); a block fenced ```text shows what a
 program printed (make bench's figures) and holds no commands. Each one is run as written, with these
 substitutions only, so that the suite stays short and never writes into the repository:
-- a run (`teleop simulate|launch|sweep`) gets `--duration 2` (replacing any other duration), a
-  sweep at most `--seeds 1`;
+- a run (`teleop simulate|launch|sweep`) gets `--duration 2` (replacing any other duration), or
+  as long as its last `--dropout` window needs to end and the link to come back, whose lost
+  messages are then checked in its metrics.json; a sweep at most `--seeds 1`;
 - `teleop study` commands, which depend on each other (a run, then its --resume) and on a Dask
   scheduler, are docs/studies.md's only and run there by tests/teleop/studies/test_docs_studies.py;
 - every output or certificate directory (`--out X`, `teleop certs X`, `--secure X`, `--run X`)
@@ -25,6 +26,8 @@ command that none of this handles fails the test: a command documented and not t
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import re
 import shlex
@@ -35,13 +38,17 @@ import time
 from pathlib import Path
 
 import pytest
+import waits
 
 from teleop.apps.launch import free_port
+from teleop.results import trajectory
+from teleop.schemes.paper import B as PAPER
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION = "2"
 LAUNCH_S = 3600         # the netem commands' launch: outlives them all (stopped when they are done)
 RUN_TIMEOUT_S = 600
+FOLLOWER_WIDTH = trajectory.width(PAPER, "follower")   # the follower's row of Test B's scheme
 
 # make targets that are not one teleop command: which test (path::name) runs them, and how.
 COVERED = {
@@ -116,17 +123,19 @@ class Workspace:
                                     start_new_session=True)
             from teleop.net.linkfile import LinkFileError, read_link
 
-            deadline = time.monotonic() + 60
-            while True:
-                assert proc.poll() is None, f"the launch for netem commands exited: {proc.stderr.read()[-2000:]}"
+            def link_info():
                 try:
-                    info = read_link(out)
-                    break
+                    return read_link(out)
                 except LinkFileError:
-                    assert time.monotonic() < deadline, "the launch never wrote link.json"
-                    time.sleep(0.2)
+                    return None
+
+            def follower_ticking():   # both sites joined through the proxy: it answers
+                stage = next(self.tmp.glob(f".{out.name}.partial-*"), None)
+                return stage is not None and waits.recorded_s(stage / "follower" / "rows.f64", FOLLOWER_WIDTH) > 0
+
+            info = waits.until(link_info, 60, "the launch for netem commands writing link.json", procs=[proc])
+            waits.until(follower_ticking, 60, "the launch for netem commands ticking", procs=[proc])
             self.launches[security] = {"proc": proc, "out": out, "info": info}
-            time.sleep(2.0)   # the proxy answers once it is up; the sites join meanwhile
         return self.launches[security]
 
     def close(self) -> None:
@@ -171,7 +180,7 @@ def _map_run(args: list[str], ws: Workspace) -> list[str]:
         if "--out" not in args:
             ws.ellipsis += 1
             args += ["--out", f"runs/ellipsis-{ws.ellipsis}"]
-    args = _set(args, "--duration", DURATION)
+    args = _set(args, "--duration", str(_shortened_s(args)))
     if args[1] == "sweep":
         args = _set(args, "--seeds", "1")
     out = _option(args, "--out")
@@ -190,6 +199,35 @@ def _map_run(args: list[str], ws: Workspace) -> list[str]:
             rest = args[i + 3:] if url else args[i + 2:]
             args = [*args[:i + 2], ws.rerun_url(), *rest]
     return args
+
+
+def _dropouts(args: list[str]) -> list[tuple[str, float, float]]:
+    """The command's `--dropout WHICH:START_S:DURATION_S` windows."""
+    found = []
+    for i, a in enumerate(args[:-1]):
+        if a == "--dropout":
+            which, start, duration = args[i + 1].split(":")
+            found.append((which, float(start), float(duration)))
+    return found
+
+
+def _shortened_s(args: list[str]) -> int:
+    """A run's shortened duration: DURATION, or long enough for its last dropout to end and the
+    link to come back (a second after), so that what the docs show it doing still happens."""
+    return max(int(DURATION), *(math.ceil(start + duration + 1.0) for _, start, duration in _dropouts(args)))
+
+
+def _check_effect(args: list[str]) -> None:
+    """What a shortened run's documented options did, from its metrics.json: each --dropout window
+    lost every message its direction sent in it (at 1 kHz, one per tick)."""
+    windows = _dropouts(args)
+    if not windows:
+        return
+    link = json.loads((Path(_option(args, "--out")) / "metrics.json").read_text())["link"]
+    for which, _, duration in windows:
+        for d in (("d1", "d2") if which == "both" else (which,)):
+            lost = link[d]["realised"]["counts"]["lost"]
+            assert lost >= round(duration * 1000), f"--dropout {which}:...:{duration}: {d} lost only {lost} messages"
 
 
 def _map_netem(args: list[str], ws: Workspace) -> list[str]:
@@ -254,7 +292,10 @@ def run_documented(command: str, ws: Workspace) -> subprocess.CompletedProcess |
         return f"covered: run shortened, in order with the page's other study commands ({where})"
     elif sub not in ("check", "schemes", "compile"):
         raise AssertionError(f"`{command}`: no rule to run `teleop {sub}` here")
-    return _ok(teleop(*args[1:], env=env))
+    proc = _ok(teleop(*args[1:], env=env))
+    if sub in ("simulate", "launch"):
+        _check_effect(args)
+    return proc
 
 
 def _make_recipe(target: str) -> str:

@@ -207,19 +207,20 @@ class RateLimit:
     at once (the bucket is full after a quiet spell). What exceeds it is counted in `limited` and
     dropped before it is copied or decoded, so a flood on a key costs its receiver a bounded share
     of CPU. Called by one thread only: the Zenoh thread of an Inbox's callback, or the loop that
-    drains a Polled inbox."""
+    drains a Polled inbox. `clock`: monotonic nanoseconds (a test's own clock)."""
 
-    def __init__(self, rate_hz: float, burst: int) -> None:
+    def __init__(self, rate_hz: float, burst: int, clock: Callable[[], int] = time.monotonic_ns) -> None:
         if not rate_hz > 0 or burst < 1:
             raise ValueError(f"rate_hz={rate_hz} must be > 0 and burst={burst} >= 1")
         self.per_token_ns = 1e9 / rate_hz
         self.burst = float(burst)
         self.tokens = float(burst)
-        self.last_ns = time.monotonic_ns()
+        self.clock = clock
+        self.last_ns = clock()
         self.limited = 0
 
     def admit(self) -> bool:
-        now = time.monotonic_ns()
+        now = self.clock()
         self.tokens = min(self.burst, self.tokens + (now - self.last_ns) / self.per_token_ns)
         self.last_ns = now
         if self.tokens >= 1.0:

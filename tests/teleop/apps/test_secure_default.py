@@ -4,10 +4,10 @@ rules; a client without the run's credentials gets nowhere; --insecure is an exp
 import stat
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+import waits
 
 from teleop.net import certs, transport
 from teleop.net.linkfile import LinkFileError, read_link
@@ -23,14 +23,13 @@ def _start(out: Path, *extra: str, duration: float = 30.0) -> subprocess.Popen:
 
 
 def _link_of(out: Path, proc: subprocess.Popen):
-    deadline = time.monotonic() + 60
-    while True:
-        assert proc.poll() is None, proc.stderr.read()
+    def link():
         try:
             return read_link(out)
         except LinkFileError:
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
+            return None
+
+    return waits.until(link, 60, "the launch writing link.json", procs=[proc])
 
 
 def _netem_get(info, *creds: str) -> subprocess.CompletedProcess:
@@ -50,6 +49,11 @@ def test_a_default_launch_admits_only_its_own_certificates(tmp_path):
         for key in staged.glob("*-key.pem"):
             assert stat.S_IMODE(key.stat().st_mode) == 0o600, key
         assert stat.S_IMODE((staged.parent / "link.json").stat().st_mode) == 0o600
+        # The run's own operator first: answered once the proxy is up, so the refusals below
+        # are refusals of a proxy that is listening.
+        own = waits.until(lambda: (p := _netem_get(info, "--secure", str(info.certs))).returncode == 0 and p,
+                          30, "the run's own operator answered", poll_s=0.5, procs=[proc])
+        assert "d2: " in own.stdout
         # No credentials at all: refused up front.
         none = _netem_get(info)
         assert none.returncode == 2 and "no credentials" in none.stderr and "Traceback" not in none.stderr
@@ -62,12 +66,8 @@ def test_a_default_launch_admits_only_its_own_certificates(tmp_path):
         certs.create(other)
         foreign = _netem_get(info, "--secure", str(other))
         assert foreign.returncode != 0, foreign.stdout
-        # The run's own operator: answered.
-        deadline = time.monotonic() + 30
-        while (own := _netem_get(info, "--secure", str(info.certs))).returncode != 0:
-            assert time.monotonic() < deadline, own.stderr
-            time.sleep(0.5)
-        assert "d2: " in own.stdout
+        # The refusals did not take the proxy down: its own operator is still answered.
+        assert _netem_get(info, "--secure", str(info.certs)).returncode == 0
         # A site identity of the run may not read the control plane either (access rules).
         site = _netem_get(info, "--secure", str(info.certs), "--identity", "leader")
         assert site.returncode == 1, site.stdout

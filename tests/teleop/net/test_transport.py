@@ -393,18 +393,20 @@ def test_a_polled_inbox_takes_each_key_in_order_stamped_when_taken() -> None:
     with router(endpoint) as hub, client(endpoint) as site:
         inbox = hub.subscribe(K.raw("leader"), inbox=transport.Polled(64))
         assert hub.subscribe(K.raw("follower"), inbox=inbox) is inbox
+        witness = hub.subscribe(f"{K.root}/*/state")   # stamped as each sample reaches the hub
         outs = {name: site.publisher(K.raw(name)) for name in ("leader", "follower")}
         assert all(out.wait_matched(WAIT_S) for out in outs.values())
         for i in range(20):
             for out in outs.values():
                 out.put(b"%d" % i)
-        time.sleep(0.2)   # all there, in the rings: nothing was taken yet
+        assert witness.wait_for(lambda: witness.received == 40, WAIT_S), witness.received   # all arrived
         before = time.time_ns()
+        assert all(r.recv_wall_ns < before for r in witness.drain())
         items = _drained(inbox, 40)
         for name in ("leader", "follower"):
             assert [r.payload for r in items if r.key == K.raw(name)] == [b"%d" % i for i in range(20)]
         assert inbox.received == 40 and inbox.drain() == []
-        assert all(r.recv_wall_ns >= before for r in items)   # the time it was taken
+        assert all(r.recv_wall_ns >= before for r in items)   # the time it was taken, not the arrival's
 
 
 def test_a_polled_inbox_keeps_the_newest_of_a_full_ring_and_limits_as_it_takes() -> None:
@@ -412,13 +414,14 @@ def test_a_polled_inbox_keeps_the_newest_of_a_full_ring_and_limits_as_it_takes()
     with router(endpoint) as hub, client(endpoint) as sender:
         ring = hub.subscribe(K.delivered("leader"), inbox=transport.Polled(10))
         limited = hub.subscribe(K.delivered("follower"), inbox=transport.Polled(4096), rate_hz=500.0, burst=20)
+        witness = hub.subscribe(f"{K.root}/*/state", maxlen=4096)   # counts what reached the hub
         outs = [sender.publisher(K.delivered(name)) for name in ("leader", "follower")]
         assert all(out.wait_matched(WAIT_S) for out in outs)
         for i in range(50):
             outs[0].put(b"%d" % i)
         for _ in range(2000):
             outs[1].put(b"x")
-        time.sleep(0.3)
+        assert witness.wait_for(lambda: witness.received == 2050, WAIT_S), witness.received   # all in the rings
         assert [r.payload for r in ring.drain()] == [b"%d" % i for i in range(40, 50)]
         items = _drained(limited, 2000)
         assert len(items) + limited.limited == 2000 and len(items) == limited.received
@@ -435,11 +438,19 @@ def test_only_transport_imports_zenoh() -> None:
 def test_rate_limit_admits_bursts_then_the_rate_and_counts_the_rest() -> None:
     from teleop.net.transport import RateLimit
 
-    limit = RateLimit(rate_hz=1000.0, burst=50)
-    admitted = sum(limit.admit() for _ in range(5000))   # back to back: the burst, then ~1 per ms
-    assert 50 <= admitted < 50 + 200 and limit.limited == 5000 - admitted
-    time.sleep(0.1)                                       # quiet: the bucket refills, to the burst at most
-    assert sum(limit.admit() for _ in range(200)) in range(50, 60)
+    now = [0]
+
+    def admit_at(t_ns: int) -> bool:
+        now[0] = t_ns
+        return limit.admit()
+
+    limit = RateLimit(rate_hz=1000.0, burst=50, clock=lambda: now[0])
+    assert sum(admit_at(0) for _ in range(5000)) == 50     # back to back: the burst
+    assert limit.limited == 5000 - 50
+    # Then one per millisecond: 10 offered every 250 us for 100 ms, 100 admitted.
+    assert sum(admit_at(k * 250_000) for k in range(1, 401) for _ in range(10)) == 100
+    assert sum(admit_at(10**9) for _ in range(200)) == 50   # quiet for 0.9 s: refilled, to the burst at most
+    assert limit.limited == 5000 - 50 + 4000 - 100 + 150
     with pytest.raises(ValueError):
         RateLimit(0.0, 10)
 

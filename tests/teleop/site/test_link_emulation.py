@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import host
+import waits
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -17,7 +18,9 @@ from netem import messagelog
 from teleop.apps.cli import main
 from teleop.apps.launch import launch
 from teleop.config import scenario, system
+from teleop.results import trajectory
 from teleop.runners import inprocess as runner
+from teleop.schemes.paper import B as PAPER  # the layout of the paper's scheme (these runs')
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
 ALL = "jitter=normal:sigma=0.004,corr=0.2;reorder=true;duplicate=0.02;corrupt=0.01;rate=1000,queue=20;slot=1,4"
@@ -81,19 +84,31 @@ def test_realtime_run_with_impairments_reports_and_takes_netem_set_run(tmp_path,
 
     def attempt(k):
         out = tmp_path / f"run{k}"
-        result = {}
-        th = threading.Thread(target=lambda: result.update(m=launch(rs, path, ov, "realtime", out, direct=False,
-                                                                      force=False, progress=False)))
+        result, errors = {}, []
+
+        def run():
+            try:
+                result["m"] = launch(rs, path, ov, "realtime", out, direct=False, force=False, progress=False,
+                                     run_id=f"emul-rt-{k}")
+            except BaseException as exc:   # the launch's own error, raised in the test below
+                errors.append(exc)
+
+        th = threading.Thread(target=run)
         th.start()
-        deadline = time.monotonic() + 60
-        rc = None
-        while time.monotonic() < deadline and th.is_alive():
-            time.sleep(1.0)
-            if list(tmp_path.glob(f".{out.name}.partial-*/follower/rows.f64")):
-                time.sleep(2.0)
-                rc = main(["netem", "set", "--run", str(out), "--direction", "d2", "constant:0.05"])
-                break
+
+        def follower_recorded_s():   # in the launcher's staging directory
+            stage = next(tmp_path.glob(f".{out.name}.partial-*"), None)
+            return waits.recorded_s(stage / "follower" / "rows.f64", trajectory.width(PAPER, "follower")) \
+                if stage else 0.0
+
+        # Well under way (the follower has recorded 2 s of its 8): the change lands mid-run.
+        waits.until(lambda: follower_recorded_s() >= 2.0 or not th.is_alive(), 60, "the follower recording 2 s")
+        assert th.is_alive(), f"the launch ended before the change: {errors or result}"
+        rc = main(["netem", "set", "--run", str(out), "--direction", "d2", "constant:0.05"])
         th.join(120)
+        assert not th.is_alive(), "the launch did not end within 120 s"
+        if errors:
+            raise errors[0]
         assert rc == 0, capsys.readouterr().err
         m = result["m"]
         log = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()   # the documented reader
@@ -104,7 +119,7 @@ def test_realtime_run_with_impairments_reports_and_takes_netem_set_run(tmp_path,
             assert r["counts"]["corrupted"] > 0 and r["counts"]["sent"] > 0.9 * rs.n_ticks, r   # a real-time link drops rather than block
             # Real time adds the loop's latency to what was imposed: close, not equal.
             assert abs(r["achieved_delay_ms"]["p50"] - r["imposed_delay_ms"]["p50"]) < 5.0, r
-        json.loads((out / "link.json").read_text())["run_id"]
+        assert json.loads((out / "link.json").read_text())["run_id"] == f"emul-rt-{k}"
 
     host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
 
