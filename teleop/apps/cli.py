@@ -37,7 +37,9 @@ def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--setting", metavar="SCHEME",
                    help="control scheme (A, B, pd, ...: `teleop schemes`); default: the scenario's [control] scheme")
     p.add_argument("--duration", type=float, help="simulated seconds; default: the scenario's")
-    p.add_argument("--seed", type=int, help="seed of V and, with --perturb, the initial conditions")
+    p.add_argument("--seed", type=int, help="seed of the networks' input weights V and of the link's loss draws; "
+                                            "default: the scenario's [run] seed (a sweep also draws the initial "
+                                            "conditions from its seeds)")
 
 
 def _out_args(p: argparse.ArgumentParser) -> None:
@@ -190,7 +192,7 @@ def cmd_sweep(args) -> int:
         _check_memory(system.spec(sc, case, None, None, args.duration))
     _compiling(args)
     started()   # it runs on (teleop.errors.started)
-    run_sweep(args.scenario, args.overrides, args.out, seeds=args.seeds, jobs=args.jobs, duration_s=args.duration,
+    run_sweep(args.scenario, args.overrides, args.out, seeds=args.seeds, jobs=args.workers, duration_s=args.duration,
               force=args.force, cluster=args.cluster)
     return 0
 
@@ -219,19 +221,30 @@ def cmd_study(args) -> int:
     return 0
 
 
+CERTIFIED = ("A", "B", "pd")   # the schemes whose stability (35), β_m and the P+d certificate state
+
+
 def cmd_check(args) -> int:
     from teleop.config import scenario, stability
 
+    from teleop import schemes
+    from teleop.config import system
+
     sc = scenario.load(args.scenario, args.overrides)
     cases = [args.case] if args.case else list(sc.cases)
-    settings = [args.setting] if args.setting else ["A", "B", "pd"]
-    for setting in settings:
-        if setting not in ("A", "B", "pd"):
-            raise ScenarioError(f"--setting {setting}: the conditions (35) are the paper's scheme's: A, B or pd")
+    settings = [args.setting] if args.setting else list(CERTIFIED)
     for case in cases:
         sc.bounds(case)
-    print(stability.format_table(sc, cases, settings))
-    from teleop.config import system
+    certified = [s for s in settings if s in CERTIFIED]
+    if certified:
+        print(stability.format_table(sc, cases, certified))
+    for setting in settings:
+        if setting not in CERTIFIED:
+            scheme = schemes.get(setting)   # an unknown name: the registry's error, naming the known ones
+            print(f"scheme {scheme.name}: the conditions (35), β_m and the P+d certificate are those of the "
+                  f"paper's laws (A, B, pd) and do not certify it; its own argument: "
+                  f"{scheme.reference or 'none stated by the scheme'}. The link's Assumption 3 is checked for it as for any "
+                  f"scheme.")
 
     for case in cases:
         rs = system.spec(sc, case, settings[0])
@@ -422,9 +435,10 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     _out_args(p)
     p.add_argument("--seeds", type=int, help="initial conditions and V seeds per case; default [sweep] seeds")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--workers", "--jobs", dest="workers", type=int, metavar="N",
+                   help="local worker processes (default: one per CPU this process may use, as for `teleop study`)")
     p.add_argument("--duration", type=float, help="simulated seconds per run; default: the scenario's")
-    p.add_argument("--cluster", metavar="tcp://HOST:8786", help="a running Dask scheduler instead of --jobs local workers")
+    p.add_argument("--cluster", metavar="tcp://HOST:8786", help="a running Dask scheduler instead of local workers")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("study", help="a parameter study: every point of the study file's axes a run, on Dask "
@@ -447,7 +461,9 @@ def build_parser() -> argparse.ArgumentParser:
     _run_args(p)
     _link_args(p)
     _out_args(p)
-    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime: every tick paced by the wall clock (default); lockstep: virtual time, each tick "
+                        "when the other site's messages are in, equal to `teleop simulate` bit for bit")
     p.add_argument("--direct", action="store_true", help="no proxy: the sites talk to each other")
     p.add_argument("--run-id", help="run id (namespaces every key); default: generated")
     sec = p.add_mutually_exclusive_group()
@@ -471,11 +487,12 @@ def build_parser() -> argparse.ArgumentParser:
         q = actions.add_parser(action, help="the running profiles" if action == "get" else "a new profile")
         if action == "set":
             q.add_argument("profile", help="an inline profile, e.g. constant:0.2 or \"constant:0.2;loss=bernoulli:p=0.05;dropout=30:0.6\", or a .toml profile file (scenarios/profiles/)")
-            q.add_argument("--direction", choices=("d1", "d2", "both"), default="both")
+            q.add_argument("--direction", choices=("d1", "d2", "both"), default="both",
+                           help="which direction's profile: d1 follower -> leader, d2 leader -> follower (default both)")
         q.add_argument("--run", type=Path, metavar="DIR",
                        help="a local launch's output directory, running or done: its DIR/link.json gives the run id, "
                             "the endpoint and the operator's certificate")
-        q.add_argument("--run-id")
+        q.add_argument("--run-id", help="the run's id (teleop launch prints it), when --run does not give it")
         q.add_argument("--connect", action="append", default=[], help="the proxy's endpoint")
         sec = q.add_mutually_exclusive_group()
         sec.add_argument("--secure", type=Path, metavar="CERTDIR", help="a secured proxy: TLS with a certificate from CERTDIR")
@@ -504,8 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("check", help="the stability conditions (35), β_m and the P+d certificate")
     _scenario_args(p)
-    p.add_argument("--case")
-    p.add_argument("--setting", metavar="A|B|pd")
+    p.add_argument("--case", help="one delay case (s0, s1, ...); default: every case of the scenario")
+    p.add_argument("--setting", metavar="SCHEME",
+                   help="a scheme (`teleop schemes`); default: A, B and pd, the schemes (35) certifies")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("compile", help="compile the kernels of this version of the sources once, ahead of the first "

@@ -54,7 +54,7 @@ def use_priority(priority: int | None) -> str:
     before Zenoh starts its threads, which inherit it. Returns the policy in force, for meta.json.
 
     Why: the three processes share two cores with each other and the host; under the normal
-    scheduler a tick waits behind whatever else is runnable (README: Speed). Raises
+    scheduler a tick waits behind whatever else is runnable. Raises
     PriorityError if the system refuses (it needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least
     priority: `ulimit -r`, or `cap_add: [SYS_NICE]` in Compose)."""
     check_priority(priority)

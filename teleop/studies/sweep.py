@@ -81,18 +81,18 @@ def study(path: Path, overrides: list[str], seeds: int | None, duration_s: float
                       axes=axes, perturb_initial=True)
 
 
-def run_sweep(path: Path, overrides: list[str], out: Path, seeds: int | None, jobs: int, duration_s: float | None,
+def run_sweep(path: Path, overrides: list[str], out: Path, seeds: int | None, jobs: int | None, duration_s: float | None,
               force: bool, cluster: str | None = None) -> list[dict]:
     """test_c.json (every row), test_c.md (the table) and figure8.png in out, written whole or
     not at all; the runs are those of the Test C study, on `jobs` local workers (or `cluster`)."""
     check_target(out, force)
-    if jobs < 1:
-        raise OutputError(f"--jobs must be ≥ 1, got {jobs}")
+    if jobs is not None and jobs < 1:
+        raise OutputError(f"--workers must be ≥ 1, got {jobs}")
     st = study(path, overrides, seeds, duration_s)
     runs = spec.resolve(st)   # every run validated before any starts
     cases, settings = list(st.axes[0].values), list(st.axes[1].values)
     print(f"Test C: {len(cases)} cases × {len(settings)} settings × {len(st.axes[2].values)} seeds = {len(runs)} runs "
-          f"on {jobs} workers", file=sys.stderr)
+          f"on {f'{jobs} workers' if jobs else 'a worker per CPU'}", file=sys.stderr)
     t0 = time.perf_counter()
     with staged(out, force) as stage:
         outcome = engine.run_study(st, stage, cluster=cluster, workers=jobs, figures=False, runs=runs,

@@ -1,5 +1,6 @@
 """The teleop command: outputs of a good run, and one clear line for every user mistake."""
 
+import argparse
 import json
 import subprocess
 import sys
@@ -58,6 +59,7 @@ def test_sweep_writes_table_rows_and_figure(tmp_path):
     (["simulate", TEST_B, "--set", "delay.strict=true", "--set", "delay.d1=sine:mean=0.5,amp=0.2,period=0.5"], "d1: delay rate"),
     (["simulate", TEST_B, "--set", "delay.d1=wobble:3"], "unknown kind 'wobble'"),
     (["check", TEST_B, "--case", "s7"], "unknown case 's7'"),
+    (["check", TEST_B, "--setting", "nosuch"], "unknown scheme 'nosuch' (known: A, B, pd, wave, tdpa"),
 ])
 def test_user_errors_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, argv, message):
     out = tmp_path / "out"
@@ -100,6 +102,33 @@ def test_check_prints_every_condition(capsys):
     out = capsys.readouterr().out
     assert out.count("s6 ") == 3 * 6
     assert "P+d" in out and "beta_m > gamma_C / alpha_m" in out
+
+
+def test_check_takes_every_scheme_and_says_what_certifies_it(capsys):
+    assert main(["check", TEST_B, "--case", "s2", "--setting", "B"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("s2 ") == 6 and "scheme B" not in out
+    assert main(["check", TEST_B, "--case", "s2", "--setting", "wave"]) == 0
+    out = capsys.readouterr().out
+    assert "s2 " not in out   # no table of (35) for it
+    assert "scheme wave: the conditions (35)" in out and "do not certify it" in out and "Niemeyer" in out
+
+
+def test_every_option_of_every_command_says_what_it_does():
+    from teleop.apps.cli import build_parser
+
+    def commands(parser):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield name, sub
+                    for inner, subsub in commands(sub):
+                        yield f"{name} {inner}", subsub
+
+    silent = [f"teleop {name} {action.option_strings[0]}" for name, sub in commands(build_parser())
+              for action in sub._actions
+              if action.option_strings and action.help is None and not isinstance(action, argparse._HelpAction)]
+    assert silent == []
 
 
 def test_netem_profile_files_become_inline_specs_and_bad_ones_are_named(tmp_path, capsys):
