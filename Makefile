@@ -48,7 +48,8 @@ test: $(STAMP_TEST) kernels
 bench: kernels
 	$(PY) -m teleop.apps.bench --docs docs/performance.md
 
-# teleop:latest without a registry: a debootstrap base (needs root or sudo once), then the project.
+# teleop:latest: on the official Python image where it can be pulled, else on a debootstrap base
+# (root or sudo the first time), then the project.
 image:
 	bash docker/build-image.sh
 

@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
-# Build the teleop image on a machine without a container registry:
-#   1. docker/base/build-base.sh  -> teleop-base:<recipe-hash> (debootstrap, reused when present)
-#   2. docker build --build-arg BASE_IMAGE=teleop-base:<hash> -t teleop:latest .
+# Build the teleop image, from the first base that can be had:
+#   1. the official Python image (OFFICIAL_BASE, default python:3.11-slim-bookworm), present or
+#      pulled; BASE_IMAGE, when set, instead of it (and nothing else is tried);
+#   2. else, on a machine without a container registry, docker/base/build-base.sh ->
+#      teleop-base:<recipe-hash> (debootstrap: root or passwordless sudo the first time, reused after);
+#   then docker build --build-arg BASE_IMAGE=<that base> -t teleop:latest .
+# Exit status 3: no base can be had here (no registry, and neither root nor sudo for debootstrap).
 # Extra arguments are passed to `docker build` (e.g. --build-arg EXTRAS=test, --no-cache).
 # TELEOP_IMAGE overrides the tag (default teleop:latest).
 # pip index / proxy settings in the environment (PIP_INDEX_URL, PIP_EXTRA_INDEX_URL,
@@ -24,7 +28,20 @@ if ! docker info >/dev/null 2>&1; then
 fi
 
 t0=$(now)
-BASE_IMAGE="$(bash docker/base/build-base.sh)"
+OFFICIAL_BASE="${OFFICIAL_BASE:-python:3.11-slim-bookworm}"
+if [ -n "${BASE_IMAGE:-}" ]; then
+    echo "build-image: using BASE_IMAGE=$BASE_IMAGE" >&2
+elif docker image inspect "$OFFICIAL_BASE" >/dev/null 2>&1 || timeout 300 docker pull -q "$OFFICIAL_BASE" >/dev/null 2>&1; then
+    BASE_IMAGE="$OFFICIAL_BASE"
+else
+    echo "build-image: $OFFICIAL_BASE cannot be pulled here: a Debian base of our own (docker/base/build-base.sh)" >&2
+    rc=0
+    BASE_IMAGE="$(bash docker/base/build-base.sh)" || rc=$?
+    if [ "$rc" -ne 0 ]; then
+        echo "build-image: ERROR: no base image: $OFFICIAL_BASE cannot be pulled and docker/base/build-base.sh failed ($rc)" >&2
+        exit "$rc"
+    fi
+fi
 t1=$(now)
 
 args=(--build-arg "BASE_IMAGE=$BASE_IMAGE")

@@ -129,7 +129,8 @@ if [ "$(id -u)" -ne 0 ]; then
         done
         exec sudo -n env "${pass[@]}" bash "$SELF"
     fi
-    die "must run as root, or with passwordless sudo, to build $IMAGE (debootstrap needs it); once built, it is reused without"
+    printf '[build-base] ERROR: %s\n' "must run as root, or with passwordless sudo, to build $IMAGE (debootstrap needs it); once built, it is reused without" >&2
+    exit 3   # no base can be made here (build-image.sh tells this apart from a failed build)
 fi
 
 log "building $IMAGE: $SUITE from $MIRROR (security: $SECURITY_MIRROR)"
