@@ -29,8 +29,8 @@ STARVED = 0.10   # the share of the CPU stolen in every attempt that makes their
 # The speed probe: a pure-Python loop of SPEED_PROBE iterations, timed. REFERENCE_NS is its time
 # per iteration on a quiet 2-core host of this workplace, where the real-time figures of
 # docs/performance.md were measured (CPython 3.11-3.13 on a 2 GHz Xeon: 20-35 ns; 30 ns taken).
-# The three processes of a real-time run need ~1.3 cores there: a CPU SLOW times slower cannot
-# hold 1 kHz on two cores, whatever our code does.
+# The three processes of a real-time run need ~1 core there (make bench's real-time CPU row): a CPU
+# SLOW times slower cannot hold 1 kHz on two cores, whatever our code does.
 SPEED_PROBE = 200_000
 REFERENCE_NS = 30.0
 SLOW = 2.0
