@@ -27,12 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.errors import UserError
 from teleop.kernels.jit import kernel
 
 CONSTANT, SINE, PIECEWISE = 0, 1, 2
 
 
-class ProfileError(ValueError):
+class ProfileError(UserError):
     """A profile that cannot be built or breaks Assumption 3; the message names what and where."""
 
 

@@ -40,7 +40,7 @@ from netem.loss import STREAMS, LossModel, is_lost, parse_link
 from netem.profiles import DelayProfile, ProfileError
 from teleop import recording
 from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS, started
+from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
 from teleop.net import pacing, security, transport, wire
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
@@ -49,6 +49,11 @@ from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
 # Raw key of the sender -> (direction, receiving site).
 ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
 ACK_GRACE_S = 2.0   # lockstep: how long after a site's done its missing messages are waited for
+LOCKSTEP_INBOX_LEN = 65536   # lockstep: the messages (batches) taken and not yet scheduled, at most
+
+
+class ProxyFailure(RunFailure):
+    """The proxy cannot serve the run on (a lockstep message lost to a full queue); the message says why."""
 
 
 @dataclass
@@ -158,6 +163,7 @@ class Proxy:
         # could before batches, by 256 at once now): the site then closes with states in flight.
         self.heard = dict.fromkeys(ROUTES, 0)
         self.owed: dict[str, tuple[int, float]] = {}   # sender -> (the count it said done with, when): to acknowledge
+        self.inbox: transport.Inbox | transport.Polled | None = None   # the sites' raw keys (_serve)
 
     # Control plane (runs on a Zenoh thread).
     def control(self, request: bytes) -> bytes:
@@ -351,11 +357,26 @@ class Proxy:
         if self.rerun is not None:
             self.rerun.message(direction, msg.t_ns, msg.wall_ns, rel, forward_wall, dropped)
 
-    def close(self):
+    def refused(self) -> dict:
+        """What the proxy's bounded queues refused: the sites' messages its inbox dropped when full
+        (counted in lockstep; in real time Zenoh's ring drops its oldest uncounted: None), the
+        status reports likewise, and what the rate limits dropped, per sender."""
+        inbox, statuses = self.inbox, self.statuses
+        return {"inbound_overflows": getattr(inbox, "overflows", None),
+                "status_overflows": None if statuses is None else statuses.overflows,
+                "rate_limited": {s: 0 if inbox is None or (limit := inbox.limits.get(k)) is None else limit.limited
+                                 for s, k in ((s, Keys(self.run_id).raw(s)) for s in ROUTES)}}
+
+    def close(self, outcome: str) -> None:
+        """The log closed; rejected.json (what each sender's raw key carried that was refused, by
+        reason; future: see _plausible) and meta.json (how the proxy ended and what its queues
+        refused) written."""
         self.log_fh.close()
-        # What each sender's raw key carried that was refused, by reason (future: see _plausible).
-        (self.log_path.parent / "rejected.json").write_text(
-            json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
+        out = self.log_path.parent
+        (out / "rejected.json").write_text(json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
+        # A proxy restarted into the same directory writes meta.1.json beside its messages.1.csv, ...
+        (out / f"{self.log_path.stem.replace('messages', 'meta', 1)}.json").write_text(json.dumps({"process": "netem", "run_id": self.run_id, "clock": self.clock,
+                                            "outcome": outcome, **self.refused()}, indent=2) + "\n")
 
 
 IDLE_WAIT_NS = 50_000_000   # real time, no site there: how long the loop sleeps between looks
@@ -393,7 +414,8 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     # Real time: per sender (one raw key each), a flood costs bounded CPU.
     rate_hz = RATE_PER_PERIOD * 1e9 / proxy.rs.period_ns if clock == "realtime" else None
     # Real time: polled at each wake-up (no callback takes the GIL per message).
-    inbox = transport.Polled(INBOUND_BURST) if clock == "realtime" else transport.Inbox(65536)
+    inbox = transport.Polled(INBOUND_BURST) if clock == "realtime" else transport.Inbox(LOCKSTEP_INBOX_LEN)
+    proxy.inbox = inbox
     for sender in ROUTES:
         link.subscribe(keys.raw(sender), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
     proxy.statuses = link.subscribe(keys.status("leader"), maxlen=256)
@@ -417,6 +439,8 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
         else:
             wait_s = 0.05
         _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
+        if clock == "lockstep" and inbox.overflows:   # a message lost: the run could not equal its in-process twin
+            raise ProxyFailure(f"inbound queue overflowed ({inbox.overflows} of the sites' batches lost)")
         proxy.acknowledge(inbox, keys, acks)
         names = presence.names()
         seen |= names & {"leader", "follower"}
@@ -437,12 +461,24 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
     keys = Keys(run_id)
     tls = security.secured(secure, "netem")  # the router: TLS, and the run's access rules
     conf = transport.make_config("router", (), listen, tls=tls, access=security.access_control(keys) if tls else None)
+    outcome = "failed"   # each way out below says how it ended (meta.json's outcome)
     try:
         with transport.Link(conf) as link:
             started()   # it serves on with the collector (teleop.errors.started)
-            return _serve(proxy, link, keys, clock)
+            status = _serve(proxy, link, keys, clock)
+        outcome = "completed"
+        return status
+    except (SystemExit, KeyboardInterrupt):   # SIGTERM (transport.install_sigterm_handler), Ctrl-C
+        outcome = "terminated"
+        raise
+    except RunFailure as exc:
+        outcome = f"failed: {exc}"
+        raise
+    except BaseException as exc:
+        outcome = f"failed: internal error: {describe(exc)}"
+        raise
     finally:
-        proxy.close()
+        proxy.close(outcome)
         if proxy.rerun is not None:
             proxy.rerun.close()
 
@@ -472,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         security.secured(a.secure, "netem")
         transport.check_listen(tuple(a.listen) or (transport.DEFAULT_ENDPOINT,))
         pacing.use_priority(a.rt_priority)  # before Zenoh starts its threads: they inherit it
-    except (ValueError, *USER_ERRORS) as exc:
+    except USER_ERRORS as exc:
         print(f"netem: error: {exc}", file=sys.stderr)
         return 2
     security.warn_if_insecure("netem", a.insecure)
@@ -483,6 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
                    a.rerun)
-    except transport.TransportError as exc:
+    except RunFailure as exc:   # ProxyFailure, TransportError: the run could not go on
         print(f"netem: {exc}", file=sys.stderr)
         return 1
+    except Exception as exc:   # a bug: its traceback beside the proxy's outputs
+        return report_bug("netem", exc, a.out)

@@ -1,15 +1,59 @@
-"""How every program ends: the errors it reports as a user mistake (exit status 2 and one line,
-no traceback), and its exit (`leave`)."""
+"""How every program ends: its user's mistakes (UserError: exit status 2 and one line, no
+traceback), a run that could not go on (RunFailure: exit status 1 and its reason in one line),
+anything else (a bug: exit status 1, one line naming the file that holds its traceback:
+`report_bug`), and its exit (`leave`).
+
+A check of the input raises a UserError (or one of its subclasses: ScenarioError, ProfileError,
+OutputError, ...) naming what is wrong and where. A ValueError or RuntimeError of any other kind
+is not the user's: a non-finite state mid-run, a NaN metric or a broken invariant is a bug, and is
+reported as one. This module imports nothing of the project, so that every module can import it."""
 
 import gc
+import os
 import sys
+import tempfile
+import traceback
+from pathlib import Path
 from typing import NoReturn
 
-from netem.profiles import ProfileError
-from teleop.config.scenario import ScenarioError
-from teleop.results.outputs import OutputError
+TRACEBACK_FILE = "traceback.txt"
 
-USER_ERRORS = (ScenarioError, ProfileError, OutputError, ValueError)
+
+class UserError(ValueError):
+    """Input that cannot be run (a bad file, option, value or environment the user chose): the
+    message names what and where, in one line."""
+
+
+class RunFailure(RuntimeError):
+    """A run that cannot go on for a reason outside the program (a process or the link gone, a
+    queue overflowed, a child failed): the message says which, in one line."""
+
+
+USER_ERRORS = (UserError,)
+
+
+def report_bug(program: str, exc: BaseException, run_dir: Path | None = None) -> int:
+    """A bug (an exception neither a UserError nor a RunFailure): its full traceback written to
+    run_dir/traceback.txt, or to a new temporary file where run_dir is None or not a directory;
+    one line on stderr naming the error and that file. Returns the exit status, 1."""
+    text = "".join(traceback.format_exception(exc))
+    if run_dir is not None and Path(run_dir).is_dir():
+        path = Path(run_dir) / TRACEBACK_FILE
+        path.write_text(text)
+    else:
+        fd, name = tempfile.mkstemp(prefix=f"{program.replace(' ', '-')}-", suffix=f".{TRACEBACK_FILE}")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        path = Path(name)
+    print(f"{program}: internal error: {describe(exc)} (a bug, not your input; the traceback is in {path})",
+          file=sys.stderr, flush=True)
+    return 1
+
+
+def describe(exc: BaseException) -> str:
+    """An exception in one line: its type and the first line of its message."""
+    first = str(exc).strip().splitlines()
+    return type(exc).__name__ + (f": {first[0]}" if first else "")
 
 
 def started() -> None:

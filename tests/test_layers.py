@@ -16,6 +16,7 @@ PACKAGES = ("teleop", "leader_site", "follower_site", "netem")
 # Bottom to top. The processes (the proxy, the generic site loop, the runners) sit above the
 # libraries they drive; the packages' `__main__` entry points above the process each one runs.
 LEVELS = (
+    ("teleop.errors",),                                # the errors every program reports (imports nothing)
     ("teleop.kernels",),                               # Numba set-up, signals, FLNN
     ("leader_site", "follower_site", "netem"),         # plants, controllers, ticks; delay, loss, release
     ("teleop.link",),                                  # exchange tick, supervision, Kalman bridge
@@ -23,7 +24,7 @@ LEVELS = (
     ("teleop.schemes",),                               # control schemes: the interface, the paper's, the classics
     ("teleop.config.system",),                         # RunSpec assembly (the run's scheme among the rest)
     ("teleop.net", "teleop.results"),                  # wire, transport, certs, pacing; trajectory, metrics
-    ("teleop.recording", "teleop.errors"),             # Rerun; the errors every program reports
+    ("teleop.recording",),                             # Rerun
     ("teleop.site", "teleop.runners", "netem.proxy"),  # the site process loop; in-process runs; the proxy
     ("teleop.studies",),                               # parameter studies over the runners
     ("leader_site.__main__", "follower_site.__main__", "netem.__main__"),
@@ -94,8 +95,9 @@ def test_the_table_keeps_the_one_way_rules():
     below = {layer: {other for other in LEVEL if LEVEL[other] < LEVEL[layer]} for layer in LEVEL}
     # Nothing below the applications imports them: they are the top level, alone.
     assert LEVELS[-1] == ("teleop.apps",)
-    # The numeric kernels import nothing of the project but themselves.
-    assert LEVELS[0] == ("teleop.kernels",)
+    # The errors import nothing of the project (every module may raise them); the numeric kernels
+    # nothing but themselves and the errors.
+    assert LEVELS[0] == ("teleop.errors",) and LEVELS[1] == ("teleop.kernels",)
     # The site packages and netem never import the applications, the site loop or the runners;
     # only their `__main__` entry points run a process (`python -m leader_site` runs teleop.site).
     for layer in ("leader_site", "follower_site", "netem", "netem.proxy"):

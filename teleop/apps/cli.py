@@ -1,7 +1,10 @@
 """The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs, compile and schemes.
 
 A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
-directory) exits with status 2 and one line naming the problem; nothing is written.
+directory) exits with status 2 and one line naming the problem; nothing is written. A run that
+could not go on (a child process, the proxy or the link gone) exits with status 1 and one line of
+its reason; anything else is a bug: status 1 and one line naming the file that holds its traceback
+(teleop.errors).
 """
 
 import gc
@@ -17,7 +20,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from teleop.config.scenario import ScenarioError, read_toml
-from teleop.errors import USER_ERRORS, leave, started
+from teleop.errors import USER_ERRORS, RunFailure, leave, report_bug, started
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
 
@@ -252,7 +255,7 @@ def cmd_compile(args) -> int:
     settings = list(dict.fromkeys(system.spec(sc, None, s).setting for s in args.settings or [None]))
     try:
         return precompile.main(args.scenario, args.overrides, settings, args.force)
-    except RuntimeError as exc:
+    except RunFailure as exc:
         print(f"teleop compile: error: {exc}", file=sys.stderr)
         return 1
 
@@ -366,7 +369,7 @@ def _link_profile(profile: str) -> str:
     return ";".join(parts)
 
 
-class NetemError(RuntimeError):
+class NetemError(RunFailure):
     pass
 
 
@@ -542,12 +545,14 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"teleop {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:  # a run that failed (a child process, the proxy, the link): its reason
+    except RunFailure as exc:  # a run that failed (a child process, the proxy, the link): its reason
         print(f"teleop {args.command}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"teleop {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:   # neither the user's input nor the run's surroundings: a bug
+        return report_bug(f"teleop {args.command}", exc)
 
 
 def program() -> NoReturn:

@@ -8,7 +8,8 @@
         healthy while the site ticks: its record DIR/rows.f64 is flushed every 1000 ticks (1 s of
         real time), so it must be non-empty and modified within the last --stale seconds; or the site
         has finished (DIR/meta.json says "completed"). A site still warming up, waiting for its peers
-        or hung is unhealthy.
+        or hung is unhealthy, and so is one that ended otherwise ("terminated", "failed: REASON":
+        the line names it).
 
 Exit status 0 healthy, 1 not, with one line saying why (`docker inspect` shows it). The check
 imports neither Zenoh nor Numba; set NUMBA_CACHE_DIR (to anything) when running it, so that
@@ -20,6 +21,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+from teleop.errors import UserError
 
 LISTEN_STATE = "0A"  # TCP_LISTEN in /proc/net/tcp
 DEFAULT_STALE_S = 3.0
@@ -45,7 +48,7 @@ def endpoint_port(endpoint: str) -> int:
     try:
         return int(endpoint.split("#", 1)[0].rsplit(":", 1)[1])
     except (IndexError, ValueError):
-        raise ValueError(f"endpoint {endpoint!r} has no port (expected e.g. tcp/0.0.0.0:7447)") from None
+        raise UserError(f"endpoint {endpoint!r} has no port (expected e.g. tcp/0.0.0.0:7447)") from None
 
 
 def check_proxy(listen: str, proc_net: Path = Path("/proc/net")) -> tuple[bool, str]:
@@ -90,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"{a.process}: --out is required")
         else:
             ok, why = check_site(a.process, a.out, a.stale)
-    except ValueError as exc:
+    except UserError as exc:
         print(f"unhealthy: {exc}")
         return 1
     print(("healthy: " if ok else "unhealthy: ") + why)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from teleop import recording
 from teleop.config import system
+from teleop.errors import RunFailure, UserError
 from teleop.net import pacing, security
 from teleop.net.keys import IDENTITIES
 from teleop.net.linkfile import write_link
@@ -95,7 +96,7 @@ def _await_safe_stop(children: list[Child], survivors: list[Child], events: Even
         time.sleep(0.05)
 
 
-class LaunchFailure(RuntimeError):
+class LaunchFailure(RunFailure):
     pass
 
 
@@ -129,6 +130,14 @@ class Child:
                     return
         except (OSError, ValueError):
             pass
+
+    def outcome(self) -> str | None:
+        """How the process said it ended (its meta.json: completed, terminated or failed: REASON);
+        None if it wrote none (killed, or not yet finished)."""
+        try:
+            return json.loads((self.stderr_path.parent / "meta.json").read_text())["outcome"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
 
     def last_words(self) -> str:
         try:
@@ -250,7 +259,9 @@ class _Supervisor:
         return True
 
     def _fail(self, c: Child) -> None:
-        words = c.last_words()
+        # What it said of its end: its outcome (a bug's names its traceback file), else its last line.
+        outcome = c.outcome()
+        words = c.last_words() if outcome is None or "internal error" in outcome else outcome
         survivors = [s for s in self.children if s.name != "netem" and s.status is None]
         _await_safe_stop(self.children, survivors, self.events, self.rs)
         _stop(self.children)
@@ -279,6 +290,11 @@ class _Supervisor:
                     time.sleep(0.02)
                 _stop(self.children)
                 self.events.poll()
+                # A site's exit status and its meta.json agree (teleop.site.loop.run); should they
+                # not, the run is not called complete.
+                for c in self.children:
+                    if c.name != "netem" and c.outcome() != "completed":
+                        raise LaunchFailure(f"{c.name} exited with status 0 but says it ended {c.outcome()!r}")
                 break
             if self.progress and sys.stderr.isatty() and rows_path.exists():
                 t_sim = rows_path.stat().st_size / row_bytes * rs.period_ns * 1e-9
@@ -289,10 +305,11 @@ class _Supervisor:
             sys.stderr.write("\n")
 
     def usage(self) -> dict[str, dict]:
-        usage = {c.name: {"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb} for c in self.children}
+        usage = {c.name: {"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb, "outcome": c.outcome()}
+                 for c in self.children}
         if self.retired:
-            usage["netem"]["restarts"] = [{"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb}
-                                          for c in self.retired]
+            usage["netem"]["restarts"] = [{"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb,
+                                           "outcome": c.outcome()} for c in self.retired]
         return usage
 
 
@@ -318,13 +335,14 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     system.link(rs)
     run_id = run_id or f"run-{os.getpid()}-{time.time_ns() % 10**9}"
     if secure is not None and insecure:
-        raise ValueError("--secure and --insecure: choose one")
+        raise UserError("--secure and --insecure: choose one")
     if secure is not None:
         secure = Path(secure).resolve()
         for name in ("leader", "follower") if direct else ("netem", "leader", "follower"):
             security.secured(secure, name)  # a missing file is a user error, before anything starts
     endpoint = f"{'tcp' if insecure else 'tls'}/127.0.0.1:{port or free_port()}"
     t0 = time.perf_counter()
+    stage = None
     try:
         with _signals_stop_the_run(), staged(out, force, keep_on=(LaunchFailure,)) as stage:
             certdir = None if insecure else secure if secure is not None else run_certificates(stage / RUN_CERTS)
@@ -350,7 +368,9 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
                 for kept in keep_as_parquet(stage, direct):
                     print(f"launch: warning: {kept}", file=sys.stderr, flush=True)
     except LaunchFailure as exc:
-        raise LaunchFailure(f"{exc}; the processes' outputs are in {failed_path(out)}") from None
+        # A path a process named in the staging directory (a traceback) is now under failed_path.
+        said = str(exc) if stage is None else str(exc).replace(str(stage), str(failed_path(out)))
+        raise LaunchFailure(f"{said}; the processes' outputs are in {failed_path(out)}") from None
     return metrics
 
 

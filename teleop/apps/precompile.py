@@ -29,6 +29,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from teleop.errors import RunFailure
 from teleop.kernels import jit
 from teleop.results.outputs import write_text_atomic
 
@@ -99,7 +100,7 @@ def commands(scenario: Path, overrides: list[str], settings: list[str], out: Pat
 
 def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], jobs: int = 2) -> float:
     """Run `commands` at most `jobs` at a time; returns the wall time [s]. The first that fails
-    raises RuntimeError with its last lines of error, and the others are stopped (nothing else is
+    raises RunFailure with its last lines of error, and the others are stopped (nothing else is
     kept: the runs are scratch)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="teleop-compile-", ignore_cleanup_errors=True) as tmp:
@@ -119,7 +120,7 @@ def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], j
                     running.remove((cmd, proc, err))
                     if proc.returncode != 0:
                         tail = "\n".join(err.read_text(errors="replace").strip().splitlines()[-5:])
-                        raise RuntimeError(f"`teleop {cmd[3]}` failed while compiling the kernels (status "
+                        raise RunFailure(f"`teleop {cmd[3]}` failed while compiling the kernels (status "
                                            f"{proc.returncode}):\n{tail}")
         finally:
             for _, other, _ in running:   # stopped as a user's Ctrl-C would: a launch stops its processes
@@ -135,13 +136,13 @@ def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], j
 def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> str:
     """teleop.apps.ahead's build of `settings`, in a process of its own (it imports Numba and its
     ahead-of-time compiler; TELEOP_AOT=off: it loads no module of before) and under the cache's
-    lock (one build at a time); returns its line, or raises RuntimeError with its last lines of
+    lock (one build at a time); returns its line, or raises RunFailure with its last lines of
     error (at once where there is no C compiler)."""
     from teleop.apps import ahead
     from teleop.kernels import aot
 
     if ahead.c_compiler() is None:
-        raise RuntimeError(f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH")
+        raise RunFailure(f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH")
     sets = [a for o in overrides for a in ("--set", o)]
     cmd = [sys.executable, "-m", "teleop.apps.ahead", str(scenario), *sets,
            *(a for s in settings for a in ("--setting", s))]
@@ -149,7 +150,7 @@ def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> 
         out = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, aot.ENV: "off"})
     if out.returncode != 0:
         tail = "\n".join(out.stderr.strip().splitlines()[-3:])
-        raise RuntimeError(tail or f"status {out.returncode}")
+        raise RunFailure(tail or f"status {out.returncode}")
     return out.stdout.strip()
 
 
@@ -175,7 +176,7 @@ def main(scenario: Path, overrides: list[str], settings: list[str], force: bool 
     t0 = time.perf_counter()
     try:
         line = compile_ahead(scenario, overrides, ahead)
-    except RuntimeError as exc:
+    except RunFailure as exc:
         print(f"teleop compile: the kernels a run calls from Python were not compiled ahead of time (commands "
               f"import Numba and load them from its cache instead, ~0.5 s more each): {exc}", file=sys.stderr)
         return 0

@@ -19,9 +19,10 @@ import numpy as np
 
 from follower_site.skid_steer import SkidSteerParams
 from leader_site.manipulator import ManipulatorParams
+from teleop.errors import UserError
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError):
     """A scenario that cannot be used; the message names the file and key."""
 
 

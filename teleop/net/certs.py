@@ -33,6 +33,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from teleop.errors import UserError
 from teleop.net.keys import IDENTITIES
 from teleop.net.security import TlsFiles
 
@@ -42,7 +43,7 @@ CA_DAYS = 3650           # the authority outlives many routine reissues
 _BACKDATE = datetime.timedelta(minutes=5)  # tolerate small clock differences between containers
 
 
-class CertError(ValueError):
+class CertError(UserError):
     """A certificate directory that cannot be used as asked (missing authority, bad name)."""
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from teleop.errors import UserError
+
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 SITES = ("leader", "follower")
 OPERATOR = "operator"
@@ -16,9 +18,9 @@ IDENTITIES = (*SITES, "netem", OPERATOR)  # what `teleop certs` issues by defaul
 
 
 def check_name(kind: str, value: str) -> str:
-    """`value`, or ValueError naming `kind` if it is not a valid name."""
+    """`value`, or UserError naming `kind` if it is not a valid name."""
     if not isinstance(value, str) or _NAME.fullmatch(value) is None:
-        raise ValueError(f"{kind} {value!r} must match [A-Za-z0-9_-]{{1,64}}")
+        raise UserError(f"{kind} {value!r} must match [A-Za-z0-9_-]{{1,64}}")
     return value
 
 

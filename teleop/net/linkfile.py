@@ -22,13 +22,14 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from teleop.errors import UserError
 from teleop.net.keys import OPERATOR, check_name
 
 FILE_NAME = "link.json"
 VERSION = 1
 
 
-class LinkFileError(ValueError):
+class LinkFileError(UserError):
     """No readable link.json for the run directory given (the message says where it looked)."""
 
 

@@ -14,6 +14,8 @@ import os
 import sys
 import time
 
+from teleop.errors import UserError
+
 _PR_SET_TIMERSLACK = 29   # prctl(2)
 TIMER_SLACK_NS = 1_000
 
@@ -39,7 +41,7 @@ def pace(deadline_ns: int) -> int:
     return max(0, now - deadline_ns)
 
 
-class PriorityError(ValueError):
+class PriorityError(UserError):
     """A real-time priority that cannot be had here (the message says why and what grants it)."""
 
 

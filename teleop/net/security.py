@@ -13,6 +13,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from teleop.errors import UserError
 from teleop.net.keys import OPERATOR, SITES, Keys, check_name
 
 
@@ -37,17 +38,17 @@ class TlsFiles:
         return cls(identity, d / cls.CA, d / f"{identity}.pem", d / f"{identity}-key.pem")
 
     def check(self) -> TlsFiles:
-        """Self, or ValueError naming the files that are missing."""
+        """Self, or UserError naming the files that are missing."""
         missing = [str(p) for p in (self.ca, self.cert, self.key) if not p.is_file()]
         if missing:
-            raise ValueError(f"--secure: missing {', '.join(missing)} (create them with `teleop certs "
+            raise UserError(f"--secure: missing {', '.join(missing)} (create them with `teleop certs "
                              f"{self.ca.parent}`)")
         for p in (self.ca, self.cert, self.key):
             try:
                 with open(p, "rb"):
                     pass
             except OSError as exc:
-                raise ValueError(f"--secure: cannot read {p} ({exc.strerror})") from None
+                raise UserError(f"--secure: cannot read {p} ({exc.strerror})") from None
         return self
 
 
@@ -74,10 +75,10 @@ def secured(certdir: Path | str | None, identity: str) -> TlsFiles | None:
 
 def secure_endpoint(endpoint: str) -> str:
     """`endpoint` on TLS: tcp/HOST:PORT becomes tls/HOST:PORT, tls/ stays; anything else is a
-    ValueError (one option secures a process, so its tcp endpoints follow it)."""
+    UserError (one option secures a process, so its tcp endpoints follow it)."""
     proto, sep, address = endpoint.partition("/")
     if not sep or proto not in ("tcp", "tls"):
-        raise ValueError(f"endpoint {endpoint!r}: a secured link is tls/HOST:PORT (or tcp/HOST:PORT, made tls)")
+        raise UserError(f"endpoint {endpoint!r}: a secured link is tls/HOST:PORT (or tcp/HOST:PORT, made tls)")
     return f"tls/{address}"
 
 

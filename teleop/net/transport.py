@@ -38,6 +38,7 @@ from typing import Literal, NamedTuple, get_args
 
 import zenoh
 
+from teleop.errors import RunFailure, UserError
 from teleop.net.security import TlsFiles, secure_endpoint
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -49,7 +50,7 @@ MODES: tuple[Mode, ...] = get_args(Mode)
 _log = logging.getLogger(__name__)
 
 
-class TransportError(RuntimeError):
+class TransportError(RunFailure):
     """A Zenoh operation failed (cannot open, bad endpoint, failed query)."""
 
 
@@ -154,12 +155,12 @@ def make_config(
         try:
             config.insert_json5(key, json.dumps(value))
         except zenoh.ZError as exc:  # unknown key or bad value: a bug here, or an endpoint typo
-            raise ValueError(f"zenoh config {key}={value!r}: {exc}") from None
+            raise UserError(f"zenoh config {key}={value!r}: {exc}") from None
     return config
 
 
 def check_listen(endpoints: Sequence[str]) -> None:
-    """ValueError naming the first tcp/tls endpoint whose address cannot be bound (a port in use,
+    """UserError naming the first tcp/tls endpoint whose address cannot be bound (a port in use,
     an address not of this host), before a router tries and fails less clearly."""
     for endpoint in endpoints:
         proto, _, address = endpoint.partition("/")
@@ -172,7 +173,7 @@ def check_listen(endpoints: Sequence[str]) -> None:
             try:
                 s.bind((host.strip("[]"), int(port)))
             except OSError as exc:
-                raise ValueError(f"--listen {endpoint}: cannot listen there ({exc.strerror})") from None
+                raise UserError(f"--listen {endpoint}: cannot listen there ({exc.strerror})") from None
 
 
 _pinned = threading.local()   # set on a thread whose thread state is pinned: lives as long as that state

@@ -17,6 +17,8 @@ import sys
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
+from teleop.errors import UserError
+
 APP_ID = "teleop"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 MODES = ("save", "connect", "spawn", "off")
@@ -70,7 +72,7 @@ def add_rerun_args(p: argparse.ArgumentParser, default: str = "off") -> None:
 def _host_port(url: str) -> tuple[str, int]:
     parts = urlsplit(url)
     if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
-        raise ValueError(f"{url!r} is not a viewer URL like {DEFAULT_URL}")
+        raise UserError(f"{url!r} is not a viewer URL like {DEFAULT_URL}")
     return parts.hostname, parts.port or (443 if parts.scheme == "rerun+https" else 9876)
 
 
@@ -103,7 +105,7 @@ def resolve(sink: RerunSink, who: str, save_to: str | None) -> RerunSink:
         warn(who, f"--rerun spawn needs a display (DISPLAY or WAYLAND_DISPLAY); {instead}")
         return RerunSink("save" if save_to else "off")
     if sink.mode == "save" and not save_to:
-        raise ValueError("--rerun save needs an output directory")
+        raise UserError("--rerun save needs an output directory")
     return sink
 
 

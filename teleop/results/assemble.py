@@ -17,6 +17,7 @@ import numpy as np
 
 from netem import messagelog
 from teleop.config import system
+from teleop.errors import UserError
 from teleop.link import supervision
 from teleop.results import realised, sitefiles, trajectory
 from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
@@ -122,7 +123,7 @@ def keep_as_parquet(run_dir: Path, direct: bool) -> list[str]:
     return [f"{what} ({why})" for what, why in kept if why is not None]
 
 
-class AssembleError(ValueError):
+class AssembleError(UserError):
     """A run directory that cannot be assembled (a site's meta.json missing, or the sites disagree)."""
 
 

@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.errors import UserError
 
-class OutputError(ValueError):
+
+class OutputError(UserError):
     pass
 
 

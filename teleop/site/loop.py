@@ -10,7 +10,9 @@ Per exchange tick j, as in teleop/runners/inprocess.py:
    - realtime: ticks are paced by absolute wall-clock deadlines from a common start; the proxy
      holds each message until its release, and the site takes whatever has arrived;
 3. integrate its plant and controller to t_{j+1} (leader_tick or follower_tick).
-Records stream to disk (rows.f64, timing.f64) so memory stays flat; meta.json closes the run.
+Records stream to disk (rows.f64, arrivals.i64, timing.f64) in blocks of FLUSH_ROWS, and every
+queue is bounded or bounded by the delays (never by the run's length), so memory stays flat
+however long the run; meta.json closes the run, with what the bounded queues refused.
 """
 
 import argparse
@@ -20,7 +22,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,7 @@ from follower_site import site as fsite
 from leader_site import site as lsite
 from teleop import recording
 from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS, started
+from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
@@ -42,13 +44,15 @@ from teleop.results import trajectory
 CLOCKS = ("realtime", "lockstep")
 START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far ahead
 WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before giving up
+CONNECT_TIMEOUT_MS = 10_000   # how long a site retries its first connection to the router
 FLUSH_ROWS = 1000
 GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
-INBOX_LEN = security.INBOUND_BURST   # > the longest lookahead (T/period = 1150 ticks at s6)
+INBOX_LEN = security.INBOUND_BURST   # inbound samples queued at most (> the longest lookahead: 1150 ticks at s6)
 
 
-class SiteFailure(RuntimeError):
-    """The run cannot go on (the other site or the proxy is gone); the message says which."""
+class SiteFailure(RunFailure):
+    """The run cannot go on (the other site or the proxy is gone, a queue overflowed); the message
+    says which (the site's name is not in it: site_main and meta.json's outcome name the site)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,6 @@ class _Counters:
     stale: int = 0                 # sequence numbers beyond the run
     duplicated: int = 0            # a sequence number received again (netem duplicate=, or a replay): ignored
     reordered: int = 0             # delivered after a newer one: not used (the sample held never moves back)
-    lateness_ns: list = field(default_factory=list)
 
 
 def recorded_s(rows: Path, width: int, period_s: float) -> float:
@@ -208,7 +211,7 @@ class _Outputs:
                               sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
         # seq, send wall, receive wall, imposed delay [ns]
         self.arrivals = _Recorder(cfg.out / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
-        self.timing = open(cfg.out / "timing.f64", "wb")
+        self.timing = _Recorder(cfg.out / "timing.f64", np.empty((FLUSH_ROWS, 1)))   # real time: each tick's lateness [ns]
         self.events = _Events(cfg.out / "events.jsonl", cfg.site)
         self.events.rerun = sitelog
 
@@ -220,7 +223,6 @@ class _Outputs:
             self.rec.close()
         self.arrivals.close()
         self.events.close()
-        self.timing.write(np.asarray(counters.lateness_ns, dtype=np.float64).tobytes())
         self.timing.close()
         meta = {"site": cfg.site, "run_id": cfg.run_id, "clock": cfg.clock, "outcome": outcome,
                 "rows": self.rows.total, "width": site.width, "sent": counters.sent,
@@ -252,7 +254,7 @@ def _session_config(cfg: SiteConfig, keys: Keys):
     router = cfg.direct and cfg.site == "leader"
     tls = security.secured(cfg.secure, cfg.site)
     return transport.make_config("router" if router else "client", () if router else cfg.connect,
-                                 cfg.listen if router else (), connect_timeout_ms=10_000, tls=tls,
+                                 cfg.listen if router else (), connect_timeout_ms=CONNECT_TIMEOUT_MS, tls=tls,
                                  access=security.access_control(keys, hub="leader") if tls and router else None)
 
 
@@ -272,9 +274,9 @@ def _join(cfg: SiteConfig, link: transport.Link, keys: Keys, site: _Site, events
     link.declare_alive(keys.alive(cfg.site))
     needed = {site.other} | (set() if cfg.direct else {"netem"})
     if not presence.wait_for(lambda names: needed <= names, 30.0):
-        raise SiteFailure(f"{cfg.site}: {', '.join(sorted(needed - presence.names()))} never came up")
+        raise SiteFailure(f"{', '.join(sorted(needed - presence.names()))} never came up")
     if not outlet.wait_matched(10.0):
-        raise SiteFailure(f"{cfg.site}: nobody subscribes to {keys.raw(cfg.site)}")
+        raise SiteFailure(f"nobody subscribes to {keys.raw(cfg.site)}")
     return _Ports(inbox, peer_status, presence, outlet, status, needed, proxy_status)
 
 
@@ -313,6 +315,7 @@ class _Receiver:
         self.last_release = -1
         self.held_t_ns = -1
         self.due = np.nan if self.realtime else -1.0  # real time: lost messages leave no notice
+        self.arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))   # delivered this tick (deliver)
 
     def take(self, j: int, t_ns: int) -> None:
         """Everything that arrived; in lockstep, wait until everything due by t_j is in hand
@@ -320,7 +323,7 @@ class _Receiver:
         inbox = self.ports.inbox
         while True:
             if not self.realtime and inbox.overflows:
-                raise SiteFailure(f"{self.cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
+                raise SiteFailure(f"inbound queue overflowed ({inbox.overflows} lost)")
             limit = (time.perf_counter_ns() - self.mono0 + CLOCK_SKEW_NS) if self.realtime else t_ns + self.lookahead_ns
             for item in inbox.drain():
                 for payload in self.rejects.messages(item.payload, batched=not self.realtime):
@@ -332,7 +335,7 @@ class _Receiver:
             self.flush()
             if not inbox.wait_for(lambda: len(inbox) > 0, WAIT_REMOTE_S):
                 gone = self.ports.needed - self.ports.presence.names()
-                raise SiteFailure(f"{self.cfg.site}: no message of tick {j} from {self.site.other} in "
+                raise SiteFailure(f"no message of tick {j} from {self.site.other} in "
                                   f"{WAIT_REMOTE_S:g} s" + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
 
     def accept(self, payload: bytes, recv_wall_ns: int, limit_ns: int) -> None:
@@ -369,10 +372,12 @@ class _Receiver:
         return (m.t_ns <= limit_ns and m.seq * self.period_ns <= limit_ns
                 and (m.release_ns is None or m.release_ns - m.t_ns <= self.release_bound_ns))
 
-    def deliver(self, t_ns: int, arrived: np.ndarray) -> int:
-        """Move the messages due by t_ns into arrived's rows (seq, t, body), in release order (then
-        seq) as the in-process runner does; how many."""
-        n_arrived, pending, counters = 0, self.pending, self.counters
+    def deliver(self, t_ns: int) -> int:
+        """Move the messages due by t_ns into the rows of `arrived` (seq, t, body), in release order
+        (then seq) as the in-process runner does; how many. The rows double when more are due at
+        once than they hold (a lockstep backlog: under FIFO, a delay that falls by D releases D /
+        period messages in one tick): their number is bounded by the delays, not the run's length."""
+        n_arrived, pending, counters, arrived = 0, self.pending, self.counters, self.arrived
         while pending and (self.realtime or pending[0][0] <= t_ns):
             m = pending.popleft() if self.realtime else heapq.heappop(pending)[2]
             if not self.realtime and m.seq > self.due:
@@ -385,6 +390,8 @@ class _Receiver:
                 continue
             self.held_seq = m.seq
             counters.delivered += 1
+            if n_arrived == len(arrived):
+                arrived = self.arrived = np.concatenate((arrived, np.empty_like(arrived)))
             r = arrived[n_arrived]
             r[0], r[1] = m.seq, m.t_ns * 1e-9
             r[2], r[3] = m.pos
@@ -436,23 +443,23 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     # used: what the controller uses (supervision; teleop/kernels/body.py); body: the message body
     used, ev, body = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
     site.outgoing(body)     # the state at t_0; each exchange writes the next one
-    arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
     name, run_id, put = cfg.site, cfg.run_id, outlet.put
-    recorder, events, status = outputs.rows, outputs.events, ports.status
+    recorder, events, status, timing = outputs.rows, outputs.events, ports.status, outputs.timing
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
         t0 = exchange.tick_time(j, period_ns)
         if realtime:
-            counters.lateness_ns.append(pacing.pace(mono0 + t_ns))
+            timing.row()[0] = pacing.pace(mono0 + t_ns)
+            timing.commit()
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, time.time_ns(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))
         counters.sent += 1
         receiver.take(j, t_ns)
-        n_arrived = receiver.deliver(t_ns, arrived)
+        n_arrived = receiver.deliver(t_ns)
         held_t_ns = receiver.held_t_ns
         row = recorder.row()
-        site.step(arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof,
+        site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof,
                   (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, receiver.due, used, ev, row, body)
         if ev[0]:
             events.add(t0, ev)
@@ -462,6 +469,13 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
             status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "epoch_ns": epoch_ns}))
     outlet.flush()
     return (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns if realtime else None
+
+
+def _overflows(ports: _Ports) -> dict[str, int]:
+    """What each of the site's bounded inboxes dropped when full (the oldest first): its peer's
+    states (in lockstep the run fails at the first), its peer's and the proxy's status reports."""
+    return {"inbound": ports.inbox.overflows, "peer_status": ports.peer_status.overflows,
+            "proxy_status": 0 if ports.proxy_status is None else ports.proxy_status.overflows}
 
 
 def _say_done(cfg: SiteConfig, site: _Site, ports: _Ports, sent: int) -> None:
@@ -497,8 +511,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     counters = _Counters()
     rejects = wire.RejectCounter(run_id=cfg.run_id, sender=site.other)
     outputs = _Outputs(cfg, rs, site)
-    outcome = "completed"
-    meta = {"drift_ns": None, "scheduling": scheduling, "loop_cpu_s": None, "rate_limited": 0}
+    outcome = "failed"   # each way out below says how it ended (meta.json's outcome)
+    meta = {"drift_ns": None, "scheduling": scheduling, "loop_cpu_s": None, "rate_limited": 0, "overflows": None}
     try:
         with transport.Link(conf) as link:
             ports = _join(cfg, link, keys, site, outputs.events)
@@ -510,9 +524,17 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
             finally:
                 meta["loop_cpu_s"] = time.process_time() - loop_cpu0
                 meta["rate_limited"] = ports.inbox.limited + ports.peer_status.limited
+                meta["overflows"] = _overflows(ports)
             _say_done(cfg, site, ports, counters.sent)
-    except SystemExit:
+        outcome = "completed"
+    except (SystemExit, KeyboardInterrupt):   # SIGTERM (transport.install_sigterm_handler), Ctrl-C
         outcome = "terminated"
+        raise
+    except (RunFailure, *USER_ERRORS) as exc:
+        outcome = f"failed: {exc}"
+        raise
+    except BaseException as exc:
+        outcome = f"failed: internal error: {describe(exc)}"
         raise
     finally:
         outputs.close(cfg, rs, site, outcome, counters, rejects, meta)
@@ -608,7 +630,7 @@ def _agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
             continue
         if obj.get("kind") == "start" and isinstance(obj.get("epoch_ns"), int):
             return obj["epoch_ns"]
-    raise SiteFailure("follower: the leader never announced the start")
+    raise SiteFailure("the leader never announced the start")
 
 
 def add_site_args(p) -> None:
@@ -645,7 +667,7 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
         if cfg.direct and site == "leader":
             transport.check_listen(cfg.listen)
         scheduling = pacing.use_priority(cfg.rt_priority)  # before Zenoh starts its threads: they inherit it
-    except ValueError as exc:
+    except USER_ERRORS as exc:
         print(f"{site}: error: {exc}", file=sys.stderr)
         return 2
     if cfg.secure is not None:
@@ -657,6 +679,8 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"{site}: error: {exc}", file=sys.stderr)
         return 2
-    except (SiteFailure, transport.TransportError) as exc:
+    except RunFailure as exc:   # SiteFailure, TransportError: the run could not go on
         print(f"{site}: {exc}", file=sys.stderr)
         return 1
+    except Exception as exc:   # a bug: its traceback beside the site's outputs
+        return report_bug(site, exc, cfg.out)

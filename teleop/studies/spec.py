@@ -42,6 +42,7 @@ from netem.profiles import ProfileError
 from teleop import schemes
 from teleop.config import scenario, system
 from teleop.config.scenario import Scenario, ScenarioError
+from teleop.errors import UserError
 from teleop.link.supervision import STATES
 from teleop.results.metrics import FIGURE8_KEYS, STOPPING_KEYS
 
@@ -59,7 +60,7 @@ METRICS = (FIGURE8_KEYS + ("path_length_m", "final_distance_m", "task_time_s")
            + STOPPING_KEYS)
 
 
-class StudyError(ValueError):
+class StudyError(UserError):
     """A study that cannot run; the message names the file, the axis and the value."""
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from teleop.config import scenario
+from teleop.errors import RunFailure
 from teleop.results.metrics import COMPARISON_KEYS, FIGURE8_KEYS
 from teleop.results.outputs import OutputError, check_target, staged, write_json
 from teleop.studies import engine, spec
@@ -99,7 +100,7 @@ def run_sweep(path: Path, overrides: list[str], out: Path, seeds: int | None, jo
                                    imports=("teleop.results.figures",))
         failed = [r for r in outcome.rows if r["error"] is not None]
         if failed:
-            raise RuntimeError(f"Test C: {len(failed)} runs failed, the first ({failed[0]['case']} "
+            raise RunFailure(f"Test C: {len(failed)} runs failed, the first ({failed[0]['case']} "
                                f"{failed[0]['setting']} seed {failed[0]['seed']}): {failed[0]['error']}")
         rows = [{k: v for k, v in r.items() if k not in ("run", "run_id", "worker", "error")} for r in outcome.rows]
         elapsed = time.perf_counter() - t0

@@ -25,13 +25,14 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from teleop.config.system import RunSpec
+from teleop.errors import UserError
 from teleop.results.report import run_metadata
 
 _warm = False
 WARM_DURATION_S = 0.01   # the warm-up run: long enough to call every kernel
 
 
-class ClusterError(ValueError):
+class ClusterError(UserError):
     """No Dask scheduler at the address, or no worker joined it."""
 
 

@@ -110,7 +110,7 @@ def test_message_log_matches_what_was_forwarded(tmp_path):
     proxy, sink = _proxy(tmp_path), _Sink()
     for k in range(50):
         _send(proxy, sink, k)
-    proxy.close()
+    proxy.close("completed")
     rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
     assert [int(r["seq"]) for r in rows] == [m.seq for m in sink.msgs]
     assert [int(r["release_ns"]) for r in rows] == [m.release_ns for m in sink.msgs]
@@ -126,7 +126,7 @@ def test_realtime_holds_until_release(tmp_path):
     assert sink.msgs == [] and due is not None and due >= sent + 50_000_000
     waits.until(lambda: proxy.release_due(outlets) is None and sink.msgs, 2.0, "the held message's release",
                 poll_s=0.002)
-    proxy.close()
+    proxy.close("completed")
     assert len(sink.msgs) == 1 and sink.msgs[0].release_ns == 50_000_000
     (row,) = csv.DictReader(open(tmp_path / "messages.csv"))
     assert int(row["release_wall_ns"]) == due <= int(row["forward_wall_ns"])   # held until due, not less
@@ -144,7 +144,7 @@ def test_seeded_loss_is_reproducible_matches_the_runner_and_survives_profile_cha
                 assert wire.decode_obj(proxy.control(wire.encode_obj(
                     {"op": "set", "direction": "d2", "profile": "constant:0.2"})))["ok"]
             _send(proxy, sink, seq, both=True)
-        proxy.close()
+        proxy.close("completed")
         runs.append(np.array([m.dropped for m in sink.msgs]))
     np.testing.assert_array_equal(runs[0], runs[1])
     rs = system.spec(scenario.load(SCENARIOS / "test_b.toml", ov), "s2", "B", 1, 10.0)
@@ -260,7 +260,7 @@ def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_pa
     inbox.push(transport.Received("raw", wire.pack_batch(sent), time.time_ns()))
     inbox.push(transport.Received("raw", b"\xc1\x91\x01", time.time_ns()))   # a batch of an int: refused whole
     _take_arrivals(proxy, inbox, {"raw": "leader"}, outlets, 0.0)
-    proxy.close()
+    proxy.close("completed")
     (batch,) = samples.got                               # one sample out for the one batch in
     got = [wire.decode(p, run_id="r1", sender="leader") for p in wire.unpack_batch(batch)]
     assert [m.seq for m in got] == list(range(40))       # in order, drop notices included
