@@ -1,9 +1,10 @@
 """Every user mistake ends in exit status 2 and one line naming what and where: no traceback, no
-output left behind (issue 13)."""
+output left behind (issue 13); a bug is told apart from them (exit status 1, its traceback in a file)."""
 
 import socket
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -79,3 +80,25 @@ def test_an_unreachable_viewer(tmp_path, capsys):
         dead = f"rerun+http://127.0.0.1:{s.getsockname()[1]}/proxy"
     assert main(["simulate", TEST_B, "--duration", "1", "--rerun", "connect", dead, "--out", str(tmp_path / "r")]) == 2
     _one_line_error(capsys, "--rerun connect", dead)
+
+
+def test_an_internal_fault_is_a_bug_not_a_mistake_exit_1_and_its_traceback_in_a_file(tmp_path, capsys,
+                                                                                      monkeypatch):
+    """A ValueError that no check of the input raised (a NaN metric, a broken invariant) is the
+    program's fault: exit 1, one line naming the file with the whole traceback (a temporary one:
+    the run directory is written whole or not at all)."""
+    from teleop.runners import inprocess
+
+    def broken_invariant(*args, **kwargs):
+        raise ValueError("injected fault")
+
+    monkeypatch.setattr(inprocess, "simulate", broken_invariant)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert main(["simulate", TEST_B, "--duration", "0.1", "--out", str(tmp_path / "run")]) == 1
+    line = _one_line_error(capsys, "teleop simulate: internal error: ValueError: injected fault",
+                           "a bug, not your input; the traceback is in ")
+    trace = Path(line.rsplit(" ", 1)[1].rstrip(")"))
+    assert trace.parent == tmp_path and trace.name.startswith("teleop-simulate-")
+    text = trace.read_text()
+    assert text.startswith("Traceback") and "broken_invariant" in text and "injected fault" in text
+    assert not (tmp_path / "run").exists()
