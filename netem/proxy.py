@@ -409,6 +409,13 @@ def _take_arrivals(proxy: Proxy, inbox, sender_of: dict[str, str], outlets, wait
             outlet.flush()
 
 
+def _lossless(inbox: transport.Inbox) -> None:
+    """Lockstep: ProxyFailure once the inbox has dropped a batch of the sites' (a full queue): a
+    message lost without its drop notice, the run could no longer equal its in-process twin."""
+    if inbox.overflows:
+        raise ProxyFailure(f"inbound queue overflowed ({inbox.overflows} of the sites' batches lost)")
+
+
 def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
     """The proxy's loop on an open link, until both sites have come and gone and nothing is held."""
     # Real time: per sender (one raw key each), a flood costs bounded CPU.
@@ -439,8 +446,8 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
         else:
             wait_s = 0.05
         _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
-        if clock == "lockstep" and inbox.overflows:   # a message lost: the run could not equal its in-process twin
-            raise ProxyFailure(f"inbound queue overflowed ({inbox.overflows} of the sites' batches lost)")
+        if clock == "lockstep":
+            _lossless(inbox)
         proxy.acknowledge(inbox, keys, acks)
         names = presence.names()
         seen |= names & {"leader", "follower"}

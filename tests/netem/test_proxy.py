@@ -2,11 +2,13 @@
 the message log matches what the site received, invalid profiles are refused."""
 
 import csv
+import json
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import waits
 
 from netem.proxy import Proxy
@@ -269,3 +271,20 @@ def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_pa
     rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
     assert [int(r["seq"]) for r in rows] == list(range(40))
     assert {int(r["size_bytes"]) for r in rows} == {len(p) for p in sent}   # each message's own size
+
+
+def test_a_lockstep_inbox_that_overflowed_fails_the_run_and_meta_json_counts_it(tmp_path):
+    """A batch the full inbox dropped is lost without a drop notice: the run fails, and the count is kept."""
+    from netem.proxy import ProxyFailure, _lossless
+
+    proxy = _proxy(tmp_path)
+    proxy.inbox = transport.Inbox(2)
+    _lossless(proxy.inbox)
+    for _ in range(5):
+        proxy.inbox.push(transport.Received("raw", b"", time.time_ns()))
+    with pytest.raises(ProxyFailure, match=r"inbound queue overflowed \(3 of the sites' batches lost\)") as failure:
+        _lossless(proxy.inbox)
+    proxy.close(f"failed: {failure.value}")
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["outcome"] == "failed: inbound queue overflowed (3 of the sites' batches lost)"
+    assert meta["inbound_overflows"] == 3 and meta["rate_limited"] == {"leader": 0, "follower": 0}
