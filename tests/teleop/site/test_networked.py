@@ -15,6 +15,7 @@ import waits
 from teleop.apps.cli import main
 from teleop.apps.launch import LaunchFailure, launch
 from teleop.config import scenario, system
+from teleop.recording import RerunSink
 from teleop.results import trajectory
 from teleop.runners import inprocess as runner
 from teleop.schemes.paper import B as PAPER  # the layout of the paper's scheme (these runs')
@@ -108,6 +109,44 @@ def test_launcher_stops_everything_when_a_child_dies(tmp_path):
     # The run directory is never half-written; the processes' outputs are kept beside it, named.
     assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["run.failed"]
     assert f"outputs are in {out.with_name('run.failed')}" in err
+
+
+# On the children's path (a sitecustomize, imported by every Python at start): the follower's
+# exchange raises at t = 1 s, as a bug would.
+FAULT = """import sys
+if "follower_site" in sys.orig_argv:
+    from teleop.site import loop
+
+    step = loop._Follower.step
+
+    def faulty(self, arrived, n_arrived, held, t0, *rest):
+        if t0 >= 1.0:
+            raise ValueError("injected fault")
+        return step(self, arrived, n_arrived, held, t0, *rest)
+
+    loop._Follower.step = faulty
+"""
+
+
+def test_a_site_that_fails_fails_the_launch_with_its_outcome_and_traceback(tmp_path, monkeypatch):
+    inject = tmp_path / "inject"
+    inject.mkdir()
+    (inject / "sitecustomize.py").write_text(FAULT)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(inject), os.environ.get("PYTHONPATH")])))
+    path = SCENARIOS / "test_b.toml"
+    rs = system.spec(scenario.load(path), "s0", "B", 1, 3.0)
+    with pytest.raises(LaunchFailure) as failure:
+        launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False,
+               rerun=RerunSink("off"))
+    kept = tmp_path / "run.failed"
+    trace = kept / "follower" / "traceback.txt"   # named where it is kept, not where it was written
+    said = str(failure.value)
+    assert ("follower exited with status 1: follower: internal error: ValueError: injected fault (a bug, not your "
+            f"input; the traceback is in {trace})") in said, said
+    assert "faulty" in trace.read_text() and f"outputs are in {kept}" in said
+    outcome = {site: json.loads((kept / site / "meta.json").read_text())["outcome"] for site in ("leader", "follower")}
+    assert outcome == {"follower": "failed: internal error: ValueError: injected fault",
+                       "leader": "terminated"}   # the launcher stopped it
 
 
 def test_launch_refuses_bad_input_before_starting(tmp_path, capsys):
