@@ -45,6 +45,7 @@ CLOCKS = ("realtime", "lockstep")
 START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far ahead
 WAIT_REMOTE_S = 10.0          # lockstep: longest wait for a remote tick before giving up
 CONNECT_TIMEOUT_MS = 10_000   # how long a site retries its first connection to the router
+SEEN_WINDOW = 1 << 14         # sequence numbers a site remembers, at least (_Receiver.seen: 128 KB)
 FLUSH_ROWS = 1000
 GONE_AFTER_NS = 10_000_000    # realtime: a peer missing this long (not having said done) is gone
 INBOX_LEN = security.INBOUND_BURST   # inbound samples queued at most (> the longest lookahead: 1150 ticks at s6)
@@ -287,7 +288,7 @@ class _Receiver:
 
     pending holds the accepted messages not yet due (real time: in arrival order; lockstep: a heap
     by (release, seq), as the in-process runner delivers them); seen the sequence numbers accepted
-    (a second one is a duplicate: netem's duplicate=, or a replay); last_seq the newest of them;
+    lately (a second one is a duplicate: netem's duplicate=, or a replay); last_seq the newest;
     last_release the newest release time [ns] (FIFO, the default: every later message is released
     at or after it; under reorder=true that lookahead does not hold). A delivered message older
     than the sample held is not used (reordered): the sample never moves back. A message is
@@ -308,7 +309,13 @@ class _Receiver:
         self.lookahead_ns = int(max(longest.values()) * 1e9) + 2 * rs.period_ns   # lockstep: how far the remote may lead
         self.release_bound_ns = int(longest[site.inbound] * 1e9) + rs.period_ns    # the proxy holds a sample at most that
         self.pending: deque | list = deque() if self.realtime else []
-        self.seen = np.zeros(rs.n_ticks + 1, np.bool_)
+        # seen[s % W] == s: sequence number s accepted. What a site accepts lies within the lookahead
+        # ahead of its tick and within the release bound behind it (plausible), so a window W over
+        # twice that span tells a copy from a new message over a run of any length (a copy later
+        # than W ticks is taken for new, and is not used: older than the sample held, `reordered`).
+        span = (self.lookahead_ns + self.release_bound_ns) // rs.period_ns + 2
+        self.seen = np.full(max(SEEN_WINDOW, 1 << int(2 * span).bit_length()), -1, np.int64)
+        self.n_ticks = rs.n_ticks
         self.fifo = not link_setup.impair(site.inbound).reorder
         self.held_seq = -1
         self.last_seq = -1
@@ -347,13 +354,14 @@ class _Receiver:
         if not self.plausible(m, limit_ns):
             self.rejects.reject("future")   # never makes a later genuine sample stale
             return
-        if m.seq >= self.seen.size:
+        if m.seq > self.n_ticks:
             counters.stale += 1   # beyond the run
             return
-        if self.seen[m.seq]:
+        slot = m.seq % self.seen.size
+        if self.seen[slot] == m.seq:
             counters.duplicated += 1   # a copy (or a replay) of one already in hand
             return
-        self.seen[m.seq] = True
+        self.seen[slot] = m.seq
         self.last_seq = max(self.last_seq, m.seq)
         self.last_release = _release(m)
         if self.realtime:

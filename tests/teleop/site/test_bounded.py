@@ -52,3 +52,24 @@ def test_a_lockstep_backlog_larger_than_the_inbox_is_delivered_whole(tmp_path):
     assert receiver.deliver(release) == n and receiver.counters.delivered == n
     np.testing.assert_array_equal(receiver.arrived[:n, 0], np.arange(n))
     np.testing.assert_array_equal(receiver.arrived[:n, 2], np.arange(n))   # each row its own message's
+
+
+def test_copies_are_told_from_new_messages_over_a_run_longer_than_the_window(tmp_path, monkeypatch):
+    monkeypatch.setattr(loop, "SEEN_WINDOW", 1)   # the window the delays need, no more: a shorter test
+    rs = system.spec(scenario.load(SCENARIO), None, "B", 1, 60.0)
+    site, cfg = loop._Follower(rs), _config(tmp_path, "lockstep")
+    arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
+    receiver = loop._Receiver(cfg, site, None, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
+                              arrivals, 0, system.link(rs), lambda: None)
+    n = 3 * receiver.seen.size
+    assert n <= rs.n_ticks
+    for k in range(n):
+        m = wire.encode(wire.StateMessage("r1", "leader", k, k * rs.period_ns, 0, (0.0, 0.0), (0.0, 0.0),
+                                          release_ns=k * rs.period_ns))
+        receiver.accept(m, 0, k * rs.period_ns)
+        receiver.accept(m, 0, k * rs.period_ns)   # its copy
+        if k % 1000 == 0:
+            receiver.deliver(k * rs.period_ns)
+    assert receiver.counters.duplicated == n and receiver.last_seq == n - 1
+    receiver.deliver(n * rs.period_ns)
+    assert receiver.counters.delivered == n and receiver.counters.reordered == 0
