@@ -56,7 +56,7 @@ def test_a_site_is_healthy_only_while_its_record_grows(tmp_path):
 
 
 @pytest.mark.parametrize("outcome, healthy", [("completed", True), ("terminated", False),
-                                             ("failed: netem, leader never came up", False)])
+                                             ("failed: leader, netem never came up", False)])
 def test_a_finished_site_reports_its_outcome(tmp_path, outcome, healthy):
     (tmp_path / "meta.json").write_text(json.dumps({"outcome": outcome, "rows": 10}))
     assert health.check_site("follower", tmp_path)[0] is healthy
