@@ -311,8 +311,8 @@ class _Receiver:
         self.pending: deque | list = deque() if self.realtime else []
         # seen[s % W] == s: sequence number s accepted. What a site accepts lies within the lookahead
         # ahead of its tick and within the release bound behind it (plausible), so a window W over
-        # twice that span tells a copy from a new message over a run of any length (a copy later
-        # than W ticks is taken for new, and is not used: older than the sample held, `reordered`).
+        # twice that span tells a copy from a new message over a run of any length; one more than W
+        # behind the newest accepted is older than any sample the site can still use (`reordered`).
         span = (self.lookahead_ns + self.release_bound_ns) // rs.period_ns + 2
         self.seen = np.full(max(SEEN_WINDOW, 1 << int(2 * span).bit_length()), -1, np.int64)
         self.n_ticks = rs.n_ticks
@@ -360,6 +360,9 @@ class _Receiver:
         slot = m.seq % self.seen.size
         if self.seen[slot] == m.seq:
             counters.duplicated += 1   # a copy (or a replay) of one already in hand
+            return
+        if m.seq <= self.last_seq - self.seen.size:
+            counters.reordered += 1   # beyond the window: its slot may hold a later one
             return
         self.seen[slot] = m.seq
         self.last_seq = max(self.last_seq, m.seq)

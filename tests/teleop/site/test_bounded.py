@@ -73,3 +73,8 @@ def test_copies_are_told_from_new_messages_over_a_run_longer_than_the_window(tmp
     assert receiver.counters.duplicated == n and receiver.last_seq == n - 1
     receiver.deliver(n * rs.period_ns)
     assert receiver.counters.delivered == n and receiver.counters.reordered == 0
+    # A replay from beyond the window: not taken for new (its slot holds a later message).
+    old = wire.encode(wire.StateMessage("r1", "leader", 5, 5 * rs.period_ns, 0, (0.0, 0.0), (0.0, 0.0),
+                                        release_ns=5 * rs.period_ns))
+    receiver.accept(old, 0, n * rs.period_ns)
+    assert receiver.counters.reordered == 1 and not receiver.pending and receiver.arrivals.total == n
