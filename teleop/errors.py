@@ -34,13 +34,17 @@ USER_ERRORS = (UserError,)
 
 def report_bug(program: str, exc: BaseException, run_dir: Path | None = None) -> int:
     """A bug (an exception neither a UserError nor a RunFailure): its full traceback written to
-    run_dir/traceback.txt, or to a new temporary file where run_dir is None or not a directory;
-    one line on stderr naming the error and that file. Returns the exit status, 1."""
+    run_dir/traceback.txt, or to a new temporary file where run_dir is None, not a directory or
+    not writable; one line on stderr naming the error and that file. Returns the exit status, 1."""
     text = "".join(traceback.format_exception(exc))
+    path = None
     if run_dir is not None and Path(run_dir).is_dir():
-        path = Path(run_dir) / TRACEBACK_FILE
-        path.write_text(text)
-    else:
+        try:
+            (Path(run_dir) / TRACEBACK_FILE).write_text(text)
+            path = Path(run_dir) / TRACEBACK_FILE
+        except OSError:   # a directory it cannot write to: the temporary file instead
+            pass
+    if path is None:
         fd, name = tempfile.mkstemp(prefix=f"{program.replace(' ', '-')}-", suffix=f".{TRACEBACK_FILE}")
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
