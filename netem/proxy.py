@@ -375,8 +375,8 @@ class Proxy:
         out = self.log_path.parent
         (out / "rejected.json").write_text(json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
         # A proxy restarted into the same directory writes meta.1.json beside its messages.1.csv, ...
-        (out / f"{self.log_path.stem.replace('messages', 'meta', 1)}.json").write_text(json.dumps({"process": "netem", "run_id": self.run_id, "clock": self.clock,
-                                            "outcome": outcome, **self.refused()}, indent=2) + "\n")
+        meta = {"process": "netem", "run_id": self.run_id, "clock": self.clock, "outcome": outcome, **self.refused()}
+        (out / f"{self.log_path.stem.replace('messages', 'meta', 1)}.json").write_text(json.dumps(meta, indent=2) + "\n")
 
 
 IDLE_WAIT_NS = 50_000_000   # real time, no site there: how long the loop sleeps between looks

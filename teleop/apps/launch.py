@@ -290,8 +290,8 @@ class _Supervisor:
                     time.sleep(0.02)
                 _stop(self.children)
                 self.events.poll()
-                # A site's exit status and its meta.json agree (teleop.site.loop.run); should they
-                # not, the run is not called complete.
+                # A site exits 0 only once its meta.json says completed (teleop.site.loop.run): one
+                # that says otherwise is not called complete.
                 for c in self.children:
                     if c.name != "netem" and c.outcome() != "completed":
                         raise LaunchFailure(f"{c.name} exited with status 0 but says it ended {c.outcome()!r}")
