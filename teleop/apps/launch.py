@@ -35,6 +35,8 @@ from teleop.results.outputs import check_target, failed_path, staged
 RUN_CERTS = "certs"       # DIR/certs: the run's own authority and certificates (secured by default)
 STOP_GRACE_S = 5.0
 NETEM_RESTARTS = 3       # real time: a proxy that dies is restarted this often (the sites stop safely meanwhile)
+# What a process's meta.json says its bounded queues refused (teleop/site/loop.py, netem/proxy.py).
+REFUSED_KEYS = ("overflows", "rate_limited", "inbound_overflows", "status_overflows")
 SETTLE_S = 1.5           # after a survivor's safe stop, time for the robot to come to rest before it is stopped
 
 
@@ -131,13 +133,25 @@ class Child:
         except (OSError, ValueError):
             pass
 
-    def outcome(self) -> str | None:
-        """How the process said it ended (its meta.json: completed, terminated or failed: REASON);
-        None if it wrote none (killed, or not yet finished)."""
+    def meta(self) -> dict:
+        """What the process wrote of its end (its meta.json); empty if it wrote none (killed, or
+        not yet finished)."""
         try:
-            return json.loads((self.stderr_path.parent / "meta.json").read_text())["outcome"]
-        except (OSError, ValueError, KeyError, TypeError):
-            return None
+            meta = json.loads((self.stderr_path.parent / "meta.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return meta if isinstance(meta, dict) else {}
+
+    def outcome(self) -> str | None:
+        """How the process said it ended: completed, terminated or failed: REASON; None if it did not say."""
+        return self.meta().get("outcome")
+
+    def report(self) -> dict:
+        """metrics.json's entry of the process: exit status, CPU seconds, peak resident memory,
+        outcome and what its bounded queues refused (REFUSED_KEYS of its meta.json)."""
+        meta = self.meta()
+        return {"exit": self.status, "cpu_s": self.cpu_s, "max_rss_mb": self.max_rss_mb, "outcome": meta.get("outcome"),
+                "refused": {k: meta[k] for k in REFUSED_KEYS if k in meta}}
 
     def last_words(self) -> str:
         try:
@@ -305,11 +319,9 @@ class _Supervisor:
             sys.stderr.write("\n")
 
     def usage(self) -> dict[str, dict]:
-        usage = {c.name: {"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb, "outcome": c.outcome()}
-                 for c in self.children}
+        usage = {c.name: c.report() for c in self.children}
         if self.retired:
-            usage["netem"]["restarts"] = [{"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb,
-                                           "outcome": c.outcome()} for c in self.retired]
+            usage["netem"]["restarts"] = [c.report() for c in self.retired]
         return usage
 
 

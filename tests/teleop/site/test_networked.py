@@ -38,6 +38,8 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting, same_tr
         assert m["link"][d]["assumption3"] == ref.metrics["link"][d]["assumption3"], d
     assert m["link"]["d1"]["rejected"] == 0 and m["link"]["d2"]["sent"] == 20000
     assert {p["outcome"] for p in m["processes"].values()} == {"completed"}, m["processes"]
+    refused = {name: p["refused"] for name, p in m["processes"].items()}   # nothing refused on a clean run
+    assert refused["netem"]["inbound_overflows"] == 0 and refused["follower"]["overflows"]["inbound"] == 0, refused
 
 
 @pytest.mark.parametrize("setting", ["pd", "wave", "tdpa"])
