@@ -226,7 +226,7 @@ def coerce(value: Any, typ: Any, where: str) -> Any:
     raise TypeError(f"unsupported field type {typ} at {where}")
 
 
-def read_toml(path: Path, what: str, error: type[ValueError] = ScenarioError) -> dict[str, Any]:
+def read_toml(path: Path, what: str, error: type[UserError] = ScenarioError) -> dict[str, Any]:
     """A TOML file's top table, or `error` in one line naming the file where it is missing,
     unreadable or not TOML. what: the kind of file ("scenario file", "study file", ...)."""
     try:
