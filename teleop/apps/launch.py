@@ -24,6 +24,7 @@ from pathlib import Path
 
 from teleop import recording
 from teleop.config import system
+from teleop.errors import RunFailure, UserError
 from teleop.net import pacing, security
 from teleop.net.keys import IDENTITIES
 from teleop.net.linkfile import write_link
@@ -34,6 +35,8 @@ from teleop.results.outputs import check_target, failed_path, staged
 RUN_CERTS = "certs"       # DIR/certs: the run's own authority and certificates (secured by default)
 STOP_GRACE_S = 5.0
 NETEM_RESTARTS = 3       # real time: a proxy that dies is restarted this often (the sites stop safely meanwhile)
+# What a process's meta.json says its bounded queues refused (teleop/site/loop.py, netem/proxy.py).
+REFUSED_KEYS = ("overflows", "rate_limited", "inbound_overflows", "status_overflows")
 SETTLE_S = 1.5           # after a survivor's safe stop, time for the robot to come to rest before it is stopped
 
 
@@ -95,7 +98,7 @@ def _await_safe_stop(children: list[Child], survivors: list[Child], events: Even
         time.sleep(0.05)
 
 
-class LaunchFailure(RuntimeError):
+class LaunchFailure(RunFailure):
     pass
 
 
@@ -129,6 +132,26 @@ class Child:
                     return
         except (OSError, ValueError):
             pass
+
+    def meta(self) -> dict:
+        """What the process wrote of its end (its meta.json); empty if it wrote none (killed, or
+        not yet finished)."""
+        try:
+            meta = json.loads((self.stderr_path.parent / "meta.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return meta if isinstance(meta, dict) else {}
+
+    def outcome(self) -> str | None:
+        """How the process said it ended: completed, terminated or failed: REASON; None if it did not say."""
+        return self.meta().get("outcome")
+
+    def report(self) -> dict:
+        """metrics.json's entry of the process: exit status, CPU seconds, peak resident memory,
+        outcome and what its bounded queues refused (REFUSED_KEYS of its meta.json)."""
+        meta = self.meta()
+        return {"exit": self.status, "cpu_s": self.cpu_s, "max_rss_mb": self.max_rss_mb, "outcome": meta.get("outcome"),
+                "refused": {k: meta[k] for k in REFUSED_KEYS if k in meta}}
 
     def last_words(self) -> str:
         try:
@@ -250,7 +273,9 @@ class _Supervisor:
         return True
 
     def _fail(self, c: Child) -> None:
-        words = c.last_words()
+        # What it said of its end: its outcome (a bug's names its traceback file), else its last line.
+        outcome = c.outcome()
+        words = c.last_words() if outcome is None or "internal error" in outcome else outcome
         survivors = [s for s in self.children if s.name != "netem" and s.status is None]
         _await_safe_stop(self.children, survivors, self.events, self.rs)
         _stop(self.children)
@@ -279,6 +304,11 @@ class _Supervisor:
                     time.sleep(0.02)
                 _stop(self.children)
                 self.events.poll()
+                # A site exits 0 only once its meta.json says completed (teleop.site.loop.run): one
+                # that says otherwise is not called complete.
+                for c in self.children:
+                    if c.name != "netem" and c.outcome() != "completed":
+                        raise LaunchFailure(f"{c.name} exited with status 0 but says it ended {c.outcome()!r}")
                 break
             if self.progress and sys.stderr.isatty() and rows_path.exists():
                 t_sim = rows_path.stat().st_size / row_bytes * rs.period_ns * 1e-9
@@ -289,10 +319,9 @@ class _Supervisor:
             sys.stderr.write("\n")
 
     def usage(self) -> dict[str, dict]:
-        usage = {c.name: {"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb} for c in self.children}
+        usage = {c.name: c.report() for c in self.children}
         if self.retired:
-            usage["netem"]["restarts"] = [{"exit": c.status, "cpu_s": c.cpu_s, "max_rss_mb": c.max_rss_mb}
-                                          for c in self.retired]
+            usage["netem"]["restarts"] = [c.report() for c in self.retired]
         return usage
 
 
@@ -318,13 +347,14 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     system.link(rs)
     run_id = run_id or f"run-{os.getpid()}-{time.time_ns() % 10**9}"
     if secure is not None and insecure:
-        raise ValueError("--secure and --insecure: choose one")
+        raise UserError("--secure and --insecure: choose one")
     if secure is not None:
         secure = Path(secure).resolve()
         for name in ("leader", "follower") if direct else ("netem", "leader", "follower"):
             security.secured(secure, name)  # a missing file is a user error, before anything starts
     endpoint = f"{'tcp' if insecure else 'tls'}/127.0.0.1:{port or free_port()}"
     t0 = time.perf_counter()
+    stage = None
     try:
         with _signals_stop_the_run(), staged(out, force, keep_on=(LaunchFailure,)) as stage:
             certdir = None if insecure else secure if secure is not None else run_certificates(stage / RUN_CERTS)
@@ -350,7 +380,9 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
                 for kept in keep_as_parquet(stage, direct):
                     print(f"launch: warning: {kept}", file=sys.stderr, flush=True)
     except LaunchFailure as exc:
-        raise LaunchFailure(f"{exc}; the processes' outputs are in {failed_path(out)}") from None
+        # A path a process named in the staging directory (a traceback) is now under failed_path.
+        said = str(exc) if stage is None else str(exc).replace(str(stage), str(failed_path(out)))
+        raise LaunchFailure(f"{said}; the processes' outputs are in {failed_path(out)}") from None
     return metrics
 
 
