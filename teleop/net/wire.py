@@ -4,9 +4,10 @@ State message, one per exchange tick and direction, encoded as a msgpack array i
 (positional: about 100 bytes, no key strings to parse, and "missing or extra field" becomes a
 length check). Item 0 is the protocol version, checked first, so a future layout is reported as
 "version", not as a schema error; the fields follow in the order of `STATE_FIELDS`, the one
-description of the message: the dataclass `StateMessage`, its checks, `encode`, `encode_state`'s
-and `decode`'s fast paths and decode's field-by-field checks are all derived from it, so a new
-field is one entry there. The table (rendered from it):
+description of the message: the dataclass `StateMessage`, its checks and decode's field-by-field
+checks are derived from it; `encode`, `encode_state` and `decode`'s fast path name the fields in
+its order, and the tests hold them to it, so a new field is one entry there and one in each of
+those. The table (rendered from it):
 
 {table}
 
@@ -33,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import re
 import zlib
 from typing import Any, NamedTuple
 
@@ -91,11 +91,14 @@ STATE_FIELDS = (
     Field("force", "pair", (0.0, 0.0), "follower: the force at its channel port [N, N m]; leader: zeros"),
     Field("energy", "float", 0.0, "sender's cumulative energy into the channel at its port [J]"),
 )
-# Rules across fields: (reason, detail, a Python expression over the field names that must hold).
-STATE_RULES = (
-    ("dropped", "a drop notice has zero pos/vel and a release time",
-     "dropped is False or (release_ns is not None and not (any(pos) or any(vel)))"),
-)
+# The one rule across fields: what a drop notice (dropped=True) must carry.
+_DROP_NOTICE = "a drop notice has zero pos/vel and a release time"
+
+
+def _drop_notice_holds(release_ns: int | None, pos, vel) -> bool:
+    """True iff a message with dropped=True is a well-formed drop notice: the proxy's notice that
+    its seq was lost carries the release time and no state."""
+    return release_ns is not None and not (any(pos) or any(vel))
 
 _N_FIELDS = 1 + len(STATE_FIELDS)
 _INT_LIMIT = 2**63  # integers are int64 on the wire, non-negative
@@ -236,105 +239,12 @@ def _check_wire_value(f: Field, value: Any) -> None:
         raise WireError("nonfinite", f"{f.name}=({value[0]}, {value[1]})")
 
 
-# Fast paths: one combined test per message, written out as Python source from the kinds.
-
-
-def _fast_test(f: Field, x: str, parts: tuple[str, str] | None = None) -> str:
-    """A Python expression true iff the (wire-typed) value in variable x is valid for f; a pair
-    comes as a list x, or as two floats `parts` (encode_state's arguments)."""
-    uint = f"type({x}) is int and 0 <= {x} < _INT_LIMIT"
-    if f.kind == "str":
-        return f"type({x}) is str"
-    if f.kind == "sender":
-        return f"type({x}) is str and {x} in SENDERS"
-    if f.kind == "uint":
-        return uint
-    if f.kind == "uint?":
-        return f"({x} is None or ({uint}))"
-    if f.kind == "flag":
-        return f"({x} is False or {x} is True)"
-    if f.kind == "float":
-        return f"type({x}) is float and _isfinite({x})"
-    a, b = parts or (f"{x}[0]", f"{x}[1]")
-    shape = "" if parts else f"type({x}) is list and len({x}) == 2 and "
-    return f"{shape}type({a}) is float and type({b}) is float and _isfinite({a}) and _isfinite({b})"
-
-
-def _generate() -> str:
-    """The source of encode, encode_state, decode, _message and the rules' tests (_RULES)."""
-    names = [f.name for f in STATE_FIELDS]
-    rules = " and ".join(f"({expr})" for _, _, expr in STATE_RULES) or "True"
-    # encode_state: pairs as two floats each; a site's own message takes the fast path.
-    # Its floats: each must be a float, and all finite, tested at once on their sum (NaN and ±inf
-    # propagate through it; a finite sum that overflows only sends a valid message the slow way).
-    args, values, tests, floats = [], [], [], []
-    for f in STATE_FIELDS:
-        if f.kind == "pair":
-            a, b = f"{f.name}0", f"{f.name}1"
-            args += [a, b] if f.default is _REQUIRED else [f"{a}={f.default[0]!r}", f"{b}={f.default[1]!r}"]
-            values.append(f"({a}, {b})")
-            floats += [a, b]
-        else:
-            args.append(f.name if f.default is _REQUIRED else f"{f.name}={f.default!r}")
-            values.append(f.name)
-            if f.kind == "float":
-                floats.append(f.name)
-            else:
-                tests.append(_fast_test(f, f.name))
-    tests += [f"type({x}) is float" for x in floats] + [f"_isfinite({' + '.join(floats)})"]
-    # The rule reads the pair names: in encode_state they are tuples of the arguments.
-    pair_binds = "".join(f"    {f.name} = ({f.name}0, {f.name}1)\n" for f in STATE_FIELDS if f.kind == "pair")
-    wire_names = [f"f_{n}" for n in names]
-    wire_rule = re.sub(rf"\b({'|'.join(names)})\b", r"f_\1", rules)
-    decode_tests = [_fast_test(f, f"f_{f.name}") for f in STATE_FIELDS]
-    return f"""
-def encode(msg):
-    data = seal(_packb([PROTOCOL_VERSION, {", ".join(f"msg.{n}" for n in names)}]))
-    if len(data) > MAX_PAYLOAD_BYTES:
-        raise WireError("oversize", f"{{len(data)}} bytes > {{MAX_PAYLOAD_BYTES}}")
-    return data
-
-
-def encode_state({", ".join(args)}):
-{pair_binds}    if ({" and ".join(tests)} and {rules}):
-        data = seal(_packb([PROTOCOL_VERSION, {", ".join(n for n in names)}]))
-        if len(data) > MAX_PAYLOAD_BYTES:
-            raise WireError("oversize", f"{{len(data)}} bytes > {{MAX_PAYLOAD_BYTES}}")
-        return data
-    return encode(StateMessage({", ".join(values)}))
-
-
-def decode(data, *, run_id, sender):
-    items = _unpack(_unseal(data), MAX_PAYLOAD_BYTES)
-    if type(items) is list and len(items) == _N_FIELDS:
-        f_version, {", ".join(wire_names)} = items
-        if (type(f_version) is int and f_version == PROTOCOL_VERSION and {" and ".join(decode_tests)}
-                and f_run_id == run_id and f_sender == sender and {wire_rule}):
-            return _message({", ".join(wire_names)})
-    return _decode_slowly(items, run_id, sender)
-
-
-def _message({", ".join(wire_names)}):
-    msg = object.__new__(StateMessage)
-    msg.__dict__.update({", ".join(f"{n}=({w}[0], {w}[1])" if f.kind == "pair" else f"{n}={w}"
-                                   for n, w, f in zip(names, wire_names, STATE_FIELDS))})
-    return msg
-
-""" + "".join(f"""
-def _rule_{i}({", ".join(names)}):
-    return {expr}
-""" for i, (_, _, expr) in enumerate(STATE_RULES)) + f"""
-_RULES = ({"".join(f"_rule_{i}, " for i in range(len(STATE_RULES)))})
-"""
-
-
 def _post_init(self) -> None:
     put = object.__setattr__  # frozen: normalize in place once
     for f in STATE_FIELDS:
         put(self, f.name, _normalized(f, getattr(self, f.name)))
-    for (reason, detail, _), holds in zip(STATE_RULES, _RULES):
-        if not holds(*(getattr(self, f.name) for f in STATE_FIELDS)):
-            raise WireError(reason, detail)
+    if self.dropped and not _drop_notice_holds(self.release_ns, self.pos, self.vel):
+        raise WireError("dropped", _DROP_NOTICE)
 
 
 StateMessage = dataclasses.make_dataclass(
@@ -346,18 +256,106 @@ StateMessage.__doc__ = """One timestamped state sample of a site, as sent and as
 Construction validates every field (raising `WireError`), so an existing message always
 encodes and decodes back to an equal one."""
 
-exec(compile(_generate(), f"<{__name__} generated from STATE_FIELDS>", "exec"), globals())
-encode.__doc__ = """The msgpack bytes of `msg` (at most MAX_PAYLOAD_BYTES, else WireError "oversize")."""
-encode_state.__doc__ = """encode(StateMessage(...)) of these fields without building the message: the per-tick path
-of the sites and the proxy, a pair passed as two floats (pos0, pos1, ...). Python ints and finite
-floats of our own take the fast path; anything else goes through StateMessage, which normalizes
-or raises exactly as it does."""
-decode.__doc__ = """The state message in `data`, which must belong to `run_id` and come from `sender`.
 
-Raises WireError on any defect; checks run from the cheapest and most structural (size,
-msgpack, version, layout, types) to the contextual (run id, sender). A valid message of the
-expected run and sender passes one combined test; anything else is examined field by field
-for the reason."""
+# --- the per-message paths ----------------------------------------------------------------------
+# encode, encode_state, decode and _message name the fields one by one, in the order of
+# STATE_FIELDS: a combined test of the common case (a valid message of exact types) costs one
+# expression, where a loop over the table would cost a call per field. tests/teleop/net/test_wire.py
+# holds them to STATE_FIELDS (names, order, defaults) and to the table-driven checks (the same
+# verdict for any input); whatever fails the combined test takes the table-driven path, which
+# normalizes or names the reason.
+
+
+def encode(msg: StateMessage) -> bytes:
+    """The msgpack bytes of `msg` (at most MAX_PAYLOAD_BYTES, else WireError "oversize")."""
+    data = seal(_packb([PROTOCOL_VERSION, msg.run_id, msg.sender, msg.seq, msg.t_ns, msg.wall_ns, msg.pos, msg.vel,
+                        msg.release_ns, msg.epoch, msg.dropped, msg.wave, msg.force, msg.energy]))
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise WireError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
+    return data
+
+
+def encode_state(run_id: str, sender: str, seq: int, t_ns: int, wall_ns: int,
+                 pos0: float, pos1: float, vel0: float, vel1: float,
+                 release_ns: int | None = None, epoch: int = 0, dropped: bool = False,
+                 wave0: float = 0.0, wave1: float = 0.0, force0: float = 0.0, force1: float = 0.0,
+                 energy: float = 0.0) -> bytes:
+    """encode(StateMessage(...)) of these fields without building the message: the per-tick path
+    of the sites and the proxy, a pair passed as two floats (pos0, pos1, ...). Python ints and
+    finite floats of our own take the fast path; anything else goes through StateMessage, which
+    normalizes or raises exactly as it does."""
+    pos = (pos0, pos1)
+    vel = (vel0, vel1)
+    wave = (wave0, wave1)
+    force = (force0, force1)
+    if (type(run_id) is str
+            and type(sender) is str and sender in SENDERS
+            and type(seq) is int and 0 <= seq < _INT_LIMIT
+            and type(t_ns) is int and 0 <= t_ns < _INT_LIMIT
+            and type(wall_ns) is int and 0 <= wall_ns < _INT_LIMIT
+            and (release_ns is None or (type(release_ns) is int and 0 <= release_ns < _INT_LIMIT))
+            and type(epoch) is int and 0 <= epoch < _INT_LIMIT
+            and (dropped is False or dropped is True)
+            # Each float a float, and all finite, tested at once on their sum (NaN and ±inf
+            # propagate through it; a finite sum that overflows only sends a valid message the slow way).
+            and type(pos0) is float and type(pos1) is float and type(vel0) is float and type(vel1) is float
+            and type(wave0) is float and type(wave1) is float and type(force0) is float and type(force1) is float
+            and type(energy) is float
+            and _isfinite(pos0 + pos1 + vel0 + vel1 + wave0 + wave1 + force0 + force1 + energy)
+            and (dropped is False or _drop_notice_holds(release_ns, pos, vel))):   # last: on floats only
+        data = seal(_packb([PROTOCOL_VERSION, run_id, sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch,
+                            dropped, wave, force, energy]))
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise WireError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}")
+        return data
+    return encode(StateMessage(run_id, sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped, wave, force,
+                               energy))
+
+
+def decode(data: bytes, *, run_id: str, sender: str) -> StateMessage:
+    """The state message in `data`, which must belong to `run_id` and come from `sender`.
+
+    Raises WireError on any defect; checks run from the cheapest and most structural (size,
+    msgpack, version, layout, types) to the contextual (run id, sender). A valid message of the
+    expected run and sender passes one combined test; anything else is examined field by field
+    for the reason."""
+    items = _unpack(_unseal(data), MAX_PAYLOAD_BYTES)
+    if type(items) is list and len(items) == _N_FIELDS:
+        (version, its_run_id, its_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped, wave, force,
+         energy) = items
+        if (type(version) is int and version == PROTOCOL_VERSION
+                and type(its_run_id) is str
+                and type(its_sender) is str and its_sender in SENDERS
+                and type(seq) is int and 0 <= seq < _INT_LIMIT
+                and type(t_ns) is int and 0 <= t_ns < _INT_LIMIT
+                and type(wall_ns) is int and 0 <= wall_ns < _INT_LIMIT
+                and type(pos) is list and len(pos) == 2 and type(pos[0]) is float and type(pos[1]) is float
+                and _isfinite(pos[0]) and _isfinite(pos[1])
+                and type(vel) is list and len(vel) == 2 and type(vel[0]) is float and type(vel[1]) is float
+                and _isfinite(vel[0]) and _isfinite(vel[1])
+                and (release_ns is None or (type(release_ns) is int and 0 <= release_ns < _INT_LIMIT))
+                and type(epoch) is int and 0 <= epoch < _INT_LIMIT
+                and (dropped is False or dropped is True)
+                and type(wave) is list and len(wave) == 2 and type(wave[0]) is float and type(wave[1]) is float
+                and _isfinite(wave[0]) and _isfinite(wave[1])
+                and type(force) is list and len(force) == 2 and type(force[0]) is float and type(force[1]) is float
+                and _isfinite(force[0]) and _isfinite(force[1])
+                and type(energy) is float and _isfinite(energy)
+                and its_run_id == run_id and its_sender == sender
+                and (dropped is False or _drop_notice_holds(release_ns, pos, vel))):
+            return _message(its_run_id, its_sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped, wave,
+                            force, energy)
+    return _decode_slowly(items, run_id, sender)
+
+
+def _message(run_id, sender, seq, t_ns, wall_ns, pos, vel, release_ns, epoch, dropped, wave, force,
+             energy) -> StateMessage:
+    """The StateMessage of checked wire values (pairs as lists), built without checking them again."""
+    msg = object.__new__(StateMessage)
+    msg.__dict__.update(run_id=run_id, sender=sender, seq=seq, t_ns=t_ns, wall_ns=wall_ns, pos=(pos[0], pos[1]),
+                        vel=(vel[0], vel[1]), release_ns=release_ns, epoch=epoch, dropped=dropped,
+                        wave=(wave[0], wave[1]), force=(force[0], force[1]), energy=energy)
+    return msg
 
 
 _INT_LIMITS = np.array([128, 256, 65536, 2**32], dtype=np.int64)   # msgpack: the first value of each longer form
@@ -408,10 +406,9 @@ def _decode_slowly(items, run_id: str, sender: str):
             raise WireError("type", f"{f.name} must be {_WIRE_TYPE[f.kind]}")
     for f, value in zip(STATE_FIELDS, values):   # the values, as StateMessage checks them
         _check_wire_value(f, value)
-    for (reason, detail, _), holds in zip(STATE_RULES, _RULES):
-        if not holds(*values):
-            raise WireError(reason, detail)
     msg = dict(zip((f.name for f in STATE_FIELDS), values))
+    if msg["dropped"] and not _drop_notice_holds(msg["release_ns"], msg["pos"], msg["vel"]):
+        raise WireError("dropped", _DROP_NOTICE)
     if msg["run_id"] != run_id:
         raise WireError("run_id", f"message of run {msg['run_id']!r}")
     if msg["sender"] != sender:

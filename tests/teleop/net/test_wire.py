@@ -432,17 +432,81 @@ def test_only_wire_imports_msgpack() -> None:
     assert importers == ["wire.py"]
 
 
+# Every field a value of its own, so that two fields swapped in a per-message path show.
+DISTINCT = dict(run_id=RUN, sender="follower", seq=3, t_ns=5, wall_ns=7, pos=(0.25, 0.5), vel=(0.75, 1.25),
+                release_ns=11, epoch=13, dropped=False, wave=(1.5, 1.75), force=(2.25, 2.5), energy=2.75)
+
+
+def state_args(msg: StateMessage) -> list[object]:
+    """encode_state's positional arguments for msg: its fields in order, a pair as two floats."""
+    return [x for f in wire.STATE_FIELDS for x in (getattr(msg, f.name) if f.kind == "pair"
+                                                    else (getattr(msg, f.name),))]
+
+
 def test_one_description_drives_the_message() -> None:
-    """StateMessage, encode and decode all follow STATE_FIELDS: its names in its order, one item each."""
+    """StateMessage, encode, encode_state and decode all follow STATE_FIELDS: its names in its
+    order, one item each, encode_state's parameters and defaults too."""
+    import inspect
     from dataclasses import fields
 
     assert [f.name for f in fields(StateMessage)] == [f.name for f in wire.STATE_FIELDS]
-    items = items_of(sample())
-    assert len(items) == 1 + len(wire.STATE_FIELDS) and items[0] == PROTOCOL_VERSION
-    for f, item in zip(wire.STATE_FIELDS, items[1:]):
-        value = getattr(sample(), f.name)
-        assert item == (list(value) if f.kind == "pair" else value), f.name
+    assert list(DISTINCT) == [f.name for f in wire.STATE_FIELDS]
+    msg = StateMessage(**DISTINCT)
+    items = items_of(msg)
+    assert items == [PROTOCOL_VERSION] + [list(v) if type(v) is tuple else v for v in DISTINCT.values()]
+    assert decode(encode(msg), run_id=RUN, sender="follower") == msg
+    assert wire.encode_state(*state_args(msg)) == encode(msg)
+    params = [(p.name, p.default) for p in inspect.signature(wire.encode_state).parameters.values()]
+    expected = []
+    for f in wire.STATE_FIELDS:
+        names = (f"{f.name}0", f"{f.name}1") if f.kind == "pair" else (f.name,)
+        defaults = f.default if f.kind == "pair" and f.default is not wire._REQUIRED else (f.default,) * len(names)
+        expected += [(n, inspect.Parameter.empty if d is wire._REQUIRED else d) for n, d in zip(names, defaults)]
+    assert params == expected
     assert "release_ns" in wire.__doc__  # the table of the module doc is rendered from it
+
+
+def verdict(fn, *args: object, **kwargs: object) -> tuple[str, object]:
+    """("ok", what fn returned: a message by its repr, which tells 1 from 1.0 and -0.0 from 0.0) or
+    ("error", its WireError's reason)."""
+    try:
+        out = fn(*args, **kwargs)
+    except WireError as exc:
+        return "error", exc.reason
+    return "ok", repr(out) if isinstance(out, StateMessage) else out
+
+
+# Values of every kind, valid and not: what a foreign or buggy sender might write in any field.
+JUNK = [None, True, False, 0, 1, -1, 2**63 - 1, 2**63, 0.0, -0.0, 1.5, math.nan, math.inf, -math.inf, 1e308, "", RUN,
+        "leader", "follower", "proxy", b"leader", [], [0.0], [0.0, 0.0], [1.5, -0.0], [0, 0.0], [0.0, math.nan],
+        [math.inf, 0.0], [0.0, 0.0, 0.0], {"a": 1}]
+NOTICE = DISTINCT | dict(pos=(0.0, -0.0), vel=(0.0, 0.0), dropped=True)   # a drop notice
+
+
+def test_decode_fast_path_agrees_with_the_field_by_field_checks() -> None:
+    """Each field of a message and of a drop notice set to each junk value in turn: decode (its
+    combined test first) and the field-by-field checks give the same message or the same reason."""
+    for base in (DISTINCT, NOTICE):
+        for i in range(len(wire.STATE_FIELDS)):
+            for junk in JUNK:
+                items = items_of(StateMessage(**base))
+                items[1 + i] = junk
+                assert verdict(decode, pack(items), run_id=RUN, sender="follower") == \
+                    verdict(wire._decode_slowly, items, RUN, "follower"), (wire.STATE_FIELDS[i].name, junk)
+
+
+def test_encode_state_fast_path_agrees_with_the_message() -> None:
+    """Each argument of encode_state set to each junk value in turn (numpy scalars too): the same
+    bytes or the same reason as encode(StateMessage(...))."""
+    for base in (DISTINCT, NOTICE):
+        args = state_args(StateMessage(**base))
+        for i in range(len(args)):
+            for junk in JUNK + [np.int64(3), np.float64(0.5), np.float32(-0.0), 10**300]:
+                bad = args[:i] + [junk] + args[i + 1:]
+                rest, fields = iter(bad), []
+                for f in wire.STATE_FIELDS:
+                    fields.append((next(rest), next(rest)) if f.kind == "pair" else next(rest))
+                assert verdict(wire.encode_state, *bad) == verdict(lambda: encode(StateMessage(*fields))), (i, junk)
 
 
 # --- batches (lockstep) --------------------------------------------------------------------------
