@@ -41,7 +41,7 @@ from netem.profiles import DelayProfile, ProfileError
 from teleop import recording
 from teleop.config import scenario, system
 from teleop.errors import USER_ERRORS, started
-from teleop.net import pacing, security, transport, wire
+from teleop.net import pacing, process, security, transport, wire
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
 
@@ -478,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     security.warn_if_insecure("netem", a.insecure)
     if a.secure is not None:
         transport.log_to_stderr()  # TLS handshakes and access-control denials
-    transport.install_sigterm_handler()
+    process.install_sigterm_handler()
     pacing.tighten_timer_slack()  # likewise
     try:
         return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,

@@ -1,1 +1,1 @@
-"""The network layer: the wire format (`wire`, the one module that speaks msgpack), Zenoh transport and security (`transport`, the one that speaks Zenoh), certificates (`certs`), real-time pacing (`pacing`)."""
+"""The network layer: the wire format (`wire`, the one module that speaks msgpack), Zenoh transport and security (`transport`, the one that speaks Zenoh), certificates (`certs`), real-time pacing (`pacing`), the networked processes' lifecycle: SIGTERM, fd 1, foreign threads' Python state (`process`)."""

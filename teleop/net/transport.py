@@ -17,27 +17,25 @@ inbox (`Polled`) has no callback: Zenoh queues its samples in rings that the loo
 
 Shutdown: a session with a callback subscriber that is never closed hangs the interpreter at exit
 (zenoh-python#434), so a `Link` must be used as a context manager, and a process calls
-`install_sigterm_handler()` so that SIGTERM unwinds its `with` blocks.
+`teleop.net.process.install_sigterm_handler()` so that SIGTERM unwinds its `with` blocks.
 """
 
 from __future__ import annotations
 
 import collections
-import ctypes
 import json
 import logging
 import os
-import signal
 import socket
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from types import FrameType, TracebackType
+from types import TracebackType
 from typing import Literal, NamedTuple, get_args
 
 import zenoh
 
+from teleop.net import process
 from teleop.net.security import TlsFiles, secure_endpoint
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -70,8 +68,7 @@ def log_to_stderr(directives: str = SECURE_LOG) -> None:
     a process that prints nothing of its own on stdout (the proxy, the sites).
     """
     os.environ.setdefault("NO_COLOR", "1")
-    sys.stdout.flush()
-    os.dup2(sys.stderr.fileno(), 1)
+    process.stdout_to_stderr()
     zenoh.init_log_from_env_or(directives)
 
 
@@ -173,24 +170,6 @@ def check_listen(endpoints: Sequence[str]) -> None:
                 s.bind((host.strip("[]"), int(port)))
             except OSError as exc:
                 raise ValueError(f"--listen {endpoint}: cannot listen there ({exc.strerror})") from None
-
-
-_pinned = threading.local()   # set on a thread whose thread state is pinned: lives as long as that state
-
-
-def pin_thread_state() -> None:
-    """Keep the Python thread state of the Zenoh thread that calls this (in a callback) for the
-    thread's life. Zenoh's threads are not Python's: the binding enters each callback with
-    PyGILState_Ensure, which, on a thread that holds no state, creates one (a 16 KB frame stack
-    mapped for it) and destroys it again on leaving: two system calls, a page fault and the other
-    core's TLB flushed, per message (CPython gh-146219). One Ensure left outstanding keeps the
-    state, as that issue's documentation advises; the session is closed before the interpreter
-    finalizes, so no callback comes after (see the module's Shutdown). Zenoh's threads live as
-    long as the process; the state of one that ended would stay allocated. A callback's
-    thread-local state now lasts from one callback to the next (ours keep none)."""
-    if not getattr(_pinned, "held", False):
-        ctypes.pythonapi.PyGILState_Ensure()
-        _pinned.held = True
 
 
 class Received(NamedTuple):
@@ -496,7 +475,7 @@ class Link:
             return target
 
         def on_sample(sample: zenoh.Sample) -> None:
-            pin_thread_state()
+            process.pin_thread_state()   # this Zenoh thread keeps its Python thread state
             if sample.kind == zenoh.SampleKind.PUT and (limit is None or limit.admit()):
                 target.push(Received(key, sample.payload.to_bytes(), time.time_ns()))
 
@@ -549,41 +528,3 @@ class Link:
                 raise TransportError(f"query {key} failed: {reply.err.payload.to_string()}")
             payloads.append(reply.ok.payload.to_bytes())
         return payloads
-
-
-def install_sigterm_handler() -> None:
-    """Make SIGTERM raise SystemExit(143) in the main thread, so `with` blocks close sessions;
-    inside a `SIGTERM_HELD` block, at the block's end.
-
-    Must be called from the main thread.
-    """
-
-    def on_sigterm(signum: int, frame: FrameType | None) -> None:
-        if SIGTERM_HELD.depth:
-            SIGTERM_HELD.pending = signum
-            return
-        sys.exit(128 + signum)
-
-    signal.signal(signal.SIGTERM, on_sigterm)
-
-
-class _Held:
-    """`with SIGTERM_HELD:` a block that a SIGTERM does not cut: its SystemExit comes at the
-    block's end. A SystemExit raised between any two statements left a site's rows in its file
-    but not in its recording (CI: a SIGTERMed leader's recording 1 000 rows short); a site holds
-    it while it hands rows on (teleop.site.loop._Recorder)."""
-
-    def __init__(self):
-        self.depth, self.pending = 0, None
-
-    def __enter__(self) -> None:
-        self.depth += 1
-
-    def __exit__(self, *exc) -> None:
-        self.depth -= 1
-        if self.depth == 0 and self.pending is not None:
-            signum, self.pending = self.pending, None
-            sys.exit(128 + signum)
-
-
-SIGTERM_HELD = _Held()

@@ -33,7 +33,7 @@ from teleop.errors import USER_ERRORS, started
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
-from teleop.net import pacing, security, transport, wire
+from teleop.net import pacing, process, security, transport, wire
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, RATE_PER_PERIOD, STATUS_RATE_HZ
 from teleop.recording import RerunSink, add_rerun_args
@@ -167,7 +167,7 @@ class _Recorder:
         return self.buf[self.n]
 
     def commit(self):
-        with transport.SIGTERM_HELD:   # a row counted and a chunk sent whole, or neither begun
+        with process.SIGTERM_HELD:   # a row counted and a chunk sent whole, or neither begun
             if self.sink is not None:
                 self.wall_ns[self.n] = time.time_ns()
                 if self.step is not None:
@@ -178,7 +178,7 @@ class _Recorder:
                 self.flush()
 
     def flush(self):
-        with transport.SIGTERM_HELD:   # the rows go to the file and to the sink both, or neither
+        with process.SIGTERM_HELD:   # the rows go to the file and to the sink both, or neither
             n, self.n = self.n, 0
             self.fh.write(self.buf[:n].tobytes())
             self.fh.flush()
@@ -650,7 +650,7 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
         return 2
     if cfg.secure is not None:
         transport.log_to_stderr()
-    transport.install_sigterm_handler()
+    process.install_sigterm_handler()
     pacing.tighten_timer_slack()  # likewise
     try:
         return run(cfg, scheduling)

@@ -81,7 +81,8 @@ CHILD = textwrap.dedent(
     """
     import sys
     from teleop.net.keys import keys
-    from teleop.net.transport import Link, install_sigterm_handler, make_config
+    from teleop.net.process import install_sigterm_handler
+    from teleop.net.transport import Link, make_config
 
     endpoint, run_id, name = sys.argv[1:]
     install_sigterm_handler()
@@ -479,25 +480,3 @@ def test_batched_holds_until_flushed_or_full_then_puts_one_sample() -> None:
     assert sent.samples == [b"a|b", b"c|d|e"]   # full at 3: put at once
     out.flush()
     assert sent.samples == [b"a|b", b"c|d|e", b"f"]
-
-
-def test_a_sigterm_inside_a_held_block_exits_at_its_end() -> None:
-    """transport.SIGTERM_HELD: a site hands its rows to its file and its recording both or
-    neither; a SIGTERM meanwhile raises its SystemExit(143) once the block is done."""
-    before = signal.getsignal(signal.SIGTERM)
-    transport.install_sigterm_handler()
-    done = []
-    try:
-        with pytest.raises(SystemExit) as exit_:
-            with transport.SIGTERM_HELD:
-                with transport.SIGTERM_HELD:   # nested: the outermost end decides
-                    os.kill(os.getpid(), signal.SIGTERM)
-                    time.sleep(0.05)           # the handler has run by now
-                    done.append("inner")
-                done.append("outer")
-        assert exit_.value.code == 143 and done == ["inner", "outer"]
-        with pytest.raises(SystemExit):        # outside a held block: at once
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(1.0)
-    finally:
-        signal.signal(signal.SIGTERM, before)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop.net import pacing, transport
+from teleop.net import pacing, process
 from teleop.site import loop
 
 SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
@@ -18,7 +18,7 @@ SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
     (["--scenario", str(SCENARIO), "--set", "delay.d2=constant:-0.1"], "is negative"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch, site, args, says):
-    monkeypatch.setattr(transport, "install_sigterm_handler", lambda: None)   # keep pytest's own handlers
+    monkeypatch.setattr(process, "install_sigterm_handler", lambda: None)   # keep pytest's own handlers
     monkeypatch.setattr(pacing, "tighten_timer_slack", lambda: None)
     out = tmp_path / site
     assert loop.site_main(site, [*args, "--run-id", "r1", "--insecure", "--out", str(out)]) == 2
