@@ -1,1 +1,1 @@
-"""The in-process runner (`inprocess`) and the Test C sweep (`sweep`)."""
+"""The in-process runner (`inprocess`), the networks it decides and keeps (`networks`), calls side by side in threads (`concurrency`)."""

@@ -3,7 +3,7 @@
 Per exchange tick j (time t_j = j·period), exactly as the networked sites do it:
 1. each site sends its state at t_j; the link decides its fate and release as the proxy does
    (netem/loss.py, netem/impair.py: delay d(t_j), jitter, rate, FIFO unless reorder, slots), all
-   decided up front since they depend on the seed and the message alone;
+   decided up front since they depend on the seed and the message alone (teleop.runners.networks);
 2. each site takes the messages released by t_j in release order (lost, queue-dropped and
    corrupted ones are never used; one older than the sample held is not used either); before
    the first, it holds zero (the empty delay line of SPEC §6) or the other's initial state;
@@ -19,31 +19,26 @@ each runs in a thread of its own (`_site_thread`), publishing its progress as it
 every run is the same bits in one thread or two, and the same as a networked site's.
 """
 
-import collections
-import copy
-import hashlib
-import os
-import pickle
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from follower_site import site as fsite
 from leader_site import site as lsite
-from netem import impair, profiles
-from netem.loss import STREAMS, loss_mask
+from netem import profiles
+from teleop import host
 from teleop.config import system
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.kernels.atomic import load_acquire, store_release
 from teleop.kernels.jit import NO_RUNTIME, kernel, specialize
 from teleop.link import supervision as sv
 from teleop.link.exchange import ARRIVED_WIDTH, CHAN_WIDTH, exchanges, law_tag, tick_time
-from teleop.net import wire
-from teleop.results import realised, trajectory
+from teleop.results import trajectory
 from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
+from teleop.runners import networks
+from teleop.runners.concurrency import concurrently
 
 MAX_EVENTS = 4096
 # Where each site publishes how many of its ticks it has run, in a `progress` array (leader, follower):
@@ -260,41 +255,11 @@ PATIENCE = 10_000
 NAP_S = 5e-5
 
 
-def usable_cpus() -> float:
-    """The CPUs this process may run on: its affinity, less a cgroup's quota (a container's --cpus)."""
-    cpus = float(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-    try:
-        quota, period = Path("/sys/fs/cgroup/cpu.max").read_text().split()[:2]
-        if quota != "max":
-            cpus = min(cpus, int(quota) / int(period))
-    except (OSError, ValueError):
-        pass
-    return cpus
-
-
-BUSY_PRESSURE = 10.0   # % of the last 10 s in which runnable tasks waited for a CPU
-
-
-def cpus_busy(pressure: Path = Path("/proc/pressure/cpu")) -> bool:
-    """Whether other work keeps this machine's CPUs busy now: runnable tasks waited for a CPU more
-    than BUSY_PRESSURE % of the last 10 s (Linux's pressure stall information, /proc/pressure/cpu),
-    or, where it is not to be read, the load average of the last minute is above the CPUs less one."""
-    try:
-        some = pressure.read_text().split("\n", 1)[0].split()
-        return float(dict(field.split("=") for field in some[1:])["avg10"]) > BUSY_PRESSURE
-    except (OSError, ValueError, KeyError, IndexError):
-        pass
-    try:
-        return os.getloadavg()[0] > usable_cpus() - 1
-    except OSError:
-        return False
-
-
 def default_threads() -> int:
     """`teleop simulate`'s threads: 2 where this process may use two CPUs or more and other work is
     not keeping them busy, else 1. The sites' threads need a CPU each at once: when they do not
     get them, each waits for the other, and one thread is faster (measured: docs/performance.md)."""
-    return 2 if usable_cpus() >= 2 and not cpus_busy() else 1
+    return 2 if host.usable_cpus() >= 2 and not host.cpus_busy() else 1
 
 
 def leads(earliest: tuple[np.ndarray, np.ndarray], period_ns: int, n_ticks: int) -> tuple[int, int]:
@@ -338,169 +303,15 @@ class Result:
     link_series: dict | None = None   # direction -> (send time, imposed, achieved delay) [s]: link.png
 
 
-@dataclass(frozen=True)
-class Imposed:
-    """What the link does to one direction's messages 0..n−1, as the proxy decides it (netem/impair.py)."""
-
-    release_ns: np.ndarray   # (n,) int64
-    fate: np.ndarray         # (n,) int64: DELIVERED, LOST, QUEUE_DROP
-    copy_release_ns: np.ndarray   # (n,) int64, -1: not duplicated
-    corrupt: np.ndarray      # (n,) bool
-    copy_fate: np.ndarray    # (n,) int64
-    lost_by_model: np.ndarray     # (n,) bool: lost by the loss model, dropout windows aside
-
-    @property
-    def unusable(self) -> np.ndarray:
-        """Never used by the receiver: lost, queue-dropped or corrupted (rejected by its decoder)."""
-        return (self.fate != impair.DELIVERED) | self.corrupt
-
-    def counts(self, reordered: int) -> dict[str, int]:
-        copies = (self.copy_release_ns >= 0) & (self.copy_fate == impair.DELIVERED) & (self.fate == impair.DELIVERED)
-        return {"sent": int(self.fate.size), "lost": int(np.sum(self.fate == impair.LOST)),
-                "queue_drops": int(np.sum(self.fate == impair.QUEUE_DROP)
-                                   + np.sum((self.copy_release_ns >= 0) & (self.copy_fate == impair.QUEUE_DROP))),
-                "corrupted": int(np.sum(self.corrupt & (self.fate == impair.DELIVERED)) + np.sum(copies & self.corrupt)),
-                "duplicated": int(np.sum(copies & ~self.corrupt)), "reordered": int(reordered)}
-
-
-def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: str) -> Imposed:
-    """The link's decisions for every message of a direction (loss, then netem.impair.schedule);
-    run_id sets the messages' wire size, which a rate limit serialises."""
-    n = rs.n_ticks
-    code, params, windows = link.loss(direction).compiled()
-    stream = STREAMS[direction]
-    lost = loss_mask(code, params, link.seed, stream, windows, n, rs.period_ns)
-    by_model = lost if len(windows) == 0 else loss_mask(code, params, link.seed, stream, np.zeros((0, 2)), n,
-                                                         rs.period_ns)
-    seq = np.arange(n, dtype=np.int64)
-    sender = "follower" if direction == "d1" else "leader"
-    sizes = wire.state_sizes(run_id, sender, seq, seq * rs.period_ns)
-    dcode, dparams, dkt, dkd = link.delay(direction).compiled()
-    out = impair.schedule_all(sizes, lost, rs.period_ns, link.seed, stream, dcode, dparams, dkt, dkd,
-                              link.impair(direction).compiled())
-    return Imposed(out[:, 0], out[:, 1], out[:, 2], out[:, 3] != 0, out[:, 4], by_model)
-
-
-# A study's runs that share a network (Test C: the three settings of each case and seed) find its
-# decisions made: this process keeps the networks it decided last, NETWORKS_BYTES of them at most
-# (a network of 100 s at 1 kHz is ~15 MB); one larger than that is used and not kept.
-NETWORKS_BYTES = 128 * 2**20
-SIMULATE_RUN_ID = "simulate"   # a run's id unless its caller names one (only a rate limit reads it)
-_networks: collections.OrderedDict[bytes, "Network"] = collections.OrderedDict()
-_networks_lock = threading.Lock()   # a Dask worker may run tasks on several threads
-
-
-@dataclass(frozen=True)
-class Network:
-    """What the link does to a run's messages, both directions: the decisions (Imposed), the order
-    of their releases, the first release of any message from each on (earliest[m] = min of
-    release_ns[m:], which `_runnable` reads), and the link's reports (realised.simulated) by
-    number of reordered messages, added the first time a run asks for one. Shared by the runs of
-    one network, which only read its arrays."""
-
-    imposed: dict[str, Imposed]
-    order: dict[str, np.ndarray]
-    earliest: dict[str, np.ndarray]
-    reports: dict[tuple[str, int], tuple[dict, tuple]]
-
-    def report(self, rs: system.RunSpec, link: system.LinkSetup, direction: str, reordered: int) -> tuple[dict, tuple]:
-        """realised.simulated of a direction (a copy of the report: it goes into a run's metrics)."""
-        key = direction, reordered
-        if key not in self.reports:
-            self.reports[key] = realised.simulated(rs, link, direction, self.imposed[direction], reordered)
-        report, series = self.reports[key]
-        return copy.deepcopy(report), series
-
-    @property
-    def nbytes(self) -> int:
-        """The memory its arrays hold (a view counts as the array it views)."""
-        arrays = [a for imp in self.imposed.values() for a in vars(imp).values()]
-        arrays += [*self.order.values(), *self.earliest.values()]
-        arrays += [a for _, series in self.reports.values() for a in series]
-        held = {id(base): base.nbytes for a in arrays for base in [a if a.base is None else a.base]}
-        return sum(held.values())
-
-
-def network_key(rs: system.RunSpec, link: system.LinkSetup, run_id: str) -> bytes:
-    """What names a run's network: everything impose and the reports read (the run's length and
-    period, the run id, the link). Runs with the same key share one Network (teleop.studies.tasks
-    puts them in one task, so that one worker decides it once)."""
-    return hashlib.blake2b(pickle.dumps((rs.n_ticks, rs.period_ns, run_id, link.seed, link.d1.compiled(),
-                                         link.d2.compiled(), link.loss1.compiled(), link.loss2.compiled(),
-                                         link.impair1, link.impair2))).digest()
-
-
-def concurrently(calls: list, threads: int, name: str = "teleop-simulate-helper") -> list:
-    """The results of calls (functions of no arguments), in order; with threads >= 2 the last runs
-    in a thread of its own (`name`) beside the others (numpy and the kernels compiled without the
-    GIL run side by side). Once all are done, the first exception is raised, with a note of any
-    other."""
-    if threads < 2 or len(calls) < 2:
-        return [call() for call in calls]
-    out: list = [None]
-    failed: list[BaseException] = []
-
-    def last() -> None:
-        try:
-            out[0] = calls[-1]()
-        except BaseException as exc:
-            failed.append(exc)
-
-    helper = threading.Thread(target=last, name=name, daemon=True)
-    helper.start()
-    first: list = []
-    try:
-        first = [call() for call in calls[:-1]]
-    except BaseException as exc:
-        failed.insert(0, exc)
-    helper.join()   # after a Ctrl-C here too: the helper's call ends on its own
-    if failed:
-        for other in failed[1:]:
-            failed[0].add_note(f"and, beside it: {type(other).__name__}: {other}")
-        raise failed[0]
-    return [*first, out[0]]
-
-
-def _decide(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: str) -> tuple:
-    """A direction's part of a Network: (Imposed, order of release, earliest release from each on)."""
-    imposed = impose(rs, link, direction, run_id)
-    order = np.argsort(imposed.release_ns, kind="stable").astype(np.int64)
-    earliest = np.minimum.accumulate(imposed.release_ns[::-1])[::-1].copy()
-    # What lets the site behind always run its next tick (`_runnable`): message k is not released
-    # before t_{k-1} (it is never before it is sent, t_k; a loss's release may be a rounding earlier).
-    if np.any(earliest <= (np.arange(earliest.size) - 1) * rs.period_ns):
-        raise RuntimeError(f"{direction}: a message is released a period or more before it is sent")
-    return imposed, order, earliest
-
-
-def network(rs: system.RunSpec, link: system.LinkSetup, run_id: str, threads: int = 1) -> Network:
-    """The link's decisions for a run (impose, both directions; with threads >= 2 side by side),
-    made once per network and process (network_key)."""
-    key = network_key(rs, link, run_id)
-    with _networks_lock:
-        kept = _networks.pop(key, None)
-        if kept is not None:
-            _networks[key] = kept   # the newest again
-            return kept
-    decided = concurrently([lambda d=d: _decide(rs, link, d, run_id) for d in ("d1", "d2")], threads)
-    made = Network(*({d: out[k] for d, out in zip(("d1", "d2"), decided)} for k in range(3)), {})
-    with _networks_lock:
-        _networks[key] = made
-        sizes = {k: net.nbytes for k, net in _networks.items()}
-        while _networks and sum(sizes.values()) > NETWORKS_BYTES:
-            del sizes[next(iter(_networks))]
-            _networks.popitem(last=False)
-    return made
-
-
 def forget_networks() -> None:
-    """Drop what runs before decided and kept: the networks, the sine profiles' samplings (the
-    bench times a run, and teleop compile records one, as a lone command meets it)."""
-    with _networks_lock:
-        _networks.clear()
+    """Drop what runs before decided and kept: the networks (teleop.runners.networks), the sine
+    profiles' samplings (the bench times a run, and teleop compile records one, as a lone command
+    meets it)."""
+    networks.forget()
     profiles._sine_samples.cache_clear()
 
 
+SIMULATE_RUN_ID = "simulate"   # a run's id unless its caller names one (only a rate limit reads it)
 REPORTS = ("supervision", "link")   # the metrics that simulate(reports=False) leaves out
 
 
@@ -523,7 +334,7 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
     # one row C-contiguous too, and Numba would compile another run for it); n of them are used.
     rec_m = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "leader"))
     rec_f = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "follower"))
-    net = network(rs, link, run_id, threads)
+    net = networks.network(rs, link, run_id, threads)
     imposed, order = net.imposed, net.order
     events_m, events_f = np.zeros((MAX_EVENTS, 5)), np.zeros((MAX_EVENTS, 5))
     sv_m, sv_f = system.supervision(rs, "leader"), system.supervision(rs, "follower")

@@ -99,7 +99,7 @@ class Run:
     point: tuple[tuple[str, Any], ...]  # (axis key, value) per axis
     spec: system.RunSpec
     run_id: str
-    network: bytes                      # runs with the same one share the link's decisions (inprocess.network_key)
+    network: bytes                      # runs with the same one share the link's decisions (networks.network_key)
 
 
 def _where(source: str, what: str) -> str:
@@ -337,7 +337,8 @@ def _refused(study: Study, what: str, exc: Exception) -> StudyError:
 
 def resolve(study: Study) -> list[Run]:
     """Every run of the study, in product order (the last axis fastest), resolved and validated."""
-    from teleop.runners.inprocess import SIMULATE_RUN_ID, network_key
+    from teleop.runners.inprocess import SIMULATE_RUN_ID
+    from teleop.runners.networks import network_key
 
     check(study)
     resolver = _Resolver(study)

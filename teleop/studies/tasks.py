@@ -24,8 +24,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from teleop import host
 from teleop.config.system import RunSpec
 from teleop.results.report import run_metadata
+from teleop.runners.concurrency import concurrently
 
 _warm = False
 WARM_DURATION_S = 0.01   # the warm-up run: long enough to call every kernel
@@ -163,20 +165,16 @@ def _first_line(exc: BaseException) -> str:
 
 def default_workers() -> int:
     """A local cluster's workers unless told: one per CPU this process may use (its affinity and
-    its cgroup's quota, a container's --cpus: teleop.runners.inprocess.usable_cpus), at least one."""
-    from teleop.runners.inprocess import usable_cpus
-
-    return max(1, int(usable_cpus()))
+    its cgroup's quota, a container's --cpus: teleop.host.usable_cpus), at least one."""
+    return max(1, int(host.usable_cpus()))
 
 
 MEANWHILE = "teleop-study-meanwhile"   # the thread connect's `meanwhile` runs in
 
 
 def _beside(call: Callable[[], object], meanwhile: Callable[[], object] | None) -> None:
-    """call(), with meanwhile() in a thread of its own beside it (inprocess.concurrently: both
-    waited for, the first error raised)."""
-    from teleop.runners.inprocess import concurrently
-
+    """call(), with meanwhile() in a thread of its own beside it (concurrently: both waited for,
+    the first error raised)."""
     concurrently([call] + ([meanwhile] if meanwhile else []), 2, MEANWHILE)
 
 

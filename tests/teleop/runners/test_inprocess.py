@@ -79,48 +79,6 @@ def test_history_held_at_initial_state(test_b):
     np.testing.assert_array_equal(traj["e_s"][:200], traj["q_m"][0] - traj["z_s"][:200])
 
 
-def test_runs_of_one_network_share_its_decisions_and_match_a_fresh_run(test_b):
-    """A study's runs of one network (every setting of a case and seed) reuse its decisions; each
-    is bit for bit what it is alone (run with nothing kept), whatever ran on the network before
-    it, and a different link is decided anew."""
-    over = ["delay.d1=constant:0.05;jitter=normal:sigma=0.01;reorder=true;duplicate=0.02",
-            "link.loss_d2=bernoulli:p=0.05"]
-    sc = scenario.load(SCENARIOS / "test_b.toml", over)
-    alone = {}
-    for s in ("A", "B"):
-        runner.forget_networks()
-        alone[s] = _run(sc, case="s2", setting=s, duration_s=2.0)
-    runner.forget_networks()
-    shared = [(s, _run(sc, case="s2", setting=s, duration_s=2.0)) for s in ("A", "B", "A", "B")]
-    assert len(runner._networks) == 1
-    for s, got in shared:
-        for key, value in alone[s].trajectory.items():
-            assert np.array_equal(value, got.trajectory[key], equal_nan=True), (s, key)
-        assert got.metrics["link"] == alone[s].metrics["link"]
-    # Each run's report is its own: changing one changes no other.
-    shared[0][1].metrics["link"]["d1"]["realised"]["counts"]["sent"] = -1
-    assert shared[2][1].metrics["link"]["d1"]["realised"]["counts"]["sent"] > 0
-    _run(sc, case="s2", setting="B", duration_s=2.0, seed=3)   # another seed: another network
-    assert len(runner._networks) == 2
-
-
-def test_networks_kept_are_bounded_in_memory(test_b, monkeypatch):
-    """The kept networks hold at most NETWORKS_BYTES; one larger than that is used and not kept."""
-    sc = scenario.load(SCENARIOS / "test_b.toml")
-    runner.forget_networks()
-    _run(sc, case="s2", setting="B", duration_s=2.0)
-    one = next(iter(runner._networks.values())).nbytes
-    assert one > 2000 * 8   # at least a release time per message and direction
-    monkeypatch.setattr(runner, "NETWORKS_BYTES", int(2.5 * one))
-    for seed in range(1, 5):
-        _run(sc, case="s2", setting="B", duration_s=2.0, seed=seed)
-    assert len(runner._networks) == 2
-    monkeypatch.setattr(runner, "NETWORKS_BYTES", one // 2)
-    _run(sc, case="s2", setting="B", duration_s=2.0, seed=9)
-    assert len(runner._networks) == 0
-    runner.forget_networks()
-
-
 def test_a_run_without_reports_has_the_same_other_metrics(test_b):
     """simulate(reports=False), what a study's run does when no metric of it is in REPORTS: the
     trajectory and every other metric as with them."""

@@ -16,6 +16,7 @@ from teleop.config import scenario, system
 from teleop.kernels import atomic
 from teleop.kernels.jit import Kernel, kernel
 from teleop.runners import inprocess as runner
+from teleop.runners import networks
 
 ROOT = Path(__file__).resolve().parents[3]
 TEST_B = ROOT / "scenarios" / "test_b.toml"
@@ -56,7 +57,7 @@ def test_a_link_without_delay_runs_in_one_thread(monkeypatch):
     rs = system.spec(scenario.load(TEST_B, ["delay.d1=constant:0", "delay.d2=constant:0.001"]), "s2", "pd",
                      duration_s=3.0)
     monkeypatch.setattr(runner, "_run_in_threads", lambda *a: pytest.fail("a lead under MIN_LEAD ran in threads"))
-    net = runner.network(rs, system.link(rs), runner.SIMULATE_RUN_ID)
+    net = networks.network(rs, system.link(rs), runner.SIMULATE_RUN_ID)
     assert min(runner.leads((net.earliest["d1"], net.earliest["d2"]), rs.period_ns, rs.n_ticks)) < runner.MIN_LEAD
     _same(runner.simulate(rs, threads=1), runner.simulate(rs, threads=2))
 
@@ -140,30 +141,3 @@ def test_apart_keeps_vectors_and_refuses_other_shapes():
     assert abs(a.ctypes.data - b.ctypes.data) >= 64 and a.ctypes.data % 64 == 0
     with pytest.raises(ValueError, match="vectors only"):
         runner.apart(np.zeros((2, 2)))
-
-
-@pytest.mark.parametrize("text, busy", [("some avg10=37.83 avg60=18.31 avg300=16.73 total=215054047\n"
-                                         "full avg10=0.00 avg60=0.00 avg300=0.00 total=0\n", True),
-                                        ("some avg10=1.50 avg60=0.20 avg300=0.05 total=12\n", False)])
-def test_the_cpus_are_busy_when_tasks_wait_for_them(tmp_path, text, busy):
-    (tmp_path / "cpu").write_text(text)
-    assert runner.cpus_busy(tmp_path / "cpu") is busy
-
-
-def test_without_pressure_information_the_load_average_says(tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "usable_cpus", lambda: 2.0)
-    for load, busy in ((0.4, False), (1.6, True)):
-        monkeypatch.setattr(runner.os, "getloadavg", lambda load=load: (load, load, load))
-        assert runner.cpus_busy(tmp_path / "absent") is busy
-
-
-def test_side_by_side_calls_raise_the_first_error_with_a_note_of_the_other():
-    def fails(text):
-        def call():
-            raise RuntimeError(text)
-        return call
-
-    with pytest.raises(RuntimeError, match="here") as info:
-        runner.concurrently([fails("here"), fails("in the helper")], 2)
-    assert info.value.__notes__ == ["and, beside it: RuntimeError: in the helper"]
-    assert runner.concurrently([lambda: 1, lambda: 2], 2) == [1, 2] == runner.concurrently([lambda: 1, lambda: 2], 1)

@@ -258,8 +258,8 @@ def test_a_run_computes_the_reports_and_stops_only_for_metrics_of_theirs(monkeyp
 
 
 def test_a_local_cluster_has_a_worker_per_usable_cpu(monkeypatch):
-    from teleop.runners import inprocess
+    from teleop import host
 
     for cpus, workers in ((8.0, 8), (2.0, 2), (1.5, 1), (0.5, 1)):
-        monkeypatch.setattr(inprocess, "usable_cpus", lambda c=cpus: c)
+        monkeypatch.setattr(host, "usable_cpus", lambda c=cpus: c)
         assert tasks.default_workers() == workers
