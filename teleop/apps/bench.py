@@ -18,6 +18,7 @@ import numpy as np
 
 from teleop.apps.tickprofile import median_s
 from teleop.config import scenario, system
+from teleop.host import cpu_ticks
 from teleop.runners import inprocess as runner
 from teleop.results.outputs import write_text_atomic
 
@@ -537,17 +538,6 @@ def bench_tls(duration_s: float = 10.0, pairs: int = 2) -> None:
                               for kind in trips)
     print(f"round trip site -> router -> site, plain -> TLS: median {a50:.0f} -> {b50:.0f} us ({b50 - a50:+.0f}), "
           f"p99 {a99:.0f} -> {b99:.0f} us ({b99 - a99:+.0f})")
-
-
-def cpu_ticks() -> tuple[int, int] | None:
-    """(steal, total) jiffies of all CPUs since boot (/proc/stat), None where there is none (the
-    bench's and the real-time tests' measure of the CPU a hypervisor took)."""
-    try:
-        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:9]
-    except OSError:
-        return None
-    values = [int(v) for v in fields]
-    return values[7], sum(values)
 
 
 def bench_host(seconds: float = 5.0) -> None:

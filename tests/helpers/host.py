@@ -22,7 +22,7 @@ import time
 
 import pytest
 
-from teleop.apps.bench import cpu_ticks as _cpu_ticks   # (steal, total) jiffies, None without /proc/stat
+from teleop.host import cpu_ticks as _cpu_ticks   # (steal, total) jiffies, None without /proc/stat
 
 RETRY_PAUSE_S = 1.0
 STARVED = 0.10   # the share of the CPU stolen in every attempt that makes their failures inconclusive
