@@ -18,6 +18,7 @@ PACKAGES = ("teleop", "leader_site", "follower_site", "netem")
 LEVELS = (
     ("teleop.errors",),                                # the errors every program reports (imports nothing)
     ("teleop.kernels",),                               # Numba set-up, signals, FLNN
+    ("teleop.host",),                                  # the host's facts: usable CPUs, CPU pressure, steal
     ("leader_site", "follower_site", "netem"),         # plants, controllers, ticks; delay, loss, release
     ("teleop.link",),                                  # exchange tick, supervision, Kalman bridge
     ("teleop.config",),                                # scenario, stability

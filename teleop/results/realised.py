@@ -121,7 +121,7 @@ def virtual_achieved_s(seq: np.ndarray, release_ns: np.ndarray, period_ns: int) 
 
 
 def simulated(rs, link, direction: str, imposed, reordered: int) -> tuple[dict, tuple]:
-    """(report, series (send time, imposed, achieved) [s] for the figure)""" + """ The report of an in-process run (teleop.runners.inprocess.Imposed of the direction)."""
+    """(report, series (send time, imposed, achieved) [s] for the figure)""" + """ The report of an in-process run (teleop.runners.networks.Imposed of the direction)."""
     seq = np.arange(imposed.release_ns.size, dtype=np.int64)
     ok = ~imposed.unusable & (imposed.release_ns <= (rs.n_ticks - 1) * rs.period_ns)   # due within the run
     rel = imposed.release_ns[ok]
