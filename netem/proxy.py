@@ -475,7 +475,7 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
             status = _serve(proxy, link, keys, clock)
         outcome = "completed"
         return status
-    except (SystemExit, KeyboardInterrupt):   # SIGTERM (transport.install_sigterm_handler), Ctrl-C
+    except (SystemExit, KeyboardInterrupt):   # SIGTERM (process.install_sigterm_handler), Ctrl-C
         outcome = "terminated"
         raise
     except RunFailure as exc:

@@ -538,7 +538,7 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
                 meta["overflows"] = _overflows(ports)
             _say_done(cfg, site, ports, counters.sent)
         outcome = "completed"
-    except (SystemExit, KeyboardInterrupt):   # SIGTERM (transport.install_sigterm_handler), Ctrl-C
+    except (SystemExit, KeyboardInterrupt):   # SIGTERM (process.install_sigterm_handler), Ctrl-C
         outcome = "terminated"
         raise
     except (RunFailure, *USER_ERRORS) as exc:

@@ -32,7 +32,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch, site, ar
 
 
 def _site_main(monkeypatch, site, args):
-    monkeypatch.setattr(transport, "install_sigterm_handler", lambda: None)   # keep pytest's own handlers
+    monkeypatch.setattr(process, "install_sigterm_handler", lambda: None)   # keep pytest's own handlers
     monkeypatch.setattr(pacing, "tighten_timer_slack", lambda: None)
     return loop.site_main(site, ["--scenario", str(SCENARIO), "--duration", "1", "--run-id", "r1", "--insecure", *args])
 
