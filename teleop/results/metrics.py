@@ -14,25 +14,92 @@ import numpy as np
 from teleop.link.supervision import BRIDGING, SAFE_STOP, STATES
 
 
-def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
+# The metrics read a run's trajectory in chunks of CHUNK_ROWS ticks, whether it is in memory (the
+# in-process run) or in the sites' row files (a networked run, teleop/results/rowfiles.py): the
+# same bounds in both, so the same sums in the same order, the same numbers bit for bit, and a
+# networked run's assembly holds one chunk at a time whatever its length. A run of at most
+# CHUNK_ROWS ticks gives the numbers of one sum over the whole run.
+CHUNK_ROWS = 1 << 16
 
 
-def figure8(traj: dict[str, np.ndarray], k_g: float) -> dict[str, float]:
-    e = k_g * traj["q_m"] - traj["z_s"]
-    xy = traj["pose"][:, :2]
-    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-    travelled = np.concatenate([[0.0], np.cumsum(step)])
-    done = np.flatnonzero(travelled >= TASK_SHARE * travelled[-1])
+class InMemory:
+    """A trajectory in memory (name -> array, one row per tick) as a chunk source: n ticks;
+    read(a, b, names), the rows a..b-1 of those arrays; take(name, idx), the rows idx."""
+
+    def __init__(self, traj: dict[str, np.ndarray]):
+        self.traj, self.n = traj, len(traj["t"])
+
+    def read(self, a: int, b: int, names) -> dict[str, np.ndarray]:
+        return {name: self.traj[name][a:b] for name in names}
+
+    def take(self, name: str, idx: np.ndarray) -> np.ndarray:
+        return self.traj[name][idx]
+
+
+def source(traj):
+    """A chunk source: a trajectory dict in memory, or anything with n, read and take."""
+    return InMemory(traj) if isinstance(traj, dict) else traj
+
+
+def chunks(src, names):
+    """(first row, the arrays `names` of rows first..first+CHUNK_ROWS-1) over the run."""
+    for a in range(0, src.n, CHUNK_ROWS):
+        yield a, src.read(a, min(src.n, a + CHUNK_ROWS), names)
+
+
+def _sumsq(x: np.ndarray) -> float:
+    return float(np.sum(np.square(x)))
+
+
+def _rms_of(sumsq: float, n: int) -> float:
+    return float(np.sqrt(sumsq / n))
+
+
+def _steps(xy: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
+    """The path's steps into each row of xy (from the row before it, the previous chunk's last for the first)."""
+    return np.linalg.norm(np.diff(xy if prev is None else np.concatenate([prev, xy]), axis=0), axis=1)
+
+
+def figure8(traj, k_g: float) -> dict[str, float]:
+    src = source(traj)
+    sums = dict.fromkeys(("qdot", "zdot", "ev", "ew", "path"), 0.0)
+    travelled, prev, first = 0.0, None, None
+    for _, c in chunks(src, ("q_m", "z_s", "qdot_m", "zdot_s", "pose")):
+        e = k_g * c["q_m"] - c["z_s"]
+        xy = c["pose"][:, :2]
+        step = _steps(xy, prev)
+        sums["qdot"] += _sumsq(np.linalg.norm(c["qdot_m"], axis=1))
+        sums["zdot"] += _sumsq(np.linalg.norm(c["zdot_s"], axis=1))
+        sums["ev"] += _sumsq(e[:, 0])
+        sums["ew"] += _sumsq(e[:, 1])
+        sums["path"] += float(np.sum(step))
+        travelled = float(np.cumsum(np.concatenate([[travelled], step]))[-1])   # in tick order, as task_time reads it
+        first = xy[0].copy() if first is None else first
+        prev = xy[-1:].copy()
+    n = src.n
     return {
-        "rms_qdot_m": _rms(np.linalg.norm(traj["qdot_m"], axis=1)),
-        "rms_zdot_s": _rms(np.linalg.norm(traj["zdot_s"], axis=1)),
-        "rms_e_v": _rms(e[:, 0]),
-        "rms_e_w": _rms(e[:, 1]),
-        "path_length_m": float(np.sum(step)),
-        "task_time_s": float(traj["t"][done[0]]) if travelled[-1] > 0 else 0.0,
-        "final_distance_m": float(np.linalg.norm(xy[-1] - xy[0])),
+        "rms_qdot_m": _rms_of(sums["qdot"], n),
+        "rms_zdot_s": _rms_of(sums["zdot"], n),
+        "rms_e_v": _rms_of(sums["ev"], n),
+        "rms_e_w": _rms_of(sums["ew"], n),
+        "path_length_m": sums["path"],
+        "task_time_s": _task_time(src, TASK_SHARE * travelled) if travelled > 0 else 0.0,
+        "final_distance_m": float(np.linalg.norm(prev[0] - first)),
     }
+
+
+def _task_time(src, share_m: float) -> float:
+    """When the path travelled first reaches share_m [m] (a second pass over the poses)."""
+    travelled, prev = 0.0, None
+    for _, c in chunks(src, ("t", "pose")):
+        xy = c["pose"][:, :2]
+        along = np.cumsum(np.concatenate([[travelled], _steps(xy, prev)]))   # from the row before the chunk's
+        along = along if prev is None else along[1:]                          # (the run's first row: 0)
+        done = np.flatnonzero(along >= share_m)
+        if done.size:
+            return float(c["t"][done[0]])
+        travelled, prev = float(along[-1]), xy[-1:].copy()
+    return float(src.read(src.n - 1, src.n, ("t",))["t"][0])
 
 
 FIGURE8_KEYS = ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w")
@@ -46,37 +113,62 @@ COMPARISON_KEYS = FIGURE8_KEYS + ("path_length_m", "task_time_s", "channel_energ
 SUPERVISED = {"leader": (1, "z_s", "zdot_s"), "follower": (2, "q_m", "qdot_m")}
 
 
-def _runs(mask: np.ndarray) -> tuple[int, int]:
-    """(number of runs of True, longest run) in a boolean series."""
-    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return len(starts), int(np.max(ends - starts)) if len(starts) else 0
+class _Runs:
+    """The runs of True in a boolean series fed chunk by chunk: how many, and the longest."""
+
+    def __init__(self):
+        self.count = self.longest = self.open = 0   # open: the run the last chunk ended in
+
+    def feed(self, mask: np.ndarray) -> None:
+        edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        lengths = ends - starts
+        if lengths.size and starts[0] == 0 and self.open:
+            lengths[0] += self.open   # the run the previous chunk ended in goes on
+            self.count -= 1
+        self.count += lengths.size
+        self.longest = max(self.longest, self.open, int(np.max(lengths)) if lengths.size else 0)
+        self.open = int(lengths[-1]) if lengths.size and ends[-1] == mask.size else 0
 
 
-def supervision_metrics(traj: dict[str, np.ndarray], period_s: float, truth_known: bool) -> dict:
+def supervision_metrics(traj, period_s: float, truth_known: bool) -> dict:
     """metrics.json["supervision"]: per site, time in each link state, safe stops, the longest
     bridge and, where the truth is known (in-process, lockstep), the RMS error of the bridged
     remote signal against what a lossless link would have delivered (`bridge_rmse`, position
     part; `_rate` for the rate part) next to that of holding the last sample (`hold_rmse`)."""
 
+    src = source(traj)
     out = {}
     for site, (k, pos, rate) in SUPERVISED.items():
-        state = traj[f"link{k}"].astype(np.int64)
-        sent = np.concatenate([traj[pos], traj[rate]], axis=1)
-        bridging = state == BRIDGING
-        stops, _ = _runs(state == SAFE_STOP)
-        _, longest = _runs(bridging)
-        m = {"time_in_state_s": {name: float(np.sum(state == i) * period_s) for i, name in enumerate(STATES)},
-             "safe_stops": stops, "longest_bridge_s": longest * period_s}
-        due, age = traj[f"due{k}"], traj[f"age{k}"]
-        rows = np.flatnonzero(bridging & np.isfinite(due) & (due >= 0) & np.isfinite(age))
-        if truth_known and len(rows):
-            truth = sent[due[rows].astype(np.int64)]
-            held = sent[rows - np.rint(age[rows] / period_s).astype(np.int64)]
-            used = traj[f"used{k}"][rows]
+        in_state = np.zeros(len(STATES), dtype=np.int64)
+        stops, bridges = _Runs(), _Runs()
+        sums = dict.fromkeys(("bridge", "hold", "bridge_rate", "hold_rate"), 0.0)
+        n_bridged = 0
+        for a, c in chunks(src, (f"link{k}", f"due{k}", f"age{k}", f"used{k}")):
+            state = c[f"link{k}"].astype(np.int64)
+            in_state += [np.sum(state == i) for i in range(len(STATES))]
+            bridging = state == BRIDGING
+            stops.feed(state == SAFE_STOP)
+            bridges.feed(bridging)
+            due, age = c[f"due{k}"], c[f"age{k}"]
+            rows = np.flatnonzero(bridging & np.isfinite(due) & (due >= 0) & np.isfinite(age))
+            if not (truth_known and len(rows)):
+                continue
+            def sent(idx):
+                return np.concatenate([src.take(pos, idx), src.take(rate, idx)], axis=1)
+            truth = sent(due[rows].astype(np.int64))
+            held = sent(a + rows - np.rint(age[rows] / period_s).astype(np.int64))
+            used = c[f"used{k}"][rows]
             for name, est in (("bridge", used), ("hold", held)):
-                m[f"{name}_rmse"] = _rms(np.linalg.norm(est[:, :2] - truth[:, :2], axis=1))
-                m[f"{name}_rmse_rate"] = _rms(np.linalg.norm(est[:, 2:] - truth[:, 2:], axis=1))
+                sums[name] += _sumsq(np.linalg.norm(est[:, :2] - truth[:, :2], axis=1))
+                sums[f"{name}_rate"] += _sumsq(np.linalg.norm(est[:, 2:] - truth[:, 2:], axis=1))
+            n_bridged += len(rows)
+        m = {"time_in_state_s": {name: float(in_state[i] * period_s) for i, name in enumerate(STATES)},
+             "safe_stops": stops.count, "longest_bridge_s": bridges.longest * period_s}
+        if n_bridged:
+            for name in ("bridge", "hold"):
+                m[f"{name}_rmse"] = _rms_of(sums[name], n_bridged)
+                m[f"{name}_rmse_rate"] = _rms_of(sums[f"{name}_rate"], n_bridged)
         else:
             m.update(bridge_rmse=None, hold_rmse=None, bridge_rmse_rate=None, hold_rmse_rate=None)
         out[site] = m
@@ -105,10 +197,18 @@ def channel_energy(traj: dict[str, np.ndarray], k_g: float, period_s: float) -> 
     return np.concatenate([[0.0], np.cumsum((p_in - p_out) * period_s)[:-1]])
 
 
-def channel_metrics(traj: dict[str, np.ndarray], k_g: float, period_s: float) -> dict[str, float]:
-    """metrics.json: the minimum of the channel energy E(t), and of each site's observed W
-    (E_obs1 at the leader, E_obs2 at the follower: what its passivity observer saw)."""
-    energy = channel_energy(traj, k_g, period_s)
-    return {"channel_energy_min_J": float(np.min(energy)), "channel_energy_final_J": float(energy[-1]),
-            "observed_energy_min_J": {"leader": float(np.min(traj["E_obs1"])),
-                                      "follower": float(np.min(traj["E_obs2"]))}}
+def channel_metrics(traj, k_g: float, period_s: float) -> dict[str, float]:
+    """metrics.json: the minimum of the channel energy E(t) (channel_energy's, summed chunk by
+    chunk in the same order), and of each site's observed W (E_obs1 at the leader, E_obs2 at the
+    follower: what its passivity observer saw)."""
+    src = source(traj)
+    energy, least, final = 0.0, np.inf, 0.0
+    observed = {"leader": np.inf, "follower": np.inf}
+    for _, c in chunks(src, ("f_ch_m", "q_m", "f_ch_s", "v_ch_s", "E_obs1", "E_obs2")):
+        p_in = np.sum(c["f_ch_m"] * (k_g * c["q_m"]), axis=1)
+        p_out = np.sum(c["f_ch_s"] * c["v_ch_s"], axis=1)
+        e = np.cumsum(np.concatenate([[energy], (p_in - p_out) * period_s]))   # E at the chunk's ticks, then after
+        least, final, energy = min(least, float(np.min(e[:-1]))), float(e[-2]), float(e[-1])
+        observed = {"leader": min(observed["leader"], float(np.min(c["E_obs1"]))),
+                    "follower": min(observed["follower"], float(np.min(c["E_obs2"])))}
+    return {"channel_energy_min_J": least, "channel_energy_final_J": final, "observed_energy_min_J": observed}
