@@ -20,6 +20,7 @@ from teleop.config.scenario import ScenarioError, read_toml
 from teleop.errors import USER_ERRORS, leave, started
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
+from teleop.results.record import add_record_args
 
 
 INSECURE_WARNING = ("teleop launch: warning: --insecure: plain tcp without authentication; any process that can reach the "
@@ -282,7 +283,8 @@ def cmd_launch(args) -> int:
     _compiling(args)
     started()   # it runs on (teleop.errors.started)
     m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
-               secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure)
+               secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure,
+               level=args.record)
     line = (f"{sc.name} {rs.case} setting {rs.setting} ({args.clock}{', direct' if args.direct else ''}): "
             f"{rs.duration_s:g} s in {m['wall_s']:.1f} s | RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  "
             f"e_v {m['rms_e_v']:.4f}  e_ω {m['rms_e_w']:.4f}")
@@ -461,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="real time: every process under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or "
                         "ulimit -r >= N); default: the normal scheduler")
     add_rerun_args(p, default="save")
+    add_record_args(p)
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("netem", help="read or change the running proxy's delay profile")

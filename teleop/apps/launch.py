@@ -27,7 +27,7 @@ from teleop.config import system
 from teleop.net import pacing, security
 from teleop.net.keys import IDENTITIES
 from teleop.net.linkfile import write_link
-from teleop.results import trajectory
+from teleop.results import record, trajectory
 from teleop.results.assemble import assemble, keep_as_parquet
 from teleop.results.outputs import check_target, failed_path, staged
 
@@ -191,24 +191,27 @@ def run_certificates(certdir: Path) -> Path:
 
 
 def _child_args(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock: str, run_id: str,
-                certdir: Path | None, rerun: recording.RerunSink, rt_priority: int | None) -> list[str]:
+                certdir: Path | None, rt_priority: int | None) -> list[str]:
     """The arguments every child process takes (same flags, same meaning in each program);
-    certdir None: plain tcp (--insecure)."""
+    certdir None: plain tcp (--insecure). Their Rerun sink and record level: _plan."""
     common = ["--scenario", str(scenario_path), "--case", rs.case, "--setting", rs.setting, "--seed", str(rs.seed),
               "--duration", repr(rs.duration_s), "--run-id", run_id, "--clock", clock]
     for item in overrides:
         common += ["--set", item]
     common += ["--insecure"] if certdir is None else ["--secure", str(certdir)]
-    common += recording.for_children(rerun).argv()
     if rt_priority is not None:
         common += ["--rt-priority", str(rt_priority)]
     return common
 
 
-def _plan(endpoint: str, direct: bool) -> list[tuple[str, list[str]]]:
-    """(name, program arguments) of each child, in start order: the proxy (the router) first."""
-    plan = [] if direct else [("netem", ["-m", "netem", "--listen", endpoint])]
-    site_net = ["--direct", "--listen", endpoint, "--connect", endpoint] if direct else ["--connect", endpoint]
+def _plan(endpoint: str, direct: bool, rerun: recording.RerunSink, level: str) -> list[tuple[str, list[str]]]:
+    """(name, program arguments) of each child, in start order: the proxy (the router) first. Each
+    records to `rerun`, the sites at the record level; the proxy's recording (one entry per
+    message) only at the full level."""
+    proxy_rerun = rerun if level == "full" else recording.RerunSink("off")
+    plan = [] if direct else [("netem", ["-m", "netem", "--listen", endpoint, *proxy_rerun.argv()])]
+    site_net = (["--direct", "--listen", endpoint, "--connect", endpoint] if direct else ["--connect", endpoint]) \
+        + [*rerun.argv(), "--record", level]
     return plan + [("leader", ["-m", "leader_site"] + site_net), ("follower", ["-m", "follower_site"] + site_net)]
 
 
@@ -299,7 +302,8 @@ class _Supervisor:
 def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock: str, out: Path, direct: bool,
            force: bool, run_id: str | None = None, progress: bool = True, secure: Path | None = None,
            port: int | None = None, rerun: recording.RerunSink = recording.RerunSink("save"),
-           rt_priority: int | None = None, insecure: bool = False, keep_raw: bool = False) -> dict:
+           rt_priority: int | None = None, insecure: bool = False, keep_raw: bool = False,
+           level: str = "full") -> dict:
     """Secured by default: a fresh authority and one certificate per process in DIR/certs (keys
     0600, directory 0700; the authority's key deleted once they are issued), every link mutual TLS
     with the router's access rules. secure: a certificate directory (teleop certs) to use instead;
@@ -312,7 +316,12 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     keep_raw: keep the processes' raw outputs (their rows.f64, arrivals and timing, recordings and
     the proxy's CSV log) beside what was assembled from them (by default a completed run keeps one
     copy of each thing: trajectory.npz, recording.rrd, netem/messages.parquet,
-    <site>/arrivals.parquet and timing.parquet)."""
+    <site>/arrivals.parquet and timing.parquet). level: the record level (teleop/results/record.py:
+    full, control or summary); at summary nothing is recorded for Rerun (--rerun is off), and what
+    the level does not keep is removed once the run is assembled (keep_raw keeps it)."""
+    record.level(level)
+    if level == "summary":
+        rerun = recording.RerunSink("off")
     check_target(out, force)
     pacing.probe_priority(rt_priority)
     system.link(rs)
@@ -330,8 +339,8 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
             certdir = None if insecure else secure if secure is not None else run_certificates(stage / RUN_CERTS)
             write_link(stage, run_id, endpoint, None if certdir is None else RUN_CERTS if secure is None else str(certdir))
             _announce(progress, run_id, endpoint, out, direct)
-            common = _child_args(rs, scenario_path, overrides, clock, run_id, certdir, rerun, rt_priority)
-            sup = _Supervisor(rs, clock, stage, common, _plan(endpoint, direct), progress)
+            common = _child_args(rs, scenario_path, overrides, clock, run_id, certdir, rt_priority)
+            sup = _Supervisor(rs, clock, stage, common, _plan(endpoint, direct, recording.for_children(rerun), level), progress)
             try:
                 sup.start()
                 sup.watch()
@@ -342,16 +351,33 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
             except BaseException:
                 _stop(sup.children)
                 raise
-            metrics = assemble(stage, rs, clock, direct, sup.usage(), time.perf_counter() - t0)
+            metrics = assemble(stage, rs, clock, direct, sup.usage(), time.perf_counter() - t0, level)
             _merge_recordings(stage, keep_parts=keep_raw)
             if not keep_raw:
-                for site in ("leader", "follower"):   # trajectory.npz holds them now
+                for site in ("leader", "follower"):   # trajectory.npz holds them now (or the level keeps none)
                     (stage / site / "rows.f64").unlink(missing_ok=True)
+                if level == "summary":   # their figures are in metrics.json
+                    _remove_per_message(stage)
                 for kept in keep_as_parquet(stage, direct):
                     print(f"launch: warning: {kept}", file=sys.stderr, flush=True)
     except LaunchFailure as exc:
         raise LaunchFailure(f"{exc}; the processes' outputs are in {failed_path(out)}") from None
     return metrics
+
+
+def _remove_per_message(stage: Path) -> None:
+    """The per-message and per-tick records (the proxy's log, the sites' arrivals and timing),
+    which metrics.json sums up."""
+    from netem import messagelog
+    from teleop.results import sitefiles
+
+    for d in (d for d in stage.glob("netem*") if d.is_dir()):
+        for _, part in messagelog.csv_parts(d):
+            part.unlink()
+        (d / messagelog.PARQUET).unlink(missing_ok=True)
+    for site in sitefiles.SITES:
+        for name in (*sitefiles.RAW.values(), *sitefiles.PARQUET.values()):
+            (stage / site / name).unlink(missing_ok=True)
 
 
 def _merge_recordings(stage: Path, keep_parts: bool) -> None:

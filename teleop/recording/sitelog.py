@@ -48,8 +48,8 @@ class SiteLog:
     change (`event`) is queued likewise: a chunk of one line costs a tick ~0.4 ms on a loaded host.
     Rerun's and Arrow's builders are warmed up before the loop: their first use cost ~20 ms."""
 
-    def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int):
-        self.rec, self.site, self.column_spec = rec, site, tuple(columns)
+    def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int, stride: int = 1):
+        self.rec, self.site, self.column_spec, self.stride = rec, site, tuple(columns), stride
         self.geo, self.period_ns = geometry, period_ns
         self.link = next((n for n, _ in self.column_spec if n.startswith("link")), None)
         self.used = next((n for n, _ in self.column_spec if n.startswith("used")), None)
@@ -88,10 +88,13 @@ class SiteLog:
 
     def rows(self, first: int, block: np.ndarray, wall_ns: np.ndarray | None = None) -> None:
         """The recorder's sink: block (n, width) of rows first..first+n-1 (copied: the recorder
-        reuses its buffer), queued for `step`."""
+        reuses its buffer), queued for `step`; of them, only the rows j with j % stride == 0 (the
+        record level's, teleop/results/record.py)."""
         if self.rec.ok:
-            cols = trajectory.split(block.copy(), self.column_spec)
-            self.pending.append(self._sends(first, cols, None if wall_ns is None else wall_ns.copy()))
+            skip = (-first) % self.stride
+            cols = trajectory.split(block[skip::self.stride].copy(), self.column_spec)
+            wall = None if wall_ns is None else wall_ns[skip::self.stride].copy()
+            self.pending.append(self._sends(first + skip, cols, wall, self.stride))
 
     def step(self) -> None:
         """Send one queued chunk, if any (once per tick)."""
@@ -112,13 +115,13 @@ class SiteLog:
         self.pending.append(self._sends(first, cols, wall_ns))
         self.drain()
 
-    def _sends(self, first: int, cols: dict[str, np.ndarray], wall_ns):
-        """Send the block's chunks, yielding after each."""
+    def _sends(self, first: int, cols: dict[str, np.ndarray], wall_ns, stride: int = 1):
+        """Send the block's chunks (rows first, first + stride, ...), yielding after each."""
         rec, s = self.rec, self.site
         n = len(next(iter(cols.values())))
         if n == 0:
             return
-        j = np.arange(first, first + n, dtype=np.int64)
+        j = first + stride * np.arange(n, dtype=np.int64)
         times = rec._times(j * self.period_ns, wall_ns)
         k_g = self.geo.k_g
         parts = [cols[name].reshape(n, width) for name, width in self.column_spec]

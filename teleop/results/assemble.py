@@ -4,7 +4,9 @@ The processes of a networked run (the proxy and the two sites, started by `teleo
 Docker Compose) each leave their own outputs in DIR/leader, DIR/follower and DIR/netem: rows.f64,
 arrivals.i64, timing.f64 (teleop/results/sitefiles.py), events.jsonl, meta.json. This module joins
 them into the run's metrics (the simulation's keys plus `link`, `timing` and `processes`) and its
-aligned trajectory.
+aligned trajectory, at the run's record level (teleop/results/record.py). The rows are read and
+written chunk by chunk (teleop/results/rowfiles.py): the assembly's memory does not grow with the
+run's length.
 """
 
 from __future__ import annotations
@@ -18,9 +20,9 @@ import numpy as np
 from netem import messagelog
 from teleop.config import system
 from teleop.link import supervision
-from teleop.results import realised, sitefiles, trajectory
-from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
-from teleop.results.outputs import write_json, write_npz
+from teleop.results import realised, record, rowfiles, sitefiles
+from teleop.results.metrics import CHUNK_ROWS, channel_metrics, figure8, supervision_metrics
+from teleop.results.outputs import write_json
 from teleop.results.report import run_metadata
 
 
@@ -28,10 +30,6 @@ def _percentiles(x: np.ndarray) -> dict[str, float]:
     if x.size == 0:
         return {"p50": None, "p99": None, "max": None}
     return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
-
-
-def _load_rows(d: Path, width: int) -> np.ndarray:
-    return np.fromfile(d / "rows.f64", dtype=np.float64).reshape(-1, width)
 
 
 def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> tuple[dict, dict]:
@@ -72,39 +70,41 @@ def timing_metrics(stage: Path, period_s: float) -> dict:
 
 
 def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processes: dict[str, dict],
-             wall_s: float | None) -> dict:
-    """metrics.json, trajectory.npz and the figures of the run whose processes wrote their outputs in
-    stage/leader, stage/follower (and stage/netem). processes: name -> {exit, cpu_s, max_rss_mb} (None
-    where unknown, as when the processes ran elsewhere: see assemble_dir)."""
-    rows_m = _load_rows(stage / "leader", trajectory.width(rs.scheme, "leader"))
-    rows_f = _load_rows(stage / "follower", trajectory.width(rs.scheme, "follower"))
-    n = min(len(rows_m), len(rows_f))
-    t = np.arange(n) * (rs.period_ns * 1e-9)
-    traj = trajectory.assemble(rs.scheme, t, rows_m[:n], rows_f[:n])
+             wall_s: float | None, level: str = "full", chunk_rows: int = CHUNK_ROWS) -> dict:
+    """metrics.json, and at the record level `level` trajectory.npz and the figures, of the run whose
+    processes wrote their outputs in stage/leader, stage/follower (and stage/netem). processes:
+    name -> {exit, cpu_s, max_rss_mb} (None where unknown, as when the processes ran elsewhere: see
+    assemble_dir). chunk_rows: the rows read at a time (the metrics' chunks are CHUNK_ROWS whatever it is)."""
     events = supervision.ordered([json.loads(line) for site in ("leader", "follower")
                                   for line in (stage / site / "events.jsonl").read_text().splitlines()])
     link, series = link_metrics(stage, direct, rs, clock)
-    metrics = {**run_metadata(rs), **figure8(traj, rs.scenario.coupling.k_g),
-               **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9),
-               "events": [{k: e[k] for k in ("t", "site", "from", "to", "reason")} for e in events],
-               "supervision": supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=clock == "lockstep"),
-               "clock": clock,
-               "direct": direct, "wall_s": wall_s,
-               "link": link,
-               "timing": timing_metrics(stage, rs.period_ns * 1e-9) if clock == "realtime" else None,
-               "processes": processes}
-    write_json(stage / "metrics.json", metrics)
-    # A networked run's trajectory is compressed (its disk: docs/performance.md), on a thread
-    # while the figures render (zlib releases the GIL).
-    from teleop.results import figures
+    period_s = rs.period_ns * 1e-9
+    with rowfiles.RowFiles(stage, rs.scheme, rs.period_ns, chunk_rows) as rows:
+        metrics = {**run_metadata(rs), **figure8(rows, rs.scenario.coupling.k_g),
+                   **channel_metrics(rows, rs.scenario.coupling.k_g, period_s),
+                   "events": [{k: e[k] for k in ("t", "site", "from", "to", "reason")} for e in events],
+                   "supervision": supervision_metrics(rows, period_s, truth_known=clock == "lockstep"),
+                   "clock": clock,
+                   "direct": direct, "wall_s": wall_s,
+                   "link": link,
+                   "timing": timing_metrics(stage, period_s) if clock == "realtime" else None,
+                   "processes": processes, "record": level}
+        write_json(stage / "metrics.json", metrics)
+        if level == "summary":
+            return metrics
+        # The trajectory is compressed (its disk: docs/performance.md), on a thread while the
+        # figures render (zlib releases the GIL).
+        from teleop.results import figures
 
-    title = f"{rs.scenario.name} {rs.case} setting {rs.setting} ({clock})"
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        written = pool.submit(write_npz, stage / "trajectory.npz", traj, compress=True)
-        figures.run_figures(traj, stage, title, rs.scenario.coupling.k_g)
-        if series:
-            figures.link_figure(series, stage / "link.png", title)
-        written.result()   # (raises what the writer raised)
+        title = f"{rs.scenario.name} {rs.case} setting {rs.setting} ({clock})"
+        names = record.signals(level, rows.names)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            written = pool.submit(rowfiles.write_npz, stage / "trajectory.npz", rows, names,
+                                  record.stride(level, rs.period_ns))
+            figures.run_figures(rows.decimated(rowfiles.figure_stride(rows.n)), stage, title, rs.scenario.coupling.k_g)
+            if series:
+                figures.link_figure(series, stage / "link.png", title)
+            written.result()   # (raises what the writer raised)
     return metrics
 
 
@@ -161,7 +161,7 @@ def assemble_dir(run_dir: Path, scenario_path: Path | None = None) -> tuple[dict
     names = ("leader", "follower") if spec["direct"] else ("netem", "leader", "follower")
     processes = {name: {"exit": None, "cpu_s": None, "max_rss_mb": None,
                         "outcome": metas[name]["outcome"] if name in metas else None} for name in names}
-    metrics = assemble(run_dir, rs, clock, spec["direct"], processes, None)
+    metrics = assemble(run_dir, rs, clock, spec["direct"], processes, None, metas["leader"].get("record", "full"))
     problems = [f"{site}: {m['outcome']}, {m['rows']} of {rs.n_ticks} ticks" for site, m in metas.items()
                 if m["outcome"] != "completed" or m["rows"] != rs.n_ticks]
     return metrics, problems

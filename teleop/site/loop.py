@@ -37,7 +37,7 @@ from teleop.net import pacing, security, transport, wire
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, RATE_PER_PERIOD, STATUS_RATE_HZ
 from teleop.recording import RerunSink, add_rerun_args
-from teleop.results import trajectory
+from teleop.results import record, trajectory
 
 CLOCKS = ("realtime", "lockstep")
 START_LEAD_NS = 300_000_000   # realtime: the common start is announced this far ahead
@@ -69,6 +69,7 @@ class SiteConfig:
     secure: Path | None = None     # certificate directory: TLS, own certificate, access rules (teleop certs)
     rerun: RerunSink = RerunSink()  # where the Rerun recording goes (teleop/recording/sink.py)
     rt_priority: int | None = None  # SCHED_FIFO priority (teleop/net/pacing.py); None: the normal scheduler
+    record: str = "full"           # the record level (teleop/results/record.py): what the recording holds
 
 
 class _Site:
@@ -200,9 +201,12 @@ class _Outputs:
 
     def __init__(self, cfg: SiteConfig, rs, site: _Site):
         cfg.out.mkdir(parents=True, exist_ok=True)
-        self.rec = recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site, blueprint=rs.scheme if cfg.site == "leader" else None)
+        self.rec = (recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site,
+                                             blueprint=rs.scheme if cfg.site == "leader" else None)
+                    if cfg.record != "summary" else None)
         self.sitelog = sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs),
-                                                    rs.period_ns) if self.rec else None)
+                                                    rs.period_ns, record.stride(cfg.record, rs.period_ns))
+                                  if self.rec else None)
         # A row is the exchange's, as in-process (trajectory.records: one compiled exchange for both)
         self.rows = _Recorder(cfg.out / "rows.f64", trajectory.records(FLUSH_ROWS, site.width),
                               sink=sitelog and sitelog.rows, step=sitelog and sitelog.step)
@@ -228,7 +232,7 @@ class _Outputs:
                 "stale": counters.stale, "duplicated": counters.duplicated, "reordered": counters.reordered,
                 "rejected": rejects.rejected, "rejected_by_reason": rejects.counts(),
                 "lost_by_gap": int(sv.lost_count(site.sup)), "link_state": sv.STATES[int(sv.link_state(site.sup))],
-                **meta,
+                "record": cfg.record, **meta,
                 # What the run was, so that `teleop assemble DIR` can rebuild it from the outputs alone.
                 "spec": {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides), "case": rs.case,
                          "setting": rs.setting, "seed": rs.seed, "duration_s": rs.duration_s, "direct": cfg.direct}}
@@ -629,6 +633,7 @@ def add_site_args(p) -> None:
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
     add_rerun_args(p, default="off")
+    record.add_record_args(p)
 
 
 def site_main(site: str, argv: list[str] | None = None) -> int:
@@ -639,7 +644,7 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
         cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.setting, a.seed, a.duration,
                          a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
                          tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out, a.secure,
-                         a.rerun, a.rt_priority)
+                         a.rerun, a.rt_priority, record.level(a.record))
         Keys(cfg.run_id)
         security.secured(cfg.secure, site)
         if cfg.direct and site == "leader":
