@@ -272,7 +272,9 @@ def cmd_schemes(args) -> int:
 def cmd_launch(args) -> int:
     from teleop.apps.launch import launch
     from teleop.config import scenario, system
+    from teleop.results import record
 
+    record.level(args.record)   # before any work
     overrides = _with_link(args, args.overrides)
     sc = scenario.load(args.scenario, overrides)
     rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)

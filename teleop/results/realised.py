@@ -16,6 +16,7 @@ The self-check netem lacks (measured studies report netem's realised jitter belo
 """
 
 import csv
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -132,34 +133,52 @@ def simulated(rs, link, direction: str, imposed, reordered: int) -> tuple[dict, 
             (seq[ok] * rs.period_ns * 1e-9, imposed_s, achieved_s))
 
 
+LOG_FIELDS = ("seq", "send_t_ns", "fate", "copy", "corrupt")
+
+
 def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
     """The proxy's message logs of a run (restarts included), per direction: seq, send_t_ns, fate
     (netem.impair's codes), copy, corrupt; None without a proxy. Its CSV parts as the proxy wrote
-    them, else the Parquet table `teleop launch` made of them (netem/messagelog.py)."""
+    them, else the Parquet table `teleop launch` made of them (netem/messagelog.py). Read into
+    typed arrays, 8 bytes a field (an hour's log is millions of lines)."""
     dirs = sorted(d for d in stage.glob("netem*") if d.is_dir())
     if not any(messagelog.csv_parts(d) or (d / messagelog.PARQUET).exists() for d in dirs):
         return None
     fates = {name: code for code, name in enumerate(messagelog.FATES)}
-    rows: dict[str, list] = {"d1": [], "d2": []}
+    got: dict[str, list] = {"d1": [], "d2": []}   # per direction, per part: its fields
     for d in dirs:
         parts = messagelog.csv_parts(d)
         for _, path in parts:
+            fields = {direction: [array("q") for _ in LOG_FIELDS] for direction in got}
             with open(path, newline="") as fh:
-                for r in csv.DictReader(fh):
-                    rows[r["direction"]].append((int(r["seq"]), int(r["send_t_ns"]), fates[r["fate"]], int(r["copy"]),
-                                                 int(r["corrupt"])))
+                lines = csv.reader(fh)
+                at = {name: k for k, name in enumerate(next(lines, ()))}
+                cols = [at[name] for name in ("direction", *LOG_FIELDS)]
+                for line in lines:
+                    direction, seq, send, fate, copy, corrupt = (line[k] for k in cols)
+                    seq_a, send_a, fate_a, copy_a, corrupt_a = fields[direction]
+                    seq_a.append(int(seq))
+                    send_a.append(int(send))
+                    fate_a.append(fates[fate])
+                    copy_a.append(int(copy))
+                    corrupt_a.append(int(corrupt))
+            for direction in got:
+                got[direction].append([np.frombuffer(f, dtype=np.int64) for f in fields[direction]])
         if not parts and (d / messagelog.PARQUET).exists():
+            import pyarrow as pa
+            import pyarrow.compute as pc
             import pyarrow.parquet as pq
 
-            t = pq.read_table(d / messagelog.PARQUET, columns=["direction", "seq", "send_t_ns", "fate", "copy",
-                                                                "corrupt"]).to_pydict()
-            rows_of = zip(t["direction"], t["seq"], t["send_t_ns"], t["fate"], t["copy"], t["corrupt"])
-            for direction, seq, send, fate, copy, corrupt in rows_of:
-                rows[direction].append((seq, send, fates[fate], int(copy), int(corrupt)))
+            t = pq.read_table(d / messagelog.PARQUET, columns=["direction", *LOG_FIELDS])
+            code = pc.index_in(t["fate"], value_set=pa.array(messagelog.FATES)).to_numpy(zero_copy_only=False)
+            for direction in got:
+                mine = pc.equal(t["direction"], direction).to_numpy(zero_copy_only=False)
+                got[direction].append([np.asarray(t[name].to_numpy(zero_copy_only=False)[mine], dtype=np.int64)
+                                       if name != "fate" else code[mine].astype(np.int64) for name in LOG_FIELDS])
     out = {}
-    for d, rs in rows.items():
-        a = np.array(rs, dtype=np.int64).reshape(-1, 5)
-        out[d] = {"seq": a[:, 0], "send_t_ns": a[:, 1], "fate": a[:, 2], "copy": a[:, 3], "corrupt": a[:, 4]}
+    for direction, parts in got.items():
+        out[direction] = {name: (np.concatenate([p[k] for p in parts]) if parts else np.empty(0, np.int64))
+                          for k, name in enumerate(LOG_FIELDS)}
     return out
 
 
