@@ -571,8 +571,14 @@ SOAK_GROWTH_MB = 5.0     # target: growth per process after the first minute
 
 
 def _soak_name(proc) -> str:
-    """leader, follower or netem for a launched process (by the module it runs)."""
-    cmd = proc.cmdline()
+    """leader, follower or netem for a launched process (by the module it runs); "" for another
+    or one that has exited."""
+    import psutil
+
+    try:
+        cmd = proc.cmdline()
+    except psutil.Error:
+        return ""
     module = cmd[cmd.index("-m") + 1] if "-m" in cmd else ""
     return {"leader_site": "leader", "follower_site": "follower", "netem": "netem"}.get(module, "")
 
