@@ -102,8 +102,9 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
             written = pool.submit(rowfiles.write_npz, stage / "trajectory.npz", rows, names,
                                   record.stride(level, rs.period_ns))
             figures.run_figures(rows.decimated(rowfiles.figure_stride(rows.n)), stage, title, rs.scenario.coupling.k_g)
-            if series:
-                figures.link_figure(series, stage / "link.png", title)
+            if series:   # at most FIGURE_ROWS messages per direction, evenly spaced, as the run figures
+                figures.link_figure({d: tuple(a[::rowfiles.figure_stride(len(a))] for a in s) for d, s in series.items()},
+                                    stage / "link.png", title)
             written.result()   # (raises what the writer raised)
     return metrics
 
