@@ -356,7 +356,7 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
             if not keep_raw:
                 for site in ("leader", "follower"):   # trajectory.npz holds them now (or the level keeps none)
                     (stage / site / "rows.f64").unlink(missing_ok=True)
-                if level == "summary":   # their figures are in metrics.json
+                if level == "summary":   # metrics.json holds what they sum to
                     _remove_per_message(stage)
                 for kept in keep_as_parquet(stage, direct):
                     print(f"launch: warning: {kept}", file=sys.stderr, flush=True)
