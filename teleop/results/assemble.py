@@ -52,8 +52,11 @@ def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> t
                           "delay_error_ms": _percentiles(error_ms), "assumption3": a3[direction],
                           "realised": None}
         if log is not None:
-            out[direction]["realised"], series[direction] = realised.networked(rs, ls, direction, log[direction], arr,
-                                                                               rmeta, clock)
+            out[direction]["realised"], full = realised.networked(rs, ls, direction, log.pop(direction), arr, rmeta,
+                                                                  clock)
+            # the figure's: at most FIGURE_ROWS messages, evenly spaced (as the run figures' rows)
+            series[direction] = tuple(a[::rowfiles.figure_stride(len(a))].copy() for a in full)
+        del arr, achieved_ms, error_ms   # (one direction's per-message arrays at a time)
     return out, series
 
 
@@ -102,9 +105,8 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
             written = pool.submit(rowfiles.write_npz, stage / "trajectory.npz", rows, names,
                                   record.stride(level, rs.period_ns))
             figures.run_figures(rows.decimated(rowfiles.figure_stride(rows.n)), stage, title, rs.scenario.coupling.k_g)
-            if series:   # at most FIGURE_ROWS messages per direction, evenly spaced, as the run figures
-                figures.link_figure({d: tuple(a[::rowfiles.figure_stride(len(a))] for a in s) for d, s in series.items()},
-                                    stage / "link.png", title)
+            if series:
+                figures.link_figure(series, stage / "link.png", title)
             written.result()   # (raises what the writer raised)
     return metrics
 

@@ -134,13 +134,14 @@ def simulated(rs, link, direction: str, imposed, reordered: int) -> tuple[dict, 
 
 
 LOG_FIELDS = ("seq", "send_t_ns", "fate", "copy", "corrupt")
+LOG_TYPES = ("q", "q", "b", "b", "b")   # int64, int64, then three int8: codes and flags
 
 
 def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
     """The proxy's message logs of a run (restarts included), per direction: seq, send_t_ns, fate
     (netem.impair's codes), copy, corrupt; None without a proxy. Its CSV parts as the proxy wrote
     them, else the Parquet table `teleop launch` made of them (netem/messagelog.py). Read into
-    typed arrays, 8 bytes a field (an hour's log is millions of lines)."""
+    typed arrays (LOG_TYPES: 19 bytes a line; an hour's log is millions of lines)."""
     dirs = sorted(d for d in stage.glob("netem*") if d.is_dir())
     if not any(messagelog.csv_parts(d) or (d / messagelog.PARQUET).exists() for d in dirs):
         return None
@@ -149,7 +150,7 @@ def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
     for d in dirs:
         parts = messagelog.csv_parts(d)
         for _, path in parts:
-            fields = {direction: [array("q") for _ in LOG_FIELDS] for direction in got}
+            fields = {direction: [array(code) for code in LOG_TYPES] for direction in got}
             with open(path, newline="") as fh:
                 lines = csv.reader(fh)
                 at = {name: k for k, name in enumerate(next(lines, ()))}
@@ -163,7 +164,7 @@ def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
                     copy_a.append(int(copy))
                     corrupt_a.append(int(corrupt))
             for direction in got:
-                got[direction].append([np.frombuffer(f, dtype=np.int64) for f in fields[direction]])
+                got[direction].append([np.frombuffer(f, dtype=np.dtype(f.typecode)) for f in fields[direction]])
         if not parts and (d / messagelog.PARQUET).exists():
             import pyarrow as pa
             import pyarrow.compute as pc
@@ -173,12 +174,13 @@ def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
             code = pc.index_in(t["fate"], value_set=pa.array(messagelog.FATES)).to_numpy(zero_copy_only=False)
             for direction in got:
                 mine = pc.equal(t["direction"], direction).to_numpy(zero_copy_only=False)
-                got[direction].append([np.asarray(t[name].to_numpy(zero_copy_only=False)[mine], dtype=np.int64)
-                                       if name != "fate" else code[mine].astype(np.int64) for name in LOG_FIELDS])
+                got[direction].append([np.asarray(t[name].to_numpy(zero_copy_only=False)[mine], dtype=np.dtype(typ))
+                                       if name != "fate" else code[mine].astype(np.int8)
+                                       for name, typ in zip(LOG_FIELDS, LOG_TYPES)])
     out = {}
     for direction, parts in got.items():
-        out[direction] = {name: (np.concatenate([p[k] for p in parts]) if parts else np.empty(0, np.int64))
-                          for k, name in enumerate(LOG_FIELDS)}
+        out[direction] = {name: (np.concatenate([p[k] for p in parts]) if parts else np.empty(0, np.dtype(typ)))
+                          for k, (name, typ) in enumerate(zip(LOG_FIELDS, LOG_TYPES))}
     return out
 
 
