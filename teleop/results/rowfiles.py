@@ -35,7 +35,7 @@ class RowFiles:
     def __init__(self, stage: Path, scheme, period_ns: int, chunk_rows: int = CHUNK_ROWS):
         self.stage, self.period_s, self.chunk_rows = stage, period_ns * 1e-9, chunk_rows
         self.width = {site: trajectory.width(scheme, site) for site in SITES}
-        self.where: dict[str, tuple[str, int, int]] = {"t": (None, 0, 1)}   # name -> (site, first column, width)
+        self.where: dict[str, tuple[str | None, int, int]] = {"t": (None, 0, 1)}   # name -> (site, column, width)
         for site in SITES:
             i = 0
             for name, w in trajectory.columns(scheme, site):
