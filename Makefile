@@ -45,7 +45,7 @@ demo: kernels
 test: $(STAMP_TEST) kernels
 	$(PY) -m pytest -q
 
-bench: kernels
+bench: $(STAMP_TEST) kernels   # the test extras: psutil, with which the soak group samples memory
 	$(PY) -m teleop.apps.bench --docs docs/performance.md
 
 # teleop:latest without a registry: a debootstrap base (needs root or sudo once), then the project.
