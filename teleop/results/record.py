@@ -6,12 +6,14 @@
 |           | log, the sites' arrivals and timing, the figures, metrics.json, events (the default)  |
 | `control` | CONTROL_SIGNALS every CONTROL_HZ in trajectory.npz, the recording at CONTROL_HZ, the  |
 |           | figures, metrics.json, events                                                         |
-| `summary` | metrics.json and the sites' events.jsonl and meta.json only                            |
+| `summary` | metrics.json, the sites' events.jsonl and every process's meta.json only            |
 
 Every level computes the same metrics from every tick: the sites write their rows at the run's
 rate whatever the level, and the assembly reads them (teleop/results/rowfiles.py) before it
 removes them.
 """
+
+from teleop.errors import UserError
 
 LEVELS = ("full", "control", "summary")
 CONTROL_HZ = 100.0
@@ -22,7 +24,7 @@ CONTROL_SIGNALS = ("q_m", "qdot_m", "tau_m", "tau_h", "e_m", "r_m", "W_m_norm", 
                    "pose", "v_s", "z_s", "zdot_s", "u_s", "f_e", "e_s", "r_s", "W_s_norm", "d2", "link2", "used2")
 
 
-class RecordError(ValueError):
+class RecordError(UserError):
     """An unknown record level."""
 
 
