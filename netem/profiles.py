@@ -82,21 +82,30 @@ class DelayProfile:
         code, params, kt, kd = self.compiled()
         return float(delay_at(code, params, kt, kd, float(t)))
 
-    def _samples(self, horizon_s: float):
-        """(times, delays, rate times, rates) over [0, horizon_s]: the knots of a piecewise profile
-        (its slopes between them), a dense sampling of a sine (within 0.1 % of every extremum)."""
+    def _samples(self, horizon_s: float, since_s: float = 0.0):
+        """(times, delays, rate times, rates) over [since_s, horizon_s]: the knots of a piecewise
+        profile (its slopes between them), a dense sampling of a sine (within 0.1 % of every
+        extremum)."""
         if self.code == PIECEWISE:
             t, d = self.knots_t, self.knots_d
-            values_t = np.concatenate([[0.0], t[(t > 0) & (t < horizon_s)], [horizon_s]])
+            values_t = np.concatenate([[since_s], t[(t > since_s) & (t < horizon_s)], [horizon_s]])
             values_d = np.interp(values_t, t, d)  # holds at both ends, as delay_at does
-            seg = (t[:-1] < horizon_s) & (t[1:] > 0)
+            seg = (t[:-1] < horizon_s) & (t[1:] > since_s)
             rates = (np.diff(d) / np.diff(t))[seg]
-            rate_t = np.maximum(t[:-1][seg], 0.0)
+            rate_t = np.maximum(t[:-1][seg], since_s)
             return values_t, values_d, rate_t, rates
         mean, amp, freq, phase = self.params
         if _sine_n(freq, horizon_s) > SINE_SAMPLES_KEPT:
-            return _sine_samples.__wrapped__(mean, amp, freq, phase, float(horizon_s))
-        return _sine_samples(mean, amp, freq, phase, float(horizon_s))
+            values = _sine_samples.__wrapped__(mean, amp, freq, phase, float(horizon_s))
+        else:
+            values = _sine_samples(mean, amp, freq, phase, float(horizon_s))
+        if since_s <= 0.0:
+            return values
+        values_t, values_d, _, rates = values   # a sine's rates are sampled where its values are
+        inside = values_t > since_s
+        values_t = np.concatenate([[since_s], values_t[inside]])
+        rates = np.concatenate([[amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * since_s + phase)], rates[inside]])
+        return values_t, np.concatenate([[self.at(since_s)], values_d[inside]]), values_t, rates
 
     def check_causal(self, direction: str, horizon_s: float) -> None:
         """A negative delay (a message arriving before it is sent) is refused in every mode."""
@@ -105,10 +114,10 @@ class DelayProfile:
             i = int(np.argmin(values_d))
             raise ProfileError(f"{direction}: delay {values_d[i]:.6g} s at t = {values_t[i]:.6g} s is negative")
 
-    def assumption3(self, bound_s: float, mu: float, horizon_s: float) -> dict:
-        """Where and how much the profile breaks Assumption 3 (0 ≤ d ≤ T, |ḋ| ≤ μ) over [0, horizon_s]:
-        {holds, max_delay_s, max_rate, first_violation_t_s (None when it holds)}."""
-        values_t, values_d, rate_t, rates = self._samples(horizon_s)
+    def assumption3(self, bound_s: float, mu: float, horizon_s: float, since_s: float = 0.0) -> dict:
+        """Where and how much the profile breaks Assumption 3 (0 ≤ d ≤ T, |ḋ| ≤ μ) over
+        [since_s, horizon_s]: {holds, max_delay_s, max_rate, first_violation_t_s (None when it holds)}."""
+        values_t, values_d, rate_t, rates = self._samples(horizon_s, since_s)
         tol = 1e-12
         bad_t = list(values_t[(values_d > bound_s + tol) | (values_d < -tol)][:1])
         if len(rates):

@@ -6,8 +6,11 @@ and republishes each message on the other site's inbound key:
 - lockstep: at once, stamped with its release time (a lost or queue-dropped message becomes a
   drop notice, and a corrupted one is followed by one, so the receiver's virtual time advances);
   the sites send batches (teleop/net/wire.py), and what one batch brings goes on batched too;
-- realtime: held until its release (send wall time + imposed delay), then forwarded; a lost
-  message is not forwarded.
+- realtime: held until its release, then forwarded; a lost message is not forwarded. The release
+  time is the run's start plus the release in simulation time, on the proxy's run clock
+  (teleop/net/clock.py: monotonic, anchored once at the start the leader announced), so what FIFO
+  ordered leaves in that order whatever the senders' tick jitter, and a stepped wall clock (the
+  proxy's or a sender's) changes no release and no plausibility test; a step is reported.
 Release times come from netem.impair.schedule, the function the in-process runner calls (FIFO
 unless reorder=true: never earlier than the previous release of that direction), so a profile
 change applies to later messages only and never releases queued ones early. Every message (and
@@ -42,6 +45,7 @@ from teleop import recording
 from teleop.config import scenario, system
 from teleop.errors import USER_ERRORS, started
 from teleop.net import pacing, security, transport, wire
+from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
 
@@ -59,26 +63,33 @@ class Direction:
     seed: int
     bound_s: float
     impair: Impairments = Impairments()
+    longest_ns: int = 0   # the longest delay the link imposes (system.longest_delay_s) [ns]
     epoch: int = 0
 
     def __post_init__(self):
         self.chain = np.zeros(1, np.int64)   # the Gilbert–Elliott state: continuous across changes
         self.ist, self.fst = impair.new_state()   # FIFO, rate link, slots, jitter: likewise
         self.out = np.empty(5, np.int64)
-        self._versions: deque = deque()       # (in force from [wall ns], epoch, delay, loss, impairment kernels)
-        self.set(self.profile, self.loss, self.impair, since_wall_ns=0)
+        # (in force from [run clock ns], epoch, delay, loss, impairment kernels, longest delay [ns], profile spec)
+        self._versions: deque = deque()
+        self._scheduled_epoch = -1
+        self.opened: dict | None = None   # set by schedule when its message opened an epoch (Proxy._opened)
+        self.set(self.profile, self.loss, self.impair, self.longest_ns, since_ns=0)
 
     @property
     def prev_release_ns(self) -> int:
         return int(self.ist[impair.S_PREV])
 
-    def set(self, profile: DelayProfile, loss: LossModel, impairments: Impairments, since_wall_ns: int) -> None:
-        """Apply profile, loss and impairments to the messages that arrive from since_wall_ns on
-        (time.time_ns()); the first set is epoch 0, each later one the next epoch."""
+    def set(self, profile: DelayProfile, loss: LossModel, impairments: Impairments, longest_ns: int,
+            since_ns: int) -> None:
+        """Apply profile, loss and impairments (under which no message is held longer than
+        longest_ns) to the messages that arrive from since_ns on (the proxy's run clock); the first
+        set is epoch 0, each later one the next epoch."""
         if self._versions:
             self.epoch += 1
-        self.profile, self.loss, self.impair = profile, loss, impairments
-        self._versions.append((since_wall_ns, self.epoch, profile.compiled(), loss.compiled(), impairments.compiled()))
+        self.profile, self.loss, self.impair, self.longest_ns = profile, loss, impairments, longest_ns
+        self._versions.append((since_ns, self.epoch, profile.compiled(), loss.compiled(), impairments.compiled(),
+                               longest_ns, profile.spec))
 
     def describe(self) -> str:
         """The link string in force (profile;loss;impairments)."""
@@ -87,22 +98,30 @@ class Direction:
     def warm_up(self) -> None:
         """Load (or compile) the kernels before the sites can reach us: a first message must not
         wait for a compiler (that held real-time messages ~0.3 s once)."""
-        _, _, (code, params, kt, kd), (lcode, lparams, windows), ip = self._versions[-1]
+        _, _, (code, params, kt, kd), (lcode, lparams, windows), ip, _, _ = self._versions[-1]
         is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
         ist, fst = impair.new_state()
         impair.schedule(0, 0, 100, False, self.seed, STREAMS[self.name], code, params, kt, kd, ip, ist, fst,
                         np.empty(5, np.int64))
         uniform(self.seed, STREAMS[self.name], 0, impair.DRAW_BIT)
 
-    def schedule(self, seq: int, send_ns: int, size: int, arrived_wall_ns: int) -> tuple[int, int, int, bool, int, int]:
+    def schedule(self, seq: int, send_ns: int, size: int, arrived_ns: int) -> tuple[int, int, int, bool, int, int]:
         """(release time, fate, copy's release or -1, corrupt, copy's fate, epoch) of message seq sent
         at send_ns, size bytes on the wire, under the link in force when it arrived (in real time:
         when the proxy took it, at most a period later); called in arrival order (which the proxy
-        may process later, in batches)."""
+        may process later, in batches). The first message of an epoch sets `opened`: the epoch,
+        the message's time, and the release its messages may be held until whatever their own
+        delay, carry_ns (FIFO and the rate link: the previous epoch's last release, or the link busy).
+        Every message of the epoch is released by max(its time, carry_ns) + longest_ns."""
         versions = self._versions
-        while len(versions) > 1 and versions[1][0] <= arrived_wall_ns:
+        while len(versions) > 1 and versions[1][0] <= arrived_ns:
             versions.popleft()   # arrivals come in order: no later one needs it
-        _, epoch, (code, params, kt, kd), (lcode, lparams, windows), ip = versions[0]
+        _, epoch, (code, params, kt, kd), (lcode, lparams, windows), ip, longest_ns, spec = versions[0]
+        if epoch != self._scheduled_epoch:
+            self._scheduled_epoch = epoch
+            self.opened = {"kind": "epoch", "direction": self.name, "epoch": epoch, "from_t_ns": send_ns,
+                           "carry_ns": int(max(self.ist[impair.S_PREV], self.ist[impair.S_BUSY])),
+                           "longest_ns": longest_ns, "profile": spec}
         stream = STREAMS[self.name]
         lost = bool(is_lost(lcode, lparams, self.seed, stream, seq, send_ns * 1e-9, windows, self.chain))
         out = self.out
@@ -118,13 +137,15 @@ class Direction:
 
 
 class Proxy:
-    def __init__(self, rs: system.RunSpec, run_id: str, clock: str, out: Path):
-        link = system.link(rs)
+    def __init__(self, rs: system.RunSpec, run_id: str, clock: str, out: Path, run_clock: RunClock | None = None):
+        self.link = link = system.link(rs)
+        self.run_clock = run_clock or RunClock()   # every time the proxy judges or logs (real time: releases too)
         T1, T2 = rs.bounds
         self.rs, self.run_id, self.clock = rs, run_id, clock
         self.period_ns = rs.period_ns   # read per message (RunSpec computes it)
         self.mu, self.strict = rs.scenario.delay.mu, rs.scenario.delay.strict
-        self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T, link.impair(d))
+        self.dirs = {d: Direction(d, link.delay(d), link.loss(d), link.seed, T, link.impair(d),
+                                  self._longest_ns(d, link.delay(d), link.impair(d)))
                      for d, T in (("d1", T1), ("d2", T2))}
         for d in self.dirs.values():
             d.warm_up()
@@ -132,7 +153,7 @@ class Proxy:
         self.rejects = {s: wire.RejectCounter(run_id=run_id, sender=s) for s in ROUTES}
         self.counts = {d: {"sent": 0, "delivered": 0, "dropped": 0, "queue_drops": 0, "duplicated": 0,
                            "corrupted": 0} for d in self.dirs}
-        # Real time: what is held, per direction, a heap of (release wall ns, order, payload, log fields).
+        # Real time: what is held, per direction, a heap of (release [run clock ns], order, payload, log fields).
         self.queues: dict[str, list] = {d: [] for d in self.dirs}
         self._order = 0
         out.mkdir(parents=True, exist_ok=True)
@@ -142,13 +163,22 @@ class Proxy:
         self.log_path = log_path
         self.log_fh = open(log_path, "x", newline="", buffering=1 << 16)
         self.log_fh.write(",".join(messagelog.COLUMNS) + "\n")  # CSV: numbers and direction names, nothing to quote
+        # Each epoch of each direction, from its first message (epochs.jsonl: Assumption 3's report
+        # judges each profile over the time it was in force), and announced on the proxy's status
+        # key (announce_out, set by _serve): the sites judge a message by the bound of its epoch.
+        self.epochs_fh = open(out / "epochs.jsonl", "a", buffering=1)
+        self.announce_out = None
+        self.announced: dict[str, bytes] = {}
         self.last_sim_t = 0.0
         self.rerun: recording.NetemLog | None = None
         # Plausibility (the receivers' test, teleop/site/loop.py): before a message is scheduled,
         # its time must not lead the run's clock, or it would hold every later one (FIFO).
         self.lookahead_ns = self._lookahead_ns()
         self.newest_t_ns = dict.fromkeys(self.dirs, 0)
-        self.epoch_ns = time.time_ns()   # until the leader's start is heard: no run began before us
+        self.epoch_ns = self.run_clock.now_ns()   # the run's start [run clock]; until the leader's is heard, ours
+        self.heard_start_ns: int | None = None     # the leader's start as it announced it (its wall clock)
+        self.wall_steps: list[dict] = []            # the wall clock's steps seen (watch_clock)
+        self._offset_ns = 0
         self.statuses: transport.Inbox | None = None   # the sites' status (the leader's epoch; done)
         # A site closes only once the proxy has taken every message it sent (closing a session drops
         # what is still in flight, and a site's last messages count): it says done with its count,
@@ -190,7 +220,9 @@ class Proxy:
         with self.lock:
             for name, (prof, loss, impairments) in new.items():
                 d = self.dirs[name]
-                d.set(prof or d.profile, loss or d.loss, impairments or d.impair, time.time_ns())
+                prof, impairments = prof or d.profile, impairments or d.impair
+                d.set(prof, loss or d.loss, impairments, self._longest_ns(name, prof, impairments),
+                      self.run_clock.now_ns())
                 self.lookahead_ns = max(self.lookahead_ns, self._lookahead_ns())
                 if self.rerun is not None:
                     self.rerun.event(f"{name}: {d.describe()} (epoch {d.epoch})")
@@ -210,21 +242,25 @@ class Proxy:
         wire.MAX_BATCH (drop notices and copies included); in real time one message."""
         payloads = self.rejects[sender].messages(item.payload, batched=self.clock == "lockstep")
         self.heard[sender] += max(1, len(payloads))   # a malformed batch counts as one
+        recv_ns = self.run_clock.from_wall(item.recv_wall_ns)   # stamped just before: on the run's clock
         for payload in payloads:
-            self._on_state(sender, payload, item.recv_wall_ns, outlets)
+            self._on_state(sender, payload, recv_ns, outlets)
 
-    def _on_state(self, sender: str, payload: bytes, recv_wall_ns: int, outlets) -> None:
+    def _on_state(self, sender: str, payload: bytes, recv_ns: int, outlets) -> None:
         msg = self.rejects[sender].try_decode(payload)
         if msg is None or msg.release_ns is not None or msg.dropped:
             return
         direction, _ = ROUTES[sender]
-        if not self._plausible(direction, msg, recv_wall_ns):
+        if not self._plausible(direction, msg):
             self.rejects[sender].reject("future")
             return
         size = len(payload)
         with self.lock:
             d = self.dirs[direction]
-            rel, fate, copy_rel, corrupt, copy_fate, epoch = d.schedule(msg.seq, msg.t_ns, size, recv_wall_ns)
+            rel, fate, copy_rel, corrupt, copy_fate, epoch = d.schedule(msg.seq, msg.t_ns, size, recv_ns)
+        if d.opened is not None:
+            self._opened(d.opened)
+            d.opened = None
         counts = self.counts[direction]
         counts["sent"] += 1
         if fate != impair.DELIVERED:
@@ -232,7 +268,7 @@ class Proxy:
             counts["queue_drops"] += fate == impair.QUEUE_DROP
             if self.clock == "lockstep":
                 self._notice(outlets[direction], msg, rel, epoch)
-            self._log(direction, msg, recv_wall_ns, rel, fate, False, False, size, None, epoch)
+            self._log(direction, msg, recv_ns, rel, fate, False, False, size, None, epoch)
             return
         payload = self._payload(msg, rel, epoch)
         if corrupt:
@@ -245,40 +281,58 @@ class Proxy:
             copies.append((copy_rel, True, d.corrupted(msg.seq, copy) if corrupt else copy))
         elif copy_rel >= 0:
             counts["queue_drops"] += 1
-            self._log(direction, msg, recv_wall_ns, copy_rel, impair.QUEUE_DROP, True, corrupt,
+            self._log(direction, msg, recv_ns, copy_rel, impair.QUEUE_DROP, True, corrupt,
                       size, None, epoch)
         for release, is_copy, data in copies:
             if self.clock == "lockstep":
                 outlets[direction].put(data)
                 counts["delivered"] += 1
-                self._log(direction, msg, recv_wall_ns, release, fate, is_copy, corrupt, size,
-                          time.time_ns(), epoch)
+                self._log(direction, msg, recv_ns, release, fate, is_copy, corrupt, size,
+                          self.run_clock.now_ns(), epoch)
             else:
-                self._order += 1
-                heapq.heappush(self.queues[direction], (msg.wall_ns + (release - msg.t_ns), self._order, data,
-                                                        msg, recv_wall_ns, release, is_copy, corrupt,
+                self._order += 1   # ties leave in the order scheduled: FIFO holds on equal releases too
+                heapq.heappush(self.queues[direction], (self.epoch_ns + release, self._order, data,
+                                                        msg, recv_ns, release, is_copy, corrupt,
                                                         size, epoch))
         if corrupt and self.clock == "lockstep":
             self._notice(outlets[direction], msg, rel, epoch)  # the receiver rejects the payload: time goes on
 
+    def _longest_ns(self, direction: str, profile: DelayProfile, impairments: Impairments) -> int:
+        """The longest delay the direction's link imposes under profile and impairments
+        (system.longest_delay_s) [ns]."""
+        ls = dataclasses.replace(self.link, **{direction: profile, f"impair{direction[-1]}": impairments})
+        return int(system.longest_delay_s(self.rs, ls, direction, wire.MAX_PAYLOAD_BYTES) * 1e9)
+
     def _lookahead_ns(self) -> int:
         """Lockstep: how far a site may run ahead of the other: the longest delay the link imposes
-        (system.longest_delay_s, under the profiles in force)."""
-        ls = dataclasses.replace(system.link(self.rs), d1=self.dirs["d1"].profile, d2=self.dirs["d2"].profile,
-                                 impair1=self.dirs["d1"].impair, impair2=self.dirs["d2"].impair)
-        longest = max(system.longest_delay_s(self.rs, ls, d, wire.MAX_PAYLOAD_BYTES) for d in ("d1", "d2"))
-        return int(longest * 1e9) + 2 * self.rs.period_ns
+        (under the profiles in force)."""
+        return max(d.longest_ns for d in self.dirs.values()) + 2 * self.rs.period_ns
 
-    def _plausible(self, direction: str, msg: wire.StateMessage, recv_wall_ns: int) -> bool:
+    def _opened(self, epoch: dict) -> None:
+        """An epoch's first message is scheduled: record the epoch, and announce it to the sites
+        before any of its messages goes on (the same link, in order), with the lookahead in force."""
+        self.epochs_fh.write(json.dumps({k: epoch[k] for k in ("direction", "epoch", "from_t_ns", "profile")}) + "\n")
+        if epoch["epoch"] == 0:
+            return   # the sites know the starting link
+        self.announced[epoch["direction"]] = wire.encode_obj({**epoch, "lookahead_ns": self.lookahead_ns})
+        self.reannounce()
+
+    def reannounce(self) -> None:
+        """(Again) the newest epoch of each direction: a real-time status may be dropped under load."""
+        if self.announce_out is not None:
+            for payload in self.announced.values():
+                self.announce_out.put(payload)
+
+    def _plausible(self, direction: str, msg: wire.StateMessage) -> bool:
         """Lockstep: within the lookahead of the other direction's newest time (a site runs ahead of
-        the other by at most the delay bound). Real time: not ahead of the run's clock (the leader's
-        epoch) by more than the clock skew the sites allow."""
+        the other by at most the delay bound). Real time: not ahead of the time since the run's start
+        (the leader's epoch, on the run clock) by more than the clock skew the sites allow."""
         if self.clock == "lockstep":
             other = "d1" if direction == "d2" else "d2"
             limit = self.newest_t_ns[other] + self.lookahead_ns
         else:
             self.hear_status()
-            limit = recv_wall_ns - self.epoch_ns + CLOCK_SKEW_NS
+            limit = self.run_clock.now_ns() - self.epoch_ns + CLOCK_SKEW_NS
         if msg.t_ns > limit or msg.seq * self.period_ns > limit:
             return False
         self.newest_t_ns[direction] = max(self.newest_t_ns[direction], msg.t_ns)
@@ -295,8 +349,9 @@ class Proxy:
             site, epoch, sent = report.get("site"), report.get("epoch_ns"), report.get("sent")
             if site not in ROUTES or not item.key.endswith(f"/{site}/status"):
                 continue   # a status names its own sender
-            if site == "leader" and isinstance(epoch, int) and not isinstance(epoch, bool):
-                self.epoch_ns = epoch
+            if site == "leader" and isinstance(epoch, int) and not isinstance(epoch, bool) and epoch != self.heard_start_ns:
+                # Converted once (the leader repeats it every second): a later wall-clock step moves nothing.
+                self.heard_start_ns, self.epoch_ns = epoch, self.run_clock.from_wall(epoch)
             if report.get("kind") == "done" and isinstance(sent, int) and not isinstance(sent, bool):
                 self.owed[site] = (sent, time.monotonic())
 
@@ -327,23 +382,36 @@ class Proxy:
                                                  (0.0, 0.0), release_ns=rel, epoch=epoch, dropped=True)))
 
     def release_due(self, outlets) -> int | None:
-        """Forward every held message whose release wall time has come; the next one's time, if any."""
+        """Forward every held message whose release time (run clock) has come; the next one's time, if any."""
         nxt = None
+        now = self.run_clock.now_ns
         for direction, q in self.queues.items():
-            if q and q[0][0] <= time.time_ns():
+            if q and q[0][0] <= now():
                 outlet, counts = outlets[direction], self.counts[direction]
-                while q and q[0][0] <= time.time_ns():
-                    _, _, data, msg, recv_wall, rel, is_copy, corrupt, size, epoch = heapq.heappop(q)
+                while q and q[0][0] <= now():
+                    _, _, data, msg, recv, rel, is_copy, corrupt, size, epoch = heapq.heappop(q)
                     outlet.put(data)
                     counts["delivered"] += 1
-                    self._log(direction, msg, recv_wall, rel, impair.DELIVERED, is_copy, corrupt, size, time.time_ns(),
-                              epoch)
+                    self._log(direction, msg, recv, rel, impair.DELIVERED, is_copy, corrupt, size, now(), epoch)
             if q and (nxt is None or q[0][0] < nxt):
                 nxt = q[0][0]
         return nxt
 
+    def watch_clock(self) -> None:
+        """Note a step of the wall clock (away from the run clock by more than the clock skew the
+        processes allow since the last one noted): nothing the proxy judges reads the wall clock,
+        but the sites' and the log's wall-clock columns of other hosts do not move with it."""
+        offset = self.run_clock.offset_ns()
+        if abs(offset - self._offset_ns) > CLOCK_SKEW_NS:
+            t_s = (self.run_clock.now_ns() - self.epoch_ns) * 1e-9
+            step = {"t_s": round(t_s, 6), "step_s": (offset - self._offset_ns) * 1e-9}
+            self.wall_steps.append(step)
+            self._offset_ns = offset
+            print(f"netem: the wall clock stepped by {step['step_s']:+.3f} s at t = {t_s:.3f} s "
+                  "(the run goes on by its monotonic clock)", file=sys.stderr, flush=True)
+
     def _log(self, direction, msg, recv_wall, rel, fate, is_copy, corrupt, size, forward_wall, epoch):
-        release_wall = msg.wall_ns + (rel - msg.t_ns)
+        release_wall = self.epoch_ns + rel   # the scheduled release on the run clock
         dropped = fate != impair.DELIVERED
         self.log_fh.write(f"{direction},{msg.seq},{msg.t_ns},{msg.wall_ns},{recv_wall},{rel},{release_wall},"
                           f"{'' if forward_wall is None else forward_wall},{int(dropped)},{epoch},{messagelog.FATES[fate]},"
@@ -353,12 +421,15 @@ class Proxy:
 
     def close(self):
         self.log_fh.close()
+        self.epochs_fh.close()
         # What each sender's raw key carried that was refused, by reason (future: see _plausible).
         (self.log_path.parent / "rejected.json").write_text(
             json.dumps({s: r.counts() for s, r in self.rejects.items()}, indent=2) + "\n")
+        (self.log_path.parent / "clock.json").write_text(json.dumps({"wall_steps": self.wall_steps}, indent=2) + "\n")
 
 
 IDLE_WAIT_NS = 50_000_000   # real time, no site there: how long the loop sleeps between looks
+REANNOUNCE_S = 1.0          # the newest epochs are announced again this often
 
 
 def _wait_s(proxy: Proxy, outlets, most_ns: int) -> float:
@@ -368,7 +439,7 @@ def _wait_s(proxy: Proxy, outlets, most_ns: int) -> float:
     most a period after it came. Under FIFO, with a message of its direction held, it is released
     after that one anyway; otherwise a delay shorter than the wait is served late by the rest."""
     nxt = proxy.release_due(outlets)
-    now = time.time_ns()
+    now = proxy.run_clock.now_ns()
     return max(0, most_ns if nxt is None else min(most_ns, nxt - now)) * 1e-9
 
 
@@ -405,11 +476,13 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
                "d1": link.publisher(keys.delivered("leader"), block)}
     if clock == "lockstep":   # what one batch brings goes on batched (teleop/net/wire.py)
         outlets = {d: transport.Batched(o, wire.pack_batch, wire.MAX_BATCH) for d, o in outlets.items()}
+    proxy.announce_out = acks
     link.serve(keys.control, proxy.control)
     presence = link.watch_alive(keys.alive_any)
     link.declare_alive(keys.alive("netem"))
     sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
     seen: set[str] = set()
+    announced_at = time.monotonic()
     while True:
         if clock == "realtime":
             there = presence.names() & ROUTES.keys()
@@ -418,6 +491,10 @@ def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
             wait_s = 0.05
         _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
         proxy.acknowledge(inbox, keys, acks)
+        proxy.watch_clock()
+        if time.monotonic() - announced_at > REANNOUNCE_S:
+            proxy.reannounce()
+            announced_at = time.monotonic()
         names = presence.names()
         seen |= names & {"leader", "follower"}
         if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):

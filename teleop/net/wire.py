@@ -81,7 +81,7 @@ STATE_FIELDS = (
     Field("sender", "sender", _REQUIRED, '"leader" | "follower" (the site that sampled the state)'),
     Field("seq", "uint", _REQUIRED, "sender's exchange tick index"),
     Field("t_ns", "uint", _REQUIRED, "simulation time of the sample [ns]"),
-    Field("wall_ns", "uint", _REQUIRED, "sender wall clock at send, time.time_ns() [ns]"),
+    Field("wall_ns", "uint", _REQUIRED, "sender's run clock at send (teleop/net/clock.py: wall-clock units, never steps) [ns]"),
     Field("pos", "pair", _REQUIRED, "leader: q_m [rad]; follower: z_s [m/s, rad/s]"),
     Field("vel", "pair", _REQUIRED, "leader: qdot_m [rad/s]; follower: zdot_s [m/s^2, rad/s^2]"),
     Field("release_ns", "uint?", None, "delivery time scheduled by the proxy [sim ns]; nil from a site"),

@@ -34,6 +34,7 @@ from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
 from teleop.net import pacing, security, transport, wire
+from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, RATE_PER_PERIOD, STATUS_RATE_HZ
 from teleop.recording import RerunSink, add_rerun_args
@@ -245,7 +246,7 @@ class _Ports:
     outlet: transport.Outlet
     status: transport.Outlet
     needed: set
-    proxy_status: transport.Inbox | None   # the proxy's acknowledgements (None: direct, no proxy)
+    proxy_status: transport.Inbox | None   # the proxy's epochs and acknowledgements (None: direct, no proxy)
 
 
 def _session_config(cfg: SiteConfig, keys: Keys):
@@ -290,21 +291,29 @@ class _Receiver:
     at or after it; under reorder=true that lookahead does not hold). A delivered message older
     than the sample held is not used (reordered): the sample never moves back. A message is
     accepted only if it is plausible (teleop/net/security.py, docs/security.md): one that lies
-    about its time is counted as `future` and changes none of these."""
+    about its time is counted as `future` and changes none of these.
+
+    Time is the run's clock (teleop/net/clock.py): arrivals are recorded on it and, in real time,
+    a sample's time is judged against the time since the start on it, so a step of this host's
+    wall clock changes neither."""
 
     def __init__(self, cfg: SiteConfig, site: _Site, ports: _Ports, counters: _Counters, rejects, arrivals,
-                 mono0: int, link_setup: system.LinkSetup, flush: Callable[[], None]):
+                 clock: RunClock, start_ns: int, link_setup: system.LinkSetup, flush: Callable[[], None]):
         self.cfg, self.site, self.ports, self.counters = cfg, site, ports, counters
         self.rejects, self.try_decode, self.arrivals = rejects, rejects.try_decode, arrivals
         self.realtime = cfg.clock == "realtime"
         self.flush = flush   # lockstep: send what the site holds before waiting for its peer
         rs = site.rs
-        self.period_ns, self.mono0 = rs.period_ns, mono0
+        self.period_ns, self.clock, self.start_ns = rs.period_ns, clock, start_ns
         # The longest delays the link imposes (the bounds T, or more: Assumption 3 is reported, not
         # enforced; plus what the impairments add).
         longest = {d: system.longest_delay_s(rs, link_setup, d, wire.MAX_PAYLOAD_BYTES) for d in ("d1", "d2")}
         self.lookahead_ns = int(max(longest.values()) * 1e9) + 2 * rs.period_ns   # lockstep: how far the remote may lead
-        self.release_bound_ns = int(longest[site.inbound] * 1e9) + rs.period_ns    # the proxy holds a sample at most that
+        # Per epoch of the inbound link, (carry, longest) [ns]: the proxy releases a message of it by
+        # max(its time, carry) + longest (netem/proxy.py Direction.schedule). Epoch 0 is the starting
+        # link; the proxy announces each later one (and the lookahead then in force) before any of
+        # its messages, on its status key (learn).
+        self.epochs = {0: (0, int(longest[site.inbound] * 1e9))}
         self.pending: deque | list = deque() if self.realtime else []
         self.seen = np.zeros(rs.n_ticks + 1, np.bool_)
         self.fifo = not link_setup.impair(site.inbound).reorder
@@ -321,10 +330,12 @@ class _Receiver:
         while True:
             if not self.realtime and inbox.overflows:
                 raise SiteFailure(f"{self.cfg.site}: inbound queue overflowed ({inbox.overflows} lost)")
-            limit = (time.perf_counter_ns() - self.mono0 + CLOCK_SKEW_NS) if self.realtime else t_ns + self.lookahead_ns
+            offset_ns = self.clock.offset_ns()   # the arrivals' wall-clock stamps, put on the run's clock
+            now_ns = self.clock.now_ns() - self.start_ns if self.realtime else t_ns
+            self.learn()
             for item in inbox.drain():
                 for payload in self.rejects.messages(item.payload, batched=not self.realtime):
-                    self.accept(payload, item.recv_wall_ns, limit)
+                    self.accept(payload, item.recv_wall_ns - offset_ns, now_ns)
             # Everything due by t_j is in hand once the remote's tick j is, or, FIFO, once a message
             # released after t_j is (later ones come no earlier): lookahead.
             if self.realtime or self.last_seq >= j or (self.fifo and self.last_release > t_ns):
@@ -335,13 +346,13 @@ class _Receiver:
                 raise SiteFailure(f"{self.cfg.site}: no message of tick {j} from {self.site.other} in "
                                   f"{WAIT_REMOTE_S:g} s" + (f" ({', '.join(sorted(gone))} gone)" if gone else ""))
 
-    def accept(self, payload: bytes, recv_wall_ns: int, limit_ns: int) -> None:
+    def accept(self, payload: bytes, recv_ns: int, now_ns: int) -> None:
         """Decode one message and, if it is plausible and new, keep it until it is due."""
         m = self.try_decode(payload)
         if m is None:
             return
         counters = self.counters
-        if not self.plausible(m, limit_ns):
+        if not self.plausible(m, now_ns) and not (self.learn() and self.plausible(m, now_ns)):
             self.rejects.reject("future")   # never makes a later genuine sample stale
             return
         if m.seq >= self.seen.size:
@@ -359,15 +370,45 @@ class _Receiver:
             heapq.heappush(self.pending, (self.last_release, m.seq, m))
         if not m.dropped:
             a = self.arrivals.row()
-            a[0], a[1], a[2] = m.seq, m.wall_ns, recv_wall_ns
+            a[0], a[1], a[2] = m.seq, m.wall_ns, recv_ns
             a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
             self.arrivals.commit()
 
-    def plausible(self, m: wire.StateMessage, limit_ns: int) -> bool:
-        """Neither its time nor its sequence number (tick index) ahead of limit_ns, nor held by the
-        proxy longer than the delay bound allows."""
-        return (m.t_ns <= limit_ns and m.seq * self.period_ns <= limit_ns
-                and (m.release_ns is None or m.release_ns - m.t_ns <= self.release_bound_ns))
+    def plausible(self, m: wire.StateMessage, now_ns: int) -> bool:
+        """Neither its time nor its sequence number (tick index) ahead of the receiver's time now_ns
+        by more than the clock skew (real time) or the lookahead (lockstep), nor held by the proxy
+        longer than its epoch's bound allows (+ a period). A message of an epoch not announced
+        (none from the proxy: a lost announcement, or a forger) is judged by the newest known."""
+        limit = now_ns + (CLOCK_SKEW_NS if self.realtime else self.lookahead_ns)
+        if m.t_ns > limit or m.seq * self.period_ns > limit:
+            return False
+        if m.release_ns is None:
+            return True
+        carry, longest = self.epochs.get(m.epoch) or self.epochs[max(self.epochs)]
+        return m.release_ns <= max(m.t_ns, carry) + longest + self.period_ns
+
+    def learn(self) -> bool:
+        """Take the proxy's epoch announcements (netem/proxy.py Proxy._opened): the bound of each
+        epoch of the inbound link, and the lockstep lookahead. Whether anything changed."""
+        status = self.ports.proxy_status
+        changed = False
+        for item in [] if status is None else status.drain():
+            try:
+                a = wire.decode_obj(item.payload)
+            except wire.WireError:
+                continue
+            if a.get("kind") != "epoch":
+                continue   # (an acknowledgement of the other site's last messages)
+            epoch, carry, longest, ahead = (a.get(k) for k in ("epoch", "carry_ns", "longest_ns", "lookahead_ns"))
+            if not all(type(v) is int for v in (epoch, carry, longest, ahead)) or epoch < 1:
+                continue
+            if a.get("direction") == self.site.inbound and self.epochs.get(epoch) != (carry, longest):
+                self.epochs[epoch] = (carry, longest)
+                changed = True
+            if ahead > self.lookahead_ns:
+                self.lookahead_ns = ahead
+                changed = True
+        return changed
 
     def deliver(self, t_ns: int, arrived: np.ndarray) -> int:
         """Move the messages due by t_ns into arrived's rows (seq, t, body), in release order (then
@@ -425,10 +466,15 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     realtime = cfg.clock == "realtime"
     period_ns, n_sub = rs.period_ns, rs.scenario.run.substeps
     h = period_ns * 1e-9 / n_sub
-    mono0 = time.perf_counter_ns() + (epoch_ns - time.time_ns())   # the common start on this clock
+    # The run's clock: the wall clock read once (the start agreed by it), then pacing's monotonic
+    # clock (teleop/net/clock.py): a step of the wall clock mid-run moves no deadline and no stamp.
+    clock = RunClock(mono_ns=time.perf_counter_ns)
+    start_ns = clock.from_wall(epoch_ns)
+    mono0 = clock.mono_at(start_ns)   # the common start on the monotonic clock
     # Lockstep: the states go out in batches, held until the site must wait for its peer.
     outlet = ports.outlet if realtime else transport.Batched(ports.outlet, wire.pack_batch, wire.MAX_BATCH)
-    receiver = _Receiver(cfg, site, ports, counters, rejects, outputs.arrivals, mono0, link_setup, outlet.flush)
+    receiver = _Receiver(cfg, site, ports, counters, rejects, outputs.arrivals, clock, start_ns, link_setup,
+                         outlet.flush)
     liveness = _Liveness(ports, realtime)
     held = np.zeros(BODY_WIDTH)   # the newest delayed sample (what the paper's controller uses)
     if link_setup.hold_initial:
@@ -437,7 +483,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     used, ev, body = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
     site.outgoing(body)     # the state at t_0; each exchange writes the next one
     arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
-    name, run_id, put = cfg.site, cfg.run_id, outlet.put
+    name, run_id, put, now = cfg.site, cfg.run_id, outlet.put, clock.now_ns
     recorder, events, status = outputs.rows, outputs.events, ports.status
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
@@ -445,7 +491,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
         if realtime:
             counters.lateness_ns.append(pacing.pace(mono0 + t_ns))
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
-        put(wire.encode_state(run_id, name, j, t_ns, time.time_ns(), b[0], b[1], b[2], b[3], None, 0, False,
+        put(wire.encode_state(run_id, name, j, t_ns, now(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))
         counters.sent += 1
         receiver.take(j, t_ns)

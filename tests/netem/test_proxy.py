@@ -120,10 +120,12 @@ def test_message_log_matches_what_was_forwarded(tmp_path):
 def test_realtime_holds_until_release(tmp_path):
     proxy, sink = _proxy(tmp_path, "realtime", ["delay.d2=constant:0.05"]), _Sink()
     outlets = {"d2": sink, "d1": sink}
-    sent = time.time_ns()
+    proxy.statuses = _Statuses()
+    start = time.time_ns()
+    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "epoch_ns": start})
     _send(proxy, sink, 0)
-    due = proxy.release_due(outlets)
-    assert sink.msgs == [] and due is not None and due >= sent + 50_000_000
+    due = proxy.release_due(outlets)   # the run's start (on the proxy's run clock) + the delay
+    assert sink.msgs == [] and due == proxy.epoch_ns + 50_000_000 and abs(proxy.epoch_ns - start) < 1_000_000
     waits.until(lambda: proxy.release_due(outlets) is None and sink.msgs, 2.0, "the held message's release",
                 poll_s=0.002)
     proxy.close()
