@@ -220,6 +220,31 @@ def assumption3(rs: RunSpec, ls: LinkSetup | None = None) -> dict[str, dict]:
             for d, T in zip(("d1", "d2"), rs.bounds)}
 
 
+def assumption3_over_epochs(rs: RunSpec, direction: str, epochs: list[tuple[float, int, DelayProfile]]) -> dict:
+    """Assumption 3 of a direction whose link changed while the run went on (`teleop netem set`).
+    epochs: (from [s], epoch, profile) in the order they took effect, the first from t = 0. Each
+    profile is judged over the time it was in force, and each change by its jump: the delay moves
+    by jump_s = d_new − d_old within one period, a rate of |jump_s| / period. The keys of
+    assumption3 over the whole run, and `changes`: per change {epoch, from_t_s, profile, jump_s,
+    holds, max_delay_s, over_bound_s (how far it went above T), max_rate, first_violation_t_s}."""
+    T = rs.bounds[0] if direction == "d1" else rs.bounds[1]
+    mu, period_s, end_s = rs.scenario.delay.mu, rs.period_ns * 1e-9, rs.duration_s
+    parts = []
+    for k, (since, epoch, prof) in enumerate(epochs):
+        until = epochs[k + 1][0] if k + 1 < len(epochs) else end_s
+        a3 = prof.assumption3(T, mu, max(until, since), since)
+        jump = prof.at(since) - epochs[k - 1][2].at(since) if k else 0.0
+        if abs(jump) > mu * period_s + 1e-12:
+            a3 = {**a3, "holds": False, "max_rate": max(a3["max_rate"], abs(jump) / period_s),
+                  "first_violation_t_s": since}
+        parts.append({"epoch": epoch, "from_t_s": since, "profile": prof.spec, "jump_s": jump, **a3,
+                      "over_bound_s": max(0.0, a3["max_delay_s"] - T)})
+    firsts = [p["first_violation_t_s"] for p in parts if p["first_violation_t_s"] is not None]
+    return {"holds": all(p["holds"] for p in parts), "max_delay_s": max(p["max_delay_s"] for p in parts),
+            "max_rate": max(p["max_rate"] for p in parts), "first_violation_t_s": min(firsts) if firsts else None,
+            "changes": parts[1:]}
+
+
 def supervision(rs: RunSpec, site: str) -> SupervisionParams:
     """The link supervisor of 'leader' (watching d1) or 'follower' (watching d2)."""
     sv, k_g = rs.scenario.supervision, rs.scenario.coupling.k_g

@@ -34,8 +34,26 @@ def _load_rows(d: Path, width: int) -> np.ndarray:
     return np.fromfile(d / "rows.f64", dtype=np.float64).reshape(-1, width)
 
 
+def epochs(stage: Path, rs: system.RunSpec, ls: system.LinkSetup, direction: str) -> list[tuple[float, int, object]]:
+    """The direction's epochs as the proxy (and each of its restarts) recorded them in
+    DIR/netem*/epochs.jsonl: (from [s], epoch, delay profile), by time, each from its first
+    message; an epoch 0 has the starting profile. Empty without a proxy."""
+    from netem.profiles import parse
+
+    found = []
+    for path in sorted(stage.glob("netem*/epochs.jsonl")):
+        for line in path.read_text().splitlines():
+            e = json.loads(line)
+            if e["direction"] == direction:
+                prof = ls.delay(direction) if e["epoch"] == 0 else parse(e["profile"], direction, rs.duration_s)
+                found.append((e["from_t_ns"] * 1e-9, e["epoch"], prof))
+    found.sort(key=lambda e: e[0])
+    return [(0.0, *found[0][1:]), *found[1:]] if found else []
+
+
 def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> tuple[dict, dict]:
-    """Per direction: counts, the delay error, Assumption 3 and the realised link (teleop/results/realised.py);
+    """Per direction: counts, the delay error, Assumption 3 (over the epochs of a link changed at
+    runtime: system.assumption3_over_epochs) and the realised link (teleop/results/realised.py);
     and the series of the link figure."""
     out = {}
     ls = system.link(rs)
@@ -48,6 +66,9 @@ def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> t
         arr = sitefiles.arrivals(stage / receiver)
         achieved_ms = (arr[:, 2] - arr[:, 1]) * 1e-6
         error_ms = achieved_ms - arr[:, 3] * 1e-6
+        changed = epochs(stage, rs, ls, direction)
+        if len(changed) > 1:   # the link changed while the run went on: each profile over its own time
+            a3[direction] = system.assumption3_over_epochs(rs, direction, changed)
         out[direction] = {"sent": smeta["sent"], "delivered": rmeta["delivered"],
                           "dropped": rmeta["drop_notices"] if not direct else 0,
                           "rejected": rmeta["rejected"] + rmeta["stale"],

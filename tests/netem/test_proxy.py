@@ -2,6 +2,7 @@
 the message log matches what the site received, invalid profiles are refused."""
 
 import csv
+import json
 import threading
 import time
 from pathlib import Path
@@ -271,3 +272,97 @@ def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_pa
     rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
     assert [int(r["seq"]) for r in rows] == list(range(40))
     assert {int(r["size_bytes"]) for r in rows} == {len(p) for p in sent}   # each message's own size
+
+
+class _Clocks:
+    """A host's clocks for a RunClock: monotonic time moved by hand, a wall clock that follows it
+    plus `step` (what NTP or a person may do mid-run)."""
+
+    def __init__(self):
+        self.mono, self.step = 5_000_000_000, 0
+
+    def mono_ns(self):
+        return self.mono
+
+    def wall_ns(self):
+        return 1_800_000_000_000_000_000 + self.mono + self.step
+
+
+def test_realtime_release_is_fifo_and_no_wall_clock_step_moves_it(tmp_path):
+    """A time-varying delay, senders whose stamps jitter by ±3 ms (tick jitter) and step, and the
+    proxy's own wall clock stepped back then forward by 1 s: every message leaves in sequence
+    order at the run's start + its release, none is refused, and both steps are reported."""
+    from teleop.net.clock import RunClock
+
+    c = _Clocks()
+    rs = system.spec(scenario.load(SCENARIOS / "test_b.toml", ["delay.d2=sine:mean=0.1,amp=0.05,period=0.5"]),
+                     "s2", "B", 1, 10.0)
+    proxy, sink = Proxy(rs, "r1", "realtime", tmp_path, RunClock(c.wall_ns, c.mono_ns)), _Sink()
+    proxy.statuses = _Statuses()
+    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "epoch_ns": c.wall_ns()})
+    outlets = {"d2": sink, "d1": _Discard()}
+    rng = np.random.default_rng(3)
+    start_mono = c.mono
+    for k in range(3000):
+        c.mono = start_mono + k * 1_000_000 + int(rng.integers(0, 500_000))
+        c.step = {True: 0, k >= 1000: -1_000_000_000, k >= 2000: 1_000_000_000}[True]
+        stamp = c.wall_ns() + int(rng.integers(-3_000_000, 3_000_000))   # the sender's (stepped with ours)
+        msg = wire.StateMessage("r1", "leader", k, k * 1_000_000, stamp, (0.0, 0.0), (0.0, 0.0))
+        proxy.on_message("leader", transport.Received("k", wire.encode(msg), c.wall_ns()), outlets)
+        proxy.release_due(outlets)
+        proxy.watch_clock()
+    end = proxy.run_clock.now_ns()
+    c.mono += 1_000_000_000
+    assert proxy.release_due(outlets) is None
+    proxy.close()
+    assert proxy.rejects["leader"].counts()["future"] == 0
+    assert [m.seq for m in sink.msgs] == list(range(3000))
+    rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
+    forward = np.array([int(r["forward_wall_ns"]) for r in rows])
+    release = np.array([int(r["release_wall_ns"]) for r in rows])
+    assert [int(r["seq"]) for r in rows] == list(range(3000)) and np.all(np.diff(forward) >= 0)
+    np.testing.assert_array_equal(release, proxy.epoch_ns + np.array([int(r["release_ns"]) for r in rows]))
+    due = release <= end   # (the rest left at the last look)
+    assert np.all(forward >= release) and np.all(forward[due] - release[due] < 2_000_000) and due.sum() > 2800
+    assert [round(s["step_s"], 3) for s in proxy.wall_steps] == [-1.0, 2.0]
+    assert [round(s["t_s"]) for s in proxy.wall_steps] == [1, 2]
+    assert json.loads((tmp_path / "clock.json").read_text())["wall_steps"] == proxy.wall_steps
+
+
+def test_each_epoch_is_announced_before_its_messages_with_the_bound_they_keep(tmp_path):
+    """Profile changes above the bound T2 and back: the proxy announces each epoch on its status
+    key before the epoch's first message goes on, and every message of an epoch is released by
+    max(its time, the epoch's carry) + its longest delay (what the sites judge it by)."""
+    proxy, sink = _proxy(tmp_path), _Sink()
+    order = []
+
+    class _Status:
+        def put(self, payload):
+            order.append(("epoch", wire.decode_obj(payload)))
+
+    class _Out(_Sink):
+        def put(self, payload):
+            super().put(payload)
+            order.append(("state", self.msgs[-1]))
+
+    proxy.announce_out, sink = _Status(), _Out()
+    bounds = {0: (0, proxy.dirs["d2"].longest_ns)}
+    for k in range(1500):
+        if k in (300, 700, 1100):
+            spec = {300: "constant:0.5", 700: "sine:mean=0.3,amp=0.05,period=1", 1100: "constant:0.9"}[k]
+            assert wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2",
+                                                                  "profile": spec})))["ok"]
+        _send(proxy, sink, k, both=True)
+    proxy.close()
+    for kind, what in order:
+        if kind == "epoch":
+            bounds[what["epoch"]] = (what["carry_ns"], what["longest_ns"])
+        else:
+            carry, longest = bounds[what.epoch]   # announced before: KeyError otherwise
+            assert what.release_ns <= max(what.t_ns, carry) + longest, (what.seq, what.epoch)
+    assert sorted(bounds) == [0, 1, 2, 3] and bounds[1][1] == 500_000_000 and bounds[3][1] == 900_000_000
+    assert bounds[2][0] > 700_000_000 + 400_000_000   # the FIFO carries epoch 1's 0.5 s into epoch 2
+    epochs = [json.loads(line) for line in (tmp_path / "epochs.jsonl").read_text().splitlines()]
+    d2 = [(e["epoch"], e["from_t_ns"], e["profile"]) for e in epochs if e["direction"] == "d2"]
+    assert d2[1:] == [(1, 300_000_000, "constant:0.5"), (2, 700_000_000, "sine:mean=0.3,amp=0.05,period=1,phase=0"),
+                      (3, 1_100_000_000, "constant:0.9")] and d2[0][0] == 0
