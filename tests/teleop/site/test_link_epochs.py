@@ -207,8 +207,9 @@ def _fifo(out: Path) -> None:
     reordered or lost."""
     log = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()
     for d in ("d1", "d2"):
-        sent = sorted((r["forward_wall_ns"], r["seq"]) for r in log if r["direction"] == d and r["fate"] == "delivered")
-        seqs = np.array([s for _, s in sent])
+        # In forward order (a tie counted as an inversion):
+        sent = sorted((r["forward_wall_ns"], -r["seq"]) for r in log if r["direction"] == d and r["fate"] == "delivered")
+        seqs = -np.array([s for _, s in sent])
         assert len(seqs) > 7000 and int(np.sum(np.diff(seqs) < 0)) == 0, d
     for site in ("leader", "follower"):
         meta = json.loads((out / site / "meta.json").read_text())
