@@ -398,9 +398,10 @@ class Proxy:
         return nxt
 
     def watch_clock(self) -> None:
-        """Note a step of the wall clock (away from the run clock by more than the clock skew the
-        processes allow since the last one noted): nothing the proxy judges reads the wall clock,
-        but the sites' and the log's wall-clock columns of other hosts do not move with it."""
+        """Note a step of the wall clock: its distance from the run clock changed by more than the
+        clock skew the processes allow since the last step noted. Nothing the proxy judges reads
+        the wall clock; the note (stderr, clock.json) says when and by how much this host's wall
+        clock parted from the run's times, for whoever compares them with it."""
         offset = self.run_clock.offset_ns()
         if abs(offset - self._offset_ns) > CLOCK_SKEW_NS:
             t_s = (self.run_clock.now_ns() - self.epoch_ns) * 1e-9
