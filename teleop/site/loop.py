@@ -640,7 +640,7 @@ def _agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
     if cfg.site == "leader":
         epoch = time.time_ns() + START_LEAD_NS
         for _ in range(3):
-            status.put(wire.encode_obj({"kind": "start", "epoch_ns": epoch}))
+            status.put(wire.encode_obj({"kind": "start", "site": "leader", "epoch_ns": epoch}))
             time.sleep(0.02)
         return epoch
     deadline = time.monotonic() + 30.0
