@@ -130,6 +130,26 @@ def test_a_stepped_wall_clock_at_a_site_moves_no_arrival_and_refuses_nothing(tmp
     np.testing.assert_array_equal(np.diff(arrivals[:, 2]), PERIOD_NS)
 
 
+def test_the_proxy_takes_the_run_start_from_the_leader_announcement(tmp_path):
+    """The real-time proxy holds a message until the run's start + its release: it must know the
+    start before the first state comes (the leader announces it 300 ms ahead)."""
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 5.0)
+    said = []
+
+    class _Status:
+        def put(self, payload):
+            said.append(payload)
+
+    cfg = loop.SiteConfig("leader", TEST_B, (), "s2", "B", 1, 5.0, "r1", (), (), "realtime", False, tmp_path)
+    start = loop._agree_start(cfg, _Status(), None)
+    proxy = Proxy(rs, "r1", "realtime", tmp_path / "netem")
+    proxy.statuses = transport.Inbox(8)
+    proxy.statuses.push(transport.Received("teleop/r1/leader/status", said[0], time.time_ns()))
+    proxy.hear_status()
+    proxy.close()
+    assert proxy.heard_start_ns == start and abs(proxy.epoch_ns - start) < 1_000_000
+
+
 def test_assumption3_over_epochs_says_when_and_by_how_much():
     rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 10.0)
     from netem import profiles
