@@ -20,7 +20,10 @@ message's bytes (`teleop launch` keeps them as one Parquet table: netem/messagel
 
 Runtime control: a queryable on the run's control key answers {"op": "get"} and
 {"op": "set", "direction": "d1"|"d2"|"both", "profile": SPEC}; an invalid profile is refused with
-its validation error and the running one stays in force.
+its validation error and the running one stays in force (under delay.strict, so is one that
+breaks Assumption 3). An accepted change is the direction's next epoch: recorded in
+DIR/epochs.jsonl and announced on the proxy's status key, with the bound its messages are
+released by, before the first of them goes on (the sites judge a sample by its epoch's bound).
 """
 
 import argparse
