@@ -218,7 +218,14 @@ def _carried_on(m: dict, out: Path, hold_s: float) -> None:
     assert not a3["holds"] and a3["first_violation_t_s"] == raised["from_t_s"] > 0.0
     assert (raised["epoch"], raised["profile"], back["epoch"]) == (1, RAISED_D2, 2)
     assert raised["over_bound_s"] == pytest.approx(0.1) and raised["max_delay_s"] == 0.5
-    assert back["from_t_s"] - raised["from_t_s"] >= hold_s and back["over_bound_s"] == 0.0
+    assert back["over_bound_s"] == 0.0
+    # When: each change from the first message the proxy scheduled under it (its log's epoch
+    # column); the sets were hold_s of the follower's recorded time apart (recorded a second at a
+    # time, and the leader's time leads or lags the follower's by up to a delay in lockstep).
+    log = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()
+    first = {e: min(r["send_t_ns"] for r in log if r["direction"] == "d2" and r["epoch"] == e) for e in (1, 2)}
+    assert (raised["from_t_s"], back["from_t_s"]) == (first[1] * 1e-9, first[2] * 1e-9)
+    assert back["from_t_s"] - raised["from_t_s"] > hold_s - 1.5
     assert m["link"]["d1"]["assumption3"].get("changes") is None   # d1 never changed
 
 
