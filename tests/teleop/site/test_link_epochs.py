@@ -230,8 +230,9 @@ def _carried_on(m: dict, out: Path, hold_s: float) -> None:
 
 
 def _fifo(out: Path) -> None:
-    """What left the proxy left in sequence order, per direction, and the sites counted nothing
-    reordered or lost."""
+    """What left the proxy left in sequence order, per direction; the sites counted nothing
+    reordered, and as lost by gap exactly the messages they never got (none on a quiet host; a
+    real-time publisher drops under load, and those are lost)."""
     log = pq.read_table(out / "netem" / messagelog.PARQUET).to_pylist()
     for d in ("d1", "d2"):
         # In forward order (a tie counted as an inversion):
@@ -240,7 +241,9 @@ def _fifo(out: Path) -> None:
         assert len(seqs) > 7000 and int(np.sum(np.diff(seqs) < 0)) == 0, d
     for site in ("leader", "follower"):
         meta = json.loads((out / site / "meta.json").read_text())
-        assert meta["reordered"] == 0 and meta["lost_by_gap"] == 0, (site, meta)
+        got = np.unique(pq.read_table(out / site / "arrivals.parquet", columns=["seq"])["seq"].to_numpy())
+        never = int(got[-1]) + 1 - len(got)
+        assert meta["reordered"] == 0 and meta["lost_by_gap"] == never < 20, (site, meta["lost_by_gap"], never)
 
 
 def test_realtime_a_raise_above_the_bound_carries_on_is_reported_and_release_stays_fifo(tmp_path):
