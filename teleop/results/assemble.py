@@ -38,15 +38,19 @@ def epochs(stage: Path, rs: system.RunSpec, ls: system.LinkSetup, direction: str
     """The direction's epochs as the proxy (and each of its restarts) recorded them in
     DIR/netem*/epochs.jsonl: (from [s], epoch, delay profile), by time, each from its first
     message; an epoch 0 has the starting profile. Empty without a proxy."""
-    from netem.profiles import parse
+    from netem.profiles import ProfileError, parse
 
     found = []
     for path in sorted(stage.glob("netem*/epochs.jsonl")):
         for line in path.read_text().splitlines():
             e = json.loads(line)
-            if e["direction"] == direction:
+            if e["direction"] != direction:
+                continue
+            try:   # (a trace's file is read again, from here)
                 prof = ls.delay(direction) if e["epoch"] == 0 else parse(e["profile"], direction, rs.duration_s)
-                found.append((e["from_t_ns"] * 1e-9, e["epoch"], prof))
+            except ProfileError as exc:
+                raise ProfileError(f"{path}: epoch {e['epoch']} of {direction}: {exc}") from None
+            found.append((e["from_t_ns"] * 1e-9, e["epoch"], prof))
     found.sort(key=lambda e: e[0])
     return [(0.0, *found[0][1:]), *found[1:]] if found else []
 
