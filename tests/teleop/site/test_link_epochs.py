@@ -168,6 +168,27 @@ def test_assumption3_over_epochs_says_when_and_by_how_much():
                     "changes": [{**same["changes"][0], "jump_s": 0.0, "over_bound_s": 0.0}]}
 
 
+def test_the_report_reads_the_epochs_the_proxy_recorded_and_names_one_it_cannot(tmp_path):
+    from netem.profiles import ProfileError
+    from teleop.results import assemble
+
+    rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 10.0)
+    ls = system.link(rs)
+    (tmp_path / "netem").mkdir()
+    lines = [{"direction": "d2", "epoch": 0, "from_t_ns": 0, "profile": ls.delay("d2").spec},
+             {"direction": "d1", "epoch": 0, "from_t_ns": 0, "profile": ls.delay("d1").spec},
+             {"direction": "d2", "epoch": 1, "from_t_ns": 2_500_000_000, "profile": "constant:0.5"}]
+    (tmp_path / "netem" / "epochs.jsonl").write_text("".join(json.dumps(e) + "\n" for e in lines))
+    got = assemble.epochs(tmp_path, rs, ls, "d2")
+    assert [(t, e, p.spec) for t, e, p in got] == [(0.0, 0, ls.delay("d2").spec), (2.5, 1, "constant:0.5")]
+    assert len(assemble.epochs(tmp_path, rs, ls, "d1")) == 1   # no change: the plain report
+    with open(tmp_path / "netem" / "epochs.jsonl", "a") as fh:
+        fh.write(json.dumps({"direction": "d2", "epoch": 2, "from_t_ns": 5_000_000_000,
+                             "profile": f"trace:{tmp_path}/gone.tsv"}) + "\n")
+    with pytest.raises(ProfileError, match="epochs.jsonl: epoch 2 of d2: .*gone.tsv"):
+        assemble.epochs(tmp_path, rs, ls, "d2")
+
+
 # The end-to-end runs: d2 starts a little below T2, time-varying (so that raising it to 0.5 s opens a
 # silence the supervisor bridges, under stop_after = 0.25 s), goes to 0.5 s and comes back.
 BASE_D2 = "sine:mean=0.35,amp=0.03,period=2"
