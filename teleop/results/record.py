@@ -6,7 +6,8 @@
 |           | log, the sites' arrivals and timing, the figures, metrics.json, events (the default)  |
 | `control` | CONTROL_SIGNALS every CONTROL_HZ in trajectory.npz, the recording at CONTROL_HZ, the  |
 |           | figures, metrics.json, events                                                         |
-| `summary` | metrics.json, the sites' events.jsonl and every process's meta.json only            |
+| `summary` | metrics.json, the sites' events.jsonl, the proxy's epochs.jsonl and clock.json, and  |
+|           | every process's meta.json only                                                         |
 
 Every level computes the same metrics from every tick: the sites write their rows at the run's
 rate whatever the level, and the assembly reads them (teleop/results/rowfiles.py) before it

@@ -322,12 +322,8 @@ class _Receiver:
         # its messages, on its status key (learn).
         self.epochs = {0: (0, int(longest[site.inbound] * 1e9))}
         self.pending: deque | list = deque() if self.realtime else []
-        # seen[s % W] == s: sequence number s accepted. What a site accepts lies within the lookahead
-        # ahead of its tick and within the release bound behind it (plausible), so a window W over
-        # twice that span tells a copy from a new message over a run of any length; one more than W
-        # behind the newest accepted is older than any sample the site can still use (`reordered`).
-        span = (self.lookahead_ns + self.release_bound_ns) // rs.period_ns + 2
-        self.seen = np.full(max(SEEN_WINDOW, 1 << int(2 * span).bit_length()), -1, np.int64)
+        self.seen = np.full(0, -1, np.int64)
+        self.fit_seen()
         self.n_ticks = rs.n_ticks
         self.fifo = not link_setup.impair(site.inbound).reorder
         self.held_seq = -1
@@ -405,6 +401,21 @@ class _Receiver:
         carry, longest = self.epochs.get(m.epoch) or self.epochs[max(self.epochs)]
         return m.release_ns <= max(m.t_ns, carry) + longest + self.period_ns
 
+    def fit_seen(self) -> None:
+        """seen[s % W] == s: sequence number s accepted. What a site accepts lies within the
+        lookahead ahead of its tick and within its epoch's release bound behind it (plausible), so
+        a window W over twice that span tells a copy from a new message over a run of any length;
+        one more than W behind the newest accepted is older than any sample the site can still use
+        (`reordered`). An epoch of longer delays widens the span: the window grows to it, keeping
+        what it holds (W depends on the delays, never on the run's length)."""
+        bound = max(longest for _, longest in self.epochs.values()) + self.period_ns
+        span = (self.lookahead_ns + bound) // self.period_ns + 2
+        size = max(SEEN_WINDOW, 1 << int(2 * span).bit_length())
+        if size > self.seen.size:
+            kept = self.seen[self.seen >= 0]
+            self.seen = np.full(size, -1, np.int64)
+            self.seen[kept % size] = kept
+
     def learn(self) -> bool:
         """Take the proxy's epoch announcements (netem/proxy.py Proxy._opened): the bound of each
         epoch of the inbound link, and the lockstep lookahead. Whether anything changed."""
@@ -426,6 +437,8 @@ class _Receiver:
             if ahead > self.lookahead_ns:
                 self.lookahead_ns = ahead
                 changed = True
+        if changed:
+            self.fit_seen()
         return changed
 
     def deliver(self, t_ns: int) -> int:

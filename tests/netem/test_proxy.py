@@ -186,10 +186,11 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):
 
 
 class _Statuses:
-    """The proxy's status inbox, filled by hand: (key, report) pairs."""
+    """The proxy's status inbox, filled by hand: (key, report) pairs; it never overflows."""
 
     def __init__(self):
         self.items = []
+        self.overflows = 0
 
     def add(self, site, report):
         self.items.append(transport.Received(f"teleop/r1/{site}/status", wire.encode_obj(report), time.time_ns()))
@@ -332,7 +333,7 @@ def test_realtime_release_is_fifo_and_no_wall_clock_step_moves_it(tmp_path):
     end = proxy.run_clock.now_ns()
     c.mono += 1_000_000_000
     assert proxy.release_due(outlets) is None
-    proxy.close()
+    proxy.close("completed")
     assert proxy.rejects["leader"].counts()["future"] == 0
     assert [m.seq for m in sink.msgs] == list(range(3000))
     rows = list(csv.DictReader(open(tmp_path / "messages.csv")))
@@ -371,7 +372,7 @@ def test_each_epoch_is_announced_before_its_messages_with_the_bound_they_keep(tm
             assert wire.decode_obj(proxy.control(wire.encode_obj({"op": "set", "direction": "d2",
                                                                   "profile": spec})))["ok"]
         _send(proxy, sink, k, both=True)
-    proxy.close()
+    proxy.close("completed")
     for kind, what in order:
         if kind == "epoch":
             bounds[what["epoch"]] = (what["carry_ns"], what["longest_ns"])

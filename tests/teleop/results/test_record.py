@@ -42,6 +42,7 @@ def test_summary_keeps_the_metrics_and_events_only(tmp_path, ref):
     _same_metrics(m, ref)   # from every tick, as at full
     kept = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() and p.parent.name != "certs"}
     assert kept == {"metrics.json", "link.json", "netem/stderr.log", "netem/rejected.json", "netem/meta.json",
+                    "netem/epochs.jsonl", "netem/clock.json",
                     *(f"{site}/{name}" for site in ("leader", "follower") for name in ("events.jsonl", "meta.json",
                                                                                         "stderr.log"))}
 

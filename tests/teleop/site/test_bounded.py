@@ -8,6 +8,7 @@ import numpy as np
 
 from teleop.config import scenario, system
 from teleop.net import wire
+from teleop.net.clock import RunClock
 from teleop.results import sitefiles
 from teleop.site import loop
 
@@ -43,7 +44,7 @@ def test_a_lockstep_backlog_larger_than_the_inbox_is_delivered_whole(tmp_path):
     site, cfg = loop._Follower(rs), _config(tmp_path, "lockstep")
     arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
     receiver = loop._Receiver(cfg, site, None, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
-                              arrivals, 0, system.link(rs), lambda: None)
+                              arrivals, RunClock(), 0, system.link(rs), lambda: None)
     n, period, release = 10_000, rs.period_ns, 10_000_000_000
     for k in range(n):
         m = wire.StateMessage("r1", "leader", k, k * period, 0, (float(k), 0.0), (0.0, 0.0), release_ns=release)
@@ -60,7 +61,7 @@ def test_copies_are_told_from_new_messages_over_a_run_longer_than_the_window(tmp
     site, cfg = loop._Follower(rs), _config(tmp_path, "lockstep")
     arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
     receiver = loop._Receiver(cfg, site, None, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
-                              arrivals, 0, system.link(rs), lambda: None)
+                              arrivals, RunClock(), 0, system.link(rs), lambda: None)
     n = 3 * receiver.seen.size
     assert n <= rs.n_ticks
     for k in range(n):

@@ -94,7 +94,7 @@ def test_a_site_judges_each_sample_by_the_bound_of_its_epoch(tmp_path):
         for sender in ("follower", "leader"):
             m = wire.StateMessage("r1", sender, k, k * PERIOD_NS, time.time_ns(), (0.0, 0.0), (0.0, 0.0))
             proxy.on_message(sender, transport.Received("k", wire.encode(m), time.time_ns()), outlets)
-    proxy.close()
+    proxy.close("completed")
     got = {}
     for name, hears in (("hears", True), ("deaf", False)):
         rx, ports = _receiver(tmp_path / name, "lockstep", rs)
@@ -146,7 +146,7 @@ def test_the_proxy_takes_the_run_start_from_the_leader_announcement(tmp_path):
     proxy.statuses = transport.Inbox(8)
     proxy.statuses.push(transport.Received("teleop/r1/leader/status", said[0], time.time_ns()))
     proxy.hear_status()
-    proxy.close()
+    proxy.close("completed")
     assert proxy.heard_start_ns == start and abs(proxy.epoch_ns - start) < 1_000_000
 
 
