@@ -17,6 +17,7 @@ PACKAGES = ("teleop", "leader_site", "follower_site", "netem")
 # libraries they drive; the packages' `__main__` entry points above the process each one runs.
 LEVELS = (
     ("teleop.kernels",),                               # Numba set-up, signals, FLNN
+    ("teleop.operator",),                              # the operator's arm model, axis mapping, safety rules
     ("leader_site", "follower_site", "netem"),         # plants, controllers, ticks; delay, loss, release
     ("teleop.link",),                                  # exchange tick, supervision, Kalman bridge
     ("teleop.config",),                                # scenario, stability

@@ -19,6 +19,8 @@ import numpy as np
 
 from follower_site.skid_steer import SkidSteerParams
 from leader_site.manipulator import ManipulatorParams
+from teleop.operator.hand import HandParams
+from teleop.operator.mapping import Mapping, mapping, with_profile
 
 
 class ScenarioError(ValueError):
@@ -121,6 +123,27 @@ class InputsConfig:
 
 
 @dataclass(frozen=True)
+class OperatorConfig:
+    """[operator]: where τ_h comes from and, for a live source, how a person's input becomes it
+    (teleop/operator, docs/operator.md)."""
+
+    source: str          # -    script (the windows) | replay:RUN_DIR | console | device:auto | device:PATH | a plug-in's
+    windows: tuple[tuple[float, float, float, float], ...]  # [t_start, t_end, τ_h1, τ_h2] of the script source
+    K_h: tuple[float, float]     # N m/rad    the arm's grip stiffness (teleop/operator/hand.py)
+    B_h: tuple[float, float]     # N m s/rad  the arm's grip damping
+    tau_max_Nm: float    # N m  ‖τ_h‖ ≤ this from a live source (the clamp)
+    timeout_s: float     # s    no fresh input for this long: hands off
+    v_max: tuple[float, float]   # m/s, rad/s  full deflection's velocity command
+    axes: tuple[int, int]        # -  device axis of drive, of turn
+    invert: tuple[bool, bool]
+    deadzone: tuple[float, float]
+    expo: tuple[float, float]
+    scale: tuple[float, float]
+    enable_button: int   # -    device button held as the enable
+    profile: str         # -    a device profile file replacing the mapping keys it sets ("" = none)
+
+
+@dataclass(frozen=True)
 class InitialConfig:
     q_m: tuple[float, float]
     qd_m: tuple[float, float]
@@ -160,7 +183,7 @@ class Scenario:
     delay: DelayConfig
     link: LinkConfig
     supervision: SupervisionConfig
-    operator: InputsConfig
+    operator: OperatorConfig
     environment: InputsConfig
     initial: InitialConfig
     sweep: SweepConfig
@@ -174,6 +197,19 @@ class Scenario:
             raise ScenarioError(f"{self.source}: unknown case '{case}' (known: {', '.join(self.cases)})")
         return self.cases[case]
 
+    def operator_mapping(self) -> Mapping:
+        """The live operator's axes → q_d mapping: [operator]'s keys, then its profile file's
+        (a relative path is the scenario file's neighbour)."""
+        op = self.operator
+        m = mapping(op.axes, op.invert, op.deadzone, op.expo, op.scale, op.enable_button, op.v_max,
+                    self.coupling.k_g, f"{self.source}: [operator]")
+        return with_profile(m, Path(self.source).parent / op.profile) if op.profile else m
+
+    def hand(self) -> HandParams:
+        """The operator's arm model (teleop/operator/hand.py) from [operator]."""
+        op = self.operator
+        return HandParams(op.K_h, op.B_h, op.tau_max_Nm)
+
     def windows(self, which: str) -> np.ndarray:
         return np.array(getattr(self, which).windows, dtype=np.float64).reshape(-1, 4)
 
@@ -182,7 +218,7 @@ _TABLES = {
     "run": RunConfig, "control": ControlConfig, "leader": ManipulatorParams, "follower": SkidSteerParams,
     "leader_control": LeaderControlConfig, "follower_control": FollowerControlConfig,
     "coupling": CouplingConfig, "damping": DampingConfig, "delay": DelayConfig,
-    "link": LinkConfig, "supervision": SupervisionConfig, "operator": InputsConfig, "environment": InputsConfig, "initial": InitialConfig,
+    "link": LinkConfig, "supervision": SupervisionConfig, "operator": OperatorConfig, "environment": InputsConfig, "initial": InitialConfig,
     "sweep": SweepConfig, "certificate": CertificateConfig,
 }
 
@@ -350,6 +386,10 @@ def _check(sc: Scenario) -> None:
             raise ScenarioError(f"{sc.source}: [supervision] {key} must be positive, got {getattr(sv, key)}")
     if sv.hold_damping_Nms < 0:
         raise ScenarioError(f"{sc.source}: [supervision] hold_damping_Nms must be ≥ 0")
+    op = sc.operator
+    if not (all(k > 0 for k in op.K_h) and all(b >= 0 for b in op.B_h) and op.tau_max_Nm > 0 and op.timeout_s > 0):
+        raise ScenarioError(f"{sc.source}: [operator] needs K_h > 0, B_h ≥ 0, tau_max_Nm > 0 and timeout_s > 0")
+    sc.operator_mapping()   # its settings and profile file checked (OperatorError naming the key)
     for table in ("leader_control", "follower_control"):
         if getattr(sc, table).hidden < 1:
             raise ScenarioError(f"{sc.source}: [{table}] hidden must be ≥ 1")
