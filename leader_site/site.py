@@ -12,9 +12,9 @@ extra fields (teleop/link/exchange.py BODY_FIELDS), zero before the first sample
 
 Integration: linearly implicit Euler at the fine step h. The controller's damping, Λ_m⁻¹ and the
 friction make the joint-2 pole reach −D/θ4 ≈ −3000 1/s (SPEC §7), so the velocity update solves
-    (M + h D) Δq̇ = h (τ_m + τ_h − C q̇ − g − F(q̇)),   D = −∂(τ_m − F)/∂q̇ (diagonal)
+    (M + h D) Δq̇ = h (τ_m + τ_h − C q̇ − g − F(q̇)),   D = −∂(τ_m + τ_h − F)/∂q̇ (diagonal)
 which is stable at any h and first-order accurate; positions then use the new velocity. The law
-returns τ_m and its part of D.
+returns τ_m and its part of D; the operator's arm its own (zero for the script's torque windows).
 """
 
 from typing import NamedTuple
@@ -22,7 +22,8 @@ from typing import NamedTuple
 from leader_site import manipulator as plant
 from teleop.kernels.body import BODY_WIDTH
 from teleop.kernels.jit import kernel
-from teleop.kernels.signals import window_value
+from teleop.kernels.signals import held_value, window_value
+from teleop.operator.hand import HandParams, hand_torque
 
 STATE_WIDTH = 4
 # Signals the site logs at the start of each tick, in this order (name, width); the scheme's
@@ -34,10 +35,18 @@ LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 class LeaderSiteParams(NamedTuple):
     k_g: float            # (m/s)/rad  leader position → follower velocity scale
+    # τ_h from the operator's arm (teleop/operator/hand.py) pulling toward q_d, the input rows'
+    # value, when hand_live; from the input rows (the script's windows) themselves otherwise.
+    hand: HandParams = HandParams((0.0, 0.0), (0.0, 0.0), 0.0)
+    hand_live: bool = False
 
 
-def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, tau_h_windows, adapt, hold_damping, log):
+def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, operator_rows, adapt, hold_damping, log):
     """Advance the leader by n_sub fine steps of h seconds from time t0.
+
+    operator_rows (n, 4) [t_start, t_end, v1, v2]: the script's τ_h windows [N m], or, when
+    sp.hand_live, the intended position q_d [rad] as disjoint sorted rows (a live source rewrites
+    its one row each tick; a replay holds one per recorded tick).
 
     x (4,) and the law's state c are updated in place; remote: what the law gets of the follower;
     sp: LeaderSiteParams; lp: the law's parameters; adapt: False freezes the law's learning (no
@@ -60,7 +69,10 @@ def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, tau_h_windows, adapt, ho
         qd = (x[2], x[3])
         tau, dc, f_ch, wave = LAW(lp, c, q, qd, remote, t, h, adapt, signals, step == 0)
         tau = (tau[0] - hold_damping * qd[0], tau[1] - hold_damping * qd[1])
-        tau_h = window_value(tau_h_windows, t)
+        if sp.hand_live:
+            tau_h, dh = hand_torque(sp.hand, held_value(operator_rows, t), q, qd)
+        else:
+            tau_h, dh = window_value(operator_rows, t), (0.0, 0.0)
         M11, M12, M22 = plant.inertia_matrix(pp, q)        # (36)
         C = plant.coriolis_matrix(pp, q, qd)               # (37)
         g = plant.gravity_torque(pp, q)                    # (38)
@@ -72,8 +84,8 @@ def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, tau_h_windows, adapt, ho
             log[2], log[3] = tau_h
             log[4], log[5] = f_ch
             log[6], log[7] = wave
-        a00 = M11 + h * (dc[0] + df[0] + hold_damping)
-        a11 = M22 + h * (dc[1] + df[1] + hold_damping)
+        a00 = M11 + h * (dc[0] + df[0] + hold_damping + dh[0])
+        a11 = M22 + h * (dc[1] + df[1] + hold_damping + dh[1])
         a01 = M12
         det = a00 * a11 - a01 * a01
         dq0 = h * (a11 * rhs0 - a01 * rhs1) / det

@@ -1,4 +1,4 @@
-"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs, compile and schemes.
+"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs, compile, schemes and operators.
 
 A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
 directory) exits with status 2 and one line naming the problem; nothing is written.
@@ -10,6 +10,7 @@ if __name__ == "__main__":   # python -m teleop.apps.cli: as the `teleop` script
     gc.disable()
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -57,6 +58,40 @@ def _link_args(p: argparse.ArgumentParser) -> None:
                         "'constant:0.05;jitter=normal:sigma=0.01;duplicate=0.01' (sets delay.d1 and delay.d2)")
     p.add_argument("--strict", action="store_true",
                    help="refuse a profile that breaks Assumption 3 (delay.strict = true); default: run it and report")
+
+
+def _operator_args(p: argparse.ArgumentParser, simulate: bool) -> None:
+    kinds = "script or replay:RUN_DIR" if simulate else "script, replay:RUN_DIR or a live source"
+    p.add_argument("--operator", metavar="SOURCE",
+                   help=f"where tau_h comes from: {kinds} (`teleop operators`; sets [operator] source)")
+
+
+def _with_operator(args, overrides: list[str]) -> list[str]:
+    """The overrides plus --operator's source (a replay's directory made absolute: the site
+    processes resolve it too)."""
+    if not args.operator:
+        return list(overrides)
+    source = args.operator
+    kind, colon, arg = source.partition(":")
+    if kind == "replay" and arg:
+        source = f"replay:{Path(arg).resolve()}"
+    return [*overrides, f"operator.source={json.dumps(source)}"]
+
+
+def _check_operator(args, sc, simulate: bool) -> None:
+    """The run's operator source exists, with its argument (and, for a replay, its stream); a
+    live one only where a person can drive: a real-time launch."""
+    from teleop.operator import sources, stream
+
+    where = "--operator" if args.operator else f"{sc.source}: [operator] source"
+    kind, arg = sources.kind_of(sc.operator.source, where)
+    if kind.name == "replay":
+        stream.find(arg)
+    if kind.live and simulate:
+        raise ValueError(f"{where} {sc.operator.source}: teleop simulate takes script or replay:RUN_DIR; "
+                         "a person drives a real-time launch")
+    if kind.live and args.clock != "realtime":
+        raise ValueError(f"{where} {sc.operator.source}: a live source needs --clock realtime")
 
 
 def _with_link(args, overrides: list[str]) -> list[str]:
@@ -137,7 +172,8 @@ def cmd_simulate(args) -> int:
     from teleop.results.outputs import check_target
     from teleop.results.report import write_run
 
-    sc = scenario.load(args.scenario, _with_link(args, args.overrides))
+    sc = scenario.load(args.scenario, _with_operator(args, _with_link(args, args.overrides)))
+    _check_operator(args, sc, simulate=True)
     rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
     _check_memory(rs)
     system.link(rs)  # validate the profiles before any work
@@ -268,12 +304,23 @@ def cmd_schemes(args) -> int:
     return 0
 
 
+def cmd_operators(args) -> int:
+    from teleop.operator import sources
+
+    known = sources.available()
+    width = max(len(n) for n in known)
+    for name, kind in known.items():
+        print(f"{name:<{width}}  {'live' if kind.live else 'simulate or launch':<18}  {kind.summary}")
+    return 0
+
+
 def cmd_launch(args) -> int:
     from teleop.apps.launch import launch
     from teleop.config import scenario, system
 
-    overrides = _with_link(args, args.overrides)
+    overrides = _with_operator(args, _with_link(args, args.overrides))
     sc = scenario.load(args.scenario, overrides)
+    _check_operator(args, sc, simulate=False)
     rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
     _check_memory(rs)
     _check_viewer(args.rerun)
@@ -405,6 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     _run_args(p)
     _link_args(p)
+    _operator_args(p, simulate=True)
     p.add_argument("--run-id", default="simulate",
                    help="the run id; with rate= it sets the messages' wire size (a lockstep launch with the same id "
                         "imposes the same); default simulate")
@@ -446,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     _run_args(p)
     _link_args(p)
+    _operator_args(p, simulate=False)
     _out_args(p)
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--direct", action="store_true", help="no proxy: the sites talk to each other")
@@ -519,6 +568,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("schemes", help="the control schemes --setting can select, a line each")
     p.set_defaults(func=cmd_schemes)
+
+    p = sub.add_parser("operators", help="the operator sources --operator can select, a line each")
+    p.set_defaults(func=cmd_operators)
     return parser
 
 

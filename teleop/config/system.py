@@ -21,6 +21,7 @@ from netem.profiles import DelayProfile, ProfileError
 from teleop import schemes
 from teleop.config.scenario import Scenario, ScenarioError
 from teleop.link.supervision import SupervisionParams
+from teleop.operator import stream
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ class LeaderSetup:
     control: Any          # the scheme's leader law parameters
     c0: np.ndarray        # the law's initial state
     x0: np.ndarray        # (4,) [q_m, q̇_m]
-    tau_h_windows: np.ndarray
+    operator_rows: np.ndarray   # (n, 4) the script's τ_h windows, or q_d rows of a live source or a replay (leader_site/site.py)
 
 
 @dataclass(frozen=True)
@@ -125,12 +126,27 @@ def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return q_m, z_s, v_s
 
 
+def operator_rows(rs: RunSpec) -> tuple[np.ndarray, bool]:
+    """The leader's operator input rows and whether they are q_d for the arm model
+    (leader_site/site.py): the script's τ_h windows; a replay's recorded q_d, a row per tick; or
+    a live source's one row, neutral until the site's loop rewrites it each tick."""
+    sc = rs.scenario
+    kind, _, arg = sc.operator.source.partition(":")
+    if kind == "script":
+        return sc.windows("operator"), False
+    if kind == "replay":
+        period_s = 1.0 / sc.run.exchange_hz
+        return stream.replay_rows(stream.find(arg), period_s, period_s / sc.run.substeps), True
+    return np.array([[-np.inf, np.inf, 0.0, 0.0]]), True
+
+
 def leader(rs: RunSpec) -> LeaderSetup:
     sc, ctl = rs.scenario, rs.control
     q_m, _, _ = _initial(rs)
     x0 = np.concatenate([q_m, np.array(sc.initial.qd_m)])
-    return LeaderSetup(sc.leader, LeaderSiteParams(k_g=sc.coupling.k_g), ctl.leader_params,
-                       ctl.leader_state.copy(), x0, sc.windows("operator"))
+    rows, live = operator_rows(rs)
+    site = LeaderSiteParams(k_g=sc.coupling.k_g, hand=sc.hand(), hand_live=live)
+    return LeaderSetup(sc.leader, site, ctl.leader_params, ctl.leader_state.copy(), x0, rows)
 
 
 def follower(rs: RunSpec) -> FollowerSetup:

@@ -39,3 +39,20 @@ def window_value(windows, t):
             out0 += windows[i, 2]
             out1 += windows[i, 3]
     return out0, out1
+
+
+@kernel(inline="always")
+def held_value(rows, t):
+    """The 2-vector a sequence of disjoint rows [t_start_s, t_end_s, value_1, value_2], sorted by
+    t_start, holds at time t (on the open interval, as window_value), zero outside them; a pair.
+    A binary search: a recorded signal has one row per exchange tick (10⁵ rows for 100 s)."""
+    lo, hi = 0, rows.shape[0]
+    while lo < hi:   # the first row starting at or after t
+        mid = (lo + hi) // 2
+        if rows[mid, 0] < t:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo > 0 and t < rows[lo - 1, 1]:
+        return rows[lo - 1, 2], rows[lo - 1, 3]
+    return 0.0, 0.0

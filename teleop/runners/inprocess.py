@@ -533,7 +533,7 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
     work_m, work_f = site_workspace(n, sv_m), site_workspace(n, sv_f)
     _start(x_m, L.site, s_f, F.site, link.hold_initial, work_m[0], work_f[0], msg_m, msg_f)
     sub, alive = rs.scenario.run.substeps, True
-    leader = (rs.period_ns, sub, x_m, c_m, L.plant, L.site, L.control, L.tau_h_windows, sv_m, link.d1.compiled(),
+    leader = (rs.period_ns, sub, x_m, c_m, L.plant, L.site, L.control, L.operator_rows, sv_m, link.d1.compiled(),
               imposed["d1"].release_ns, order["d1"], imposed["d1"].unusable, msg_f, msg_m, alive, cursor_m,
               reordered_m, events_m, n_events_m, rec_m, *work_m)
     follower = (rs.period_ns, sub, s_f, c_f, F.plant, F.site, F.control, F.f_e_windows, sv_f, link.d2.compiled(),

@@ -102,7 +102,7 @@ class _Leader(_Site):
     def __init__(self, rs):
         S = system.leader(rs)
         super().__init__(rs, S, S.x0.copy(), exchange.exchanges(rs.scheme)[0],
-                         (S.plant, S.site, S.control, S.tau_h_windows))
+                         (S.plant, S.site, S.control, S.operator_rows))
 
     def outgoing(self, out):
         lsite.outgoing(self.state, self.setup.site, out)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, strategies as st
 
 from teleop.kernels import signals
 
@@ -47,3 +48,19 @@ def test_scenario_operator_windows(test_b):
     assert signals.window_value(w, 33.0) == pytest.approx((4.0, np.pi / 8))
     assert signals.window_value(w, 61.0) == pytest.approx((1.0, np.pi / 6))
     assert signals.window_value(w, 20.0) == (0.0, 0.0)
+
+
+@given(st.lists(st.tuples(st.floats(0.001, 1.0), st.floats(0.0, 1.0), st.floats(-5, 5), st.floats(-5, 5)),
+                min_size=0, max_size=40),
+       st.floats(-1.0, 50.0))
+def test_held_value_is_window_value_on_disjoint_sorted_rows(steps, t):
+    """The binary search finds what the linear scan finds, on rows that a gap may separate."""
+    rows, start = [], 0.0
+    for length, gap, v1, v2 in steps:
+        rows.append([start, start + length, v1, v2])
+        start += length + gap
+    rows = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    assert signals.held_value(rows, t) == signals.window_value(rows, t)
+    for r in rows:   # each row's own start and end: open intervals hold neither
+        assert signals.held_value(rows, r[0]) == signals.window_value(rows, r[0])
+        assert signals.held_value(rows, r[1]) == signals.window_value(rows, r[1])
