@@ -4,6 +4,8 @@
     script           the scenario's τ_h windows (the paper's §4.2; the default)
     replay:RUN_DIR   the operator stream recorded by an earlier run (teleop/operator/stream.py):
                      the same q_d over the same ticks, through the same arm model
+    device:auto      a Linux joystick or gamepad through evdev (teleop/operator/device.py), the
+    device:PATH      first one found or /dev/input/eventN
 
 and those of installed packages, declared in the entry-point group `teleop.operators` naming a
 `SourceKind` whose `open` makes a live source:
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol
 
 from teleop.operator import OperatorError
 from teleop.operator.safety import Sample
@@ -41,7 +43,7 @@ class LiveSource(Protocol):
         """What the person should see or feel this tick (link state, feedback torque); may drop it."""
 
     def close(self) -> None:
-        """Stop reading and release the device or the port."""
+        """Stop reading and release the device or the port (called also when start was not)."""
 
 
 @dataclass(frozen=True)
@@ -51,14 +53,19 @@ class SourceKind:
     name: str
     summary: str        # one line for `teleop operators`
     live: bool          # a person at the controls (a real-time launch only)
-    open: Callable[[str], LiveSource] | None = None   # a live kind: its source for the argument after ':'
+    # A live kind: its source for the argument after ':' and the run's Scenario (its [operator]).
+    open: Callable[[str, Any], LiveSource] | None = None
 
 
 def builtin() -> dict[str, SourceKind]:
+    from teleop.operator import device   # here: it is loaded (and loads evdev) only to open a device
+
     return {k.name: k for k in (
         SourceKind("script", "the scenario's tau_h windows, [operator] windows (the paper's operator)", False),
         SourceKind("replay", "replay:RUN_DIR, the operator stream an earlier run recorded, the same q_d tick by tick",
                    False),
+        SourceKind("device", "device:auto or device:/dev/input/eventN, a Linux joystick or gamepad (evdev)", True,
+                   device.open_source),
     )}
 
 
@@ -93,4 +100,6 @@ def kind_of(source: str, where: str) -> tuple[SourceKind, str]:
         raise OperatorError(f"{where}: the source 'script' takes no argument, got '{source}'")
     if name == "replay" and not arg:
         raise OperatorError(f"{where}: replay needs the run directory, replay:RUN_DIR")
+    if name == "device" and not arg:
+        raise OperatorError(f"{where}: device needs a device, device:auto or device:/dev/input/eventN")
     return known[name], arg

@@ -35,6 +35,7 @@ from teleop.link import exchange
 from teleop.link import supervision as sv
 from teleop.net import pacing, security, transport, wire
 from teleop.net.keys import Keys
+from teleop.operator import live
 from teleop.net.security import CLOCK_SKEW_NS, RATE_PER_PERIOD, STATUS_RATE_HZ
 from teleop.recording import RerunSink, add_rerun_args
 from teleop.results import trajectory
@@ -79,6 +80,7 @@ class _Site:
     name: str
     other: str
     inbound: str
+    hands = None   # the leader's live operator (teleop/operator/live.py), read before each tick
 
     def __init__(self, rs, setup, state, exchange_fn, static):
         self.rs, self.setup, self.state, self.c = rs, setup, state, setup.c0.copy()
@@ -439,11 +441,17 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
     name, run_id, put = cfg.site, cfg.run_id, outlet.put
     recorder, events, status = outputs.rows, outputs.events, ports.status
+    hands = site.hands
+    if hands is not None:
+        hands.start(lambda: (time.perf_counter_ns() - mono0) * 1e-9)
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
         t0 = exchange.tick_time(j, period_ns)
         if realtime:
             counters.lateness_ns.append(pacing.pace(mono0 + t_ns))
+        if hands is not None:
+            state = int(sv.link_state(site.sup))
+            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state)
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, time.time_ns(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))
@@ -489,6 +497,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
     link_setup = system.link(rs)
     site = _Leader(rs) if cfg.site == "leader" else _Follower(rs)
+    if cfg.site == "leader":
+        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out)
     prof = link_setup.delay(site.inbound).compiled()
     security.warn_if_insecure(cfg.site, cfg.secure is None)   # the input is valid: the run will start
     _warm_up(site, rs, prof)
@@ -515,6 +525,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
         outcome = "terminated"
         raise
     finally:
+        if site.hands is not None:
+            site.hands.close()   # the device or page released, the operator stream written
         outputs.close(cfg, rs, site, outcome, counters, rejects, meta)
     return 0
 

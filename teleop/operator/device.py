@@ -1,0 +1,125 @@
+"""A Linux joystick or gamepad as the operator's source, through evdev: `device:/dev/input/eventN`
+or `device:auto` (the first input device with a stick and a right shoulder button).
+
+`PadState` turns the kernel's input events into the standard gamepad layout the console's
+Gamepad API gives too, so one [operator] mapping serves both:
+
+    axes     0 ABS_X, 1 ABS_Y (left stick), 2 ABS_RX, 3 ABS_RY (right stick), each scaled from the
+             device's [min, max] to [−1, 1] (pushed forward or left reads −1, as in the browser)
+    buttons  the standard order: 0 A (BTN_SOUTH), 1 B (BTN_EAST), 2 X, 3 Y, 4 BTN_TL, 5 BTN_TR,
+             6 BTN_TL2, 7 BTN_TR2, 8 BTN_SELECT, 9 BTN_START, 10 BTN_THUMBL, 11 BTN_THUMBR,
+             12-15 the d-pad (up, down, left, right, from ABS_HAT0X/Y), 16 BTN_MODE
+
+A sample is complete at each SYN_REPORT (the kernel's end of one report). The reader thread keeps
+only the newest; an unplugged device ends the thread, so the samples stop and the input timeout
+takes the hands off. The device renders no force feedback from here.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Callable
+
+from teleop.operator import OperatorError
+from teleop.operator.safety import Sample
+
+EV_SYN, EV_KEY, EV_ABS, SYN_REPORT = 0, 1, 3, 0
+ABS_X, ABS_Y, ABS_RX, ABS_RY, ABS_HAT0X, ABS_HAT0Y = 0, 1, 3, 4, 16, 17
+AXES = (ABS_X, ABS_Y, ABS_RX, ABS_RY)
+# X and Y by the codes pads emit for them (0x133 BTN_X, 0x134 BTN_Y; newer headers name them
+# BTN_NORTH and BTN_WEST): the standard layout's buttons[2] and [3].
+BUTTONS = {0x130: 0, 0x131: 1, 0x133: 2, 0x134: 3, 0x136: 4, 0x137: 5, 0x138: 6, 0x139: 7,
+           0x13a: 8, 0x13b: 9, 0x13d: 10, 0x13e: 11, 0x13c: 16}
+N_BUTTONS = 17
+BTN_TR = 0x137
+
+
+@dataclass
+class PadState:
+    """The device's axes and buttons as the events left them. ranges: ABS code -> (min, max)."""
+
+    ranges: dict[int, tuple[int, int]]
+    enable_button: int
+    axes: list[float] = field(default_factory=lambda: [0.0] * len(AXES))
+    buttons: list[bool] = field(default_factory=lambda: [False] * N_BUTTONS)
+
+    def apply(self, t_s: float, type_: int, code: int, value: int) -> Sample | None:
+        """One event; at a SYN_REPORT, the sample it completes, stamped t_s."""
+        if type_ == EV_ABS and code in AXES and code in self.ranges:
+            lo, hi = self.ranges[code]
+            self.axes[AXES.index(code)] = min(1.0, max(-1.0, 2.0 * (value - lo) / (hi - lo) - 1.0))
+        elif type_ == EV_ABS and code in (ABS_HAT0X, ABS_HAT0Y):
+            first = 14 if code == ABS_HAT0X else 12      # left/right, up/down
+            self.buttons[first], self.buttons[first + 1] = value < 0, value > 0
+        elif type_ == EV_KEY and code in BUTTONS:
+            self.buttons[BUTTONS[code]] = value != 0    # 1 pressed, 2 auto-repeat, 0 released
+        elif type_ == EV_SYN and code == SYN_REPORT:
+            buttons = tuple(self.buttons)
+            return Sample(t_s, tuple(self.axes), buttons, buttons[self.enable_button]
+                          if self.enable_button < N_BUTTONS else False)
+        return None
+
+
+class EvdevSource:
+    """The device at `path` ("auto": found), read on a thread of its own."""
+
+    def __init__(self, path: str, enable_button: int):
+        import evdev   # here: the one module that speaks evdev, loaded only for a device source
+
+        self._evdev = evdev
+        self.path = _find_pad(evdev) if path == "auto" else path
+        try:
+            self.device = evdev.InputDevice(self.path)
+        except OSError as exc:
+            raise OperatorError(f"device:{path}: cannot open {self.path} ({exc.strerror})") from None
+        caps = self.device.capabilities(absinfo=True)
+        ranges = {code: (info.min, info.max) for code, info in caps.get(EV_ABS, []) if code in AXES and info.max > info.min}
+        if ABS_X not in ranges or ABS_Y not in ranges:
+            self.device.close()
+            raise OperatorError(f"device:{path}: {self.path} ({self.device.name}) has no stick (ABS_X, ABS_Y)")
+        self.pad = PadState(ranges, enable_button)
+        self.newest: Sample | None = None
+        self.thread: threading.Thread | None = None
+
+    def start(self, clock: Callable[[], float]) -> None:
+        def read():
+            try:
+                for ev in self.device.read_loop():
+                    sample = self.pad.apply(clock(), ev.type, ev.code, ev.value)
+                    if sample is not None:
+                        self.newest = sample
+            except OSError:   # unplugged, or closed by close(): no more samples
+                pass
+
+        self.thread = threading.Thread(target=read, name="operator-device", daemon=True)
+        self.thread.start()
+
+    def poll(self) -> Sample | None:
+        sample, self.newest = self.newest, None
+        return sample
+
+    def show(self, status: dict) -> None:
+        pass   # no force feedback rendered on the device (module docstring)
+
+    def close(self) -> None:
+        self.device.close()
+        if self.thread is not None:
+            self.thread.join(timeout=1.0)
+
+
+def _find_pad(evdev) -> str:
+    for path in evdev.list_devices():
+        dev = evdev.InputDevice(path)
+        try:
+            caps = dev.capabilities()
+            if {ABS_X, ABS_Y} <= set(caps.get(EV_ABS, [])) and BTN_TR in caps.get(EV_KEY, []):
+                return path
+        finally:
+            dev.close()
+    raise OperatorError("device:auto: no joystick or gamepad (a stick and a right shoulder button) in /dev/input")
+
+
+def open_source(arg: str, sc) -> EvdevSource:
+    """The source of `device:ARG` for the run's Scenario sc (its mapping's enable button)."""
+    return EvdevSource(arg, sc.operator_mapping().enable_button)

@@ -1,0 +1,66 @@
+"""A live source at the leader's ticks: each tick its newest sample goes through the safety rules
+and the mapping into the q_d row the leader's tick reads (leader_site/site.py), and the tick is
+added to the run's operator stream (teleop/operator/stream.py).
+
+The source reads its device or page on a thread of its own and hands over only its newest sample
+(`LiveSource.poll`, one reference swapped under the GIL: no lock on the tick's path). The tick
+costs a poll, the safety step, the mapping, the arm's torque for the record and eleven appends:
+microseconds against the 1 ms period.
+"""
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from teleop.operator import sources, stream
+from teleop.operator.hand import hand_torque
+from teleop.operator.safety import Safety, command
+from teleop.operator.sources import LiveSource
+
+
+class LiveOperator:
+    def __init__(self, source: LiveSource, sc, rows: np.ndarray, out: Path):
+        """sc: the run's Scenario (its [operator] mapping, arm and timeout); rows: the leader's
+        (1, 4) q_d row, rewritten in place each tick; out: the stream file."""
+        if rows.shape != (1, 4):
+            raise ValueError(f"a live source drives one q_d row, got rows of shape {rows.shape}")
+        self.source, self.rows = source, rows
+        self.mapping, self.hand = sc.operator_mapping(), sc.hand()
+        self.safety = Safety(sc.operator.timeout_s)
+        self.writer = stream.StreamWriter(out)
+        self.clock: Callable[[], float] | None = None
+
+    def start(self, clock: Callable[[], float]) -> None:
+        """clock(): the leader's time [s] now, the time of the tick it is in."""
+        self.clock = clock
+        self.source.start(clock)
+
+    def tick(self, t_s: float, link_stopped: bool, link_state: str, x: np.ndarray) -> None:
+        """Before the leader's tick at t_s: its q_d from the newest input; x: the device's state
+        [q_m, q̇_m] at t_s."""
+        sample = self.source.poll()
+        if sample is not None:
+            self.safety.offer(sample)
+        hands = self.safety.step(self.clock(), link_stopped)
+        q_d = command(hands, self.mapping)
+        self.rows[0, 2], self.rows[0, 3] = q_d
+        tau_h = hand_torque(self.hand, q_d, (x[0], x[1]), (x[2], x[3]))[0]
+        self.writer.add(t_s, hands, q_d, tau_h)
+        self.source.show({"t_s": t_s, "link": link_state, "engaged": hands.engaged, "reason": hands.reason,
+                          "q_d": q_d, "tau_h": tau_h})
+
+    def close(self) -> None:
+        try:
+            self.source.close()
+        finally:
+            self.writer.close()
+
+
+def open_for(sc, rows: np.ndarray, out_dir: Path) -> LiveOperator | None:
+    """The run's live operator, writing out_dir/operator.parquet; None when the source is the
+    script or a replay (nothing to read while the run goes)."""
+    kind, arg = sources.kind_of(sc.operator.source, f"{sc.source}: [operator] source")
+    if not kind.live:
+        return None
+    return LiveOperator(kind.open(arg, sc), sc, rows, Path(out_dir) / stream.FILE_NAME)
