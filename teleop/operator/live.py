@@ -45,7 +45,9 @@ class LiveOperator:
         hands = self.safety.step(self.clock(), link_stopped)
         q_d = command(hands, self.mapping)
         self.rows[0, 2], self.rows[0, 3] = q_d
-        tau_h = hand_torque(self.hand, q_d, (x[0], x[1]), (x[2], x[3]))[0]
+        # The torque as written (py_func): a compiled call from Python costs more than the rest of
+        # the tick, and the same IEEE operations give the leader tick's own value.
+        tau_h = hand_torque.py_func(self.hand, q_d, (float(x[0]), float(x[1])), (float(x[2]), float(x[3])))[0]
         self.writer.add(t_s, hands, q_d, tau_h)
         self.source.show({"t_s": t_s, "link": link_state, "engaged": hands.engaged, "reason": hands.reason,
                           "q_d": q_d, "tau_h": tau_h})
