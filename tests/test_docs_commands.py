@@ -252,7 +252,7 @@ def run_documented(command: str, ws: Workspace) -> subprocess.CompletedProcess |
         assert command in (ROOT / "docs" / "studies.md").read_text(), f"`{command}`: no rule to run it outside docs/studies.md"
         assert marker in (ROOT / where).read_text(), f"`{command}`: {where} no longer runs docs/studies.md"
         return f"covered: run shortened, in order with the page's other study commands ({where})"
-    elif sub not in ("check", "schemes", "compile"):
+    elif sub not in ("check", "schemes", "operators", "compile"):
         raise AssertionError(f"`{command}`: no rule to run `teleop {sub}` here")
     return _ok(teleop(*args[1:], env=env))
 

@@ -62,10 +62,11 @@ def coriolis_bound(sc: Scenario, n: int = 361) -> float:
 
 def tau_h_bound(sc: Scenario) -> tuple[float, str]:
     """τ̄_h, the bound on ‖τ_h‖ the δ_m condition uses, and where it comes from: the script
-    source's largest window, or the clamp every live source applies (teleop/operator/hand.py)."""
+    source's largest window, or the clamp of the arm model every other source drives through
+    (a replay, a device, a plug-in: teleop/operator/hand.py)."""
     if sc.operator.source == "script":
         return float(np.max(np.linalg.norm(sc.windows("operator")[:, 2:], axis=1), initial=0.0)), "the largest window"
-    return sc.operator.tau_max_Nm, "the live source's clamp, [operator] tau_max_Nm"
+    return sc.operator.tau_max_Nm, "the arm model's clamp, [operator] tau_max_Nm"
 
 
 def conditions(sc: Scenario, setting: str, T1: float, T2: float) -> list[Condition]:
@@ -105,8 +106,9 @@ def format_table(sc: Scenario, cases: list[str], settings: list[str]) -> str:
                 lines.append(f"{case:<11}{setting:<4}{T1:>6.3g}{T2:>6.3g}{a_m:>8.4g}{a_s:>8.4g}  {c.name:<58}"
                              f"{c.lhs:>10.4g}{c.rhs:>10.4g}{c.margin:>+11.4g}  {'yes' if c.holds else 'NO'}")
     bound, where = tau_h_bound(sc)
-    lines.append(f"tau_h_bar = {bound:.4g} N m: operator source '{sc.operator.source}', {where}; a live source "
-                 f"(console, device, replay) guarantees ||tau_h|| <= {sc.operator.tau_max_Nm:.4g} N m (its clamp).")
+    lines.append(f"tau_h_bar = {bound:.4g} N m: operator source '{sc.operator.source}', {where}; every source but "
+                 f"the script (a replay, a device, a plug-in) guarantees ||tau_h|| <= {sc.operator.tau_max_Nm:.4g} N m "
+                 "(the arm model's clamp).")
     lines.append("The δ conditions are sufficient only, with the assumed bounds of [certificate]; "
                  "the paper's δ are far lower because the networks compensate (§3).")
     return "\n".join(lines)

@@ -51,11 +51,11 @@ def test_a_live_source_s_clamp_is_the_tau_h_bound_check_states(test_b):
 
     script, where = stability.tau_h_bound(test_b)
     assert (script, where) == (pytest.approx(float(np.hypot(4.0, np.pi / 4))), "the largest window")
-    live = scenario.load(test_b.source, ["operator.source=console", "operator.tau_max_Nm=2.5"])
+    live = scenario.load(test_b.source, ["operator.source=device:auto", "operator.tau_max_Nm=2.5"])
     assert stability.tau_h_bound(live)[0] == 2.5
     rhs = {s.name: s.rhs for s in stability.conditions(test_b, "B", 0.8, 0.4)}
     live_rhs = {s.name: s.rhs for s in stability.conditions(live, "B", 0.8, 0.4)}
     delta_m = next(n for n in rhs if n.startswith("lmin(delta_m)"))
     assert live_rhs[delta_m] - rhs[delta_m] == pytest.approx(2.5 - script)
-    assert "tau_h_bar = 2.5 N m: operator source 'console', the live source's clamp" in \
+    assert "tau_h_bar = 2.5 N m: operator source 'device:auto', the arm model's clamp" in \
         stability.format_table(live, ["s2"], ["B"])
