@@ -264,10 +264,14 @@ class _Supervisor:
         rs = self.rs
         rows_path = self.stage / "follower" / "rows.f64"
         row_bytes = trajectory.width(rs.scheme, "follower") * 8
+        console_url, console_told = self.stage / "leader" / "console.url", False
         while True:
             for c in self.children:
                 c.poll()
             self.events.poll()
+            if not console_told and console_url.exists():   # the leader serves the operator's console
+                console_told = True
+                _say(self.progress, f"the operator's console: {console_url.read_text().strip()}")
             if self._restart_proxy():
                 continue
             failed = [c for c in self.children if c.status not in (None, 0)]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 from teleop.operator import OperatorError
@@ -120,6 +121,6 @@ def _find_pad(evdev) -> str:
     raise OperatorError("device:auto: no joystick or gamepad (a stick and a right shoulder button) in /dev/input")
 
 
-def open_source(arg: str, sc) -> EvdevSource:
+def open_source(arg: str, sc, out_dir: Path) -> EvdevSource:
     """The source of `device:ARG` for the run's Scenario sc (its mapping's enable button)."""
     return EvdevSource(arg, sc.operator_mapping().enable_button)

@@ -8,6 +8,7 @@ costs a poll, the safety step, the mapping, the arm's torque for the record and 
 microseconds against the 1 ms period.
 """
 
+import math
 from pathlib import Path
 from typing import Callable
 
@@ -30,15 +31,19 @@ class LiveOperator:
         self.safety = Safety(sc.operator.timeout_s)
         self.writer = stream.StreamWriter(out)
         self.clock: Callable[[], float] | None = None
+        self.period_s = 1.0 / sc.run.exchange_hz
+        self.t_terrain_s = sc.follower.t_terrain_s
+        self.pose = [0.0, 0.0, 0.0]   # the follower's pose as the leader sees it: its delivered velocity integrated
 
     def start(self, clock: Callable[[], float]) -> None:
         """clock(): the leader's time [s] now, the time of the tick it is in."""
         self.clock = clock
         self.source.start(clock)
 
-    def tick(self, t_s: float, link_stopped: bool, link_state: str, x: np.ndarray) -> None:
+    def tick(self, t_s: float, link_stopped: bool, link_state: str, x: np.ndarray, remote: np.ndarray) -> None:
         """Before the leader's tick at t_s: its q_d from the newest input; x: the device's state
-        [q_m, q̇_m] at t_s."""
+        [q_m, q̇_m] at t_s; remote: what the leader's law used of the follower at the last tick
+        (teleop/kernels/body.py: [z_s, ...], z_s the follower's velocity (v, ω) as delivered)."""
         sample = self.source.poll()
         if sample is not None:
             self.safety.offer(sample)
@@ -49,8 +54,14 @@ class LiveOperator:
         # the tick, and the same IEEE operations give the leader tick's own value.
         tau_h = hand_torque.py_func(self.hand, q_d, (float(x[0]), float(x[1])), (float(x[2]), float(x[3])))[0]
         self.writer.add(t_s, hands, q_d, tau_h)
+        v, w = float(remote[0]), float(remote[1])
+        if v == v and w == w:   # not NaN (nothing delivered yet reads zero)
+            px, py, phi = self.pose
+            self.pose = [px + v * math.cos(phi) * self.period_s, py + v * math.sin(phi) * self.period_s,
+                         phi + w * self.period_s]
         self.source.show({"t_s": t_s, "link": link_state, "engaged": hands.engaged, "reason": hands.reason,
-                          "q_d": q_d, "tau_h": tau_h})
+                          "q_d": q_d, "tau_h": tau_h, "v": (v, w), "pose": tuple(self.pose),
+                          "terrain": "before" if t_s < self.t_terrain_s else "after"})
 
     def close(self) -> None:
         try:
@@ -65,4 +76,4 @@ def open_for(sc, rows: np.ndarray, out_dir: Path) -> LiveOperator | None:
     kind, arg = sources.kind_of(sc.operator.source, f"{sc.source}: [operator] source")
     if not kind.live:
         return None
-    return LiveOperator(kind.open(arg, sc), sc, rows, Path(out_dir) / stream.FILE_NAME)
+    return LiveOperator(kind.open(arg, sc, Path(out_dir)), sc, rows, Path(out_dir) / stream.FILE_NAME)

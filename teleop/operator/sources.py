@@ -4,11 +4,13 @@
     script           the scenario's τ_h windows (the paper's §4.2; the default)
     replay:RUN_DIR   the operator stream recorded by an earlier run (teleop/operator/stream.py):
                      the same q_d over the same ticks, through the same arm model
+    console          the web console in the operator's browser (teleop/operator/console.py),
+    console:PORT     on a free port or PORT of 127.0.0.1
     device:auto      a Linux joystick or gamepad through evdev (teleop/operator/device.py), the
     device:PATH      first one found or /dev/input/eventN
 
 and those of installed packages, declared in the entry-point group `teleop.operators` naming a
-`SourceKind` whose `open` makes a live source:
+`SourceKind` whose `open(arg, scenario, run_dir)` makes a live source:
 
     [project.entry-points."teleop.operators"]
     mypad = "mypad:SOURCE"
@@ -21,6 +23,7 @@ with one is a real-time launch. script and replay need no person: `teleop simula
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from importlib.metadata import entry_points
 from typing import Any, Callable, Protocol
 
@@ -53,17 +56,20 @@ class SourceKind:
     name: str
     summary: str        # one line for `teleop operators`
     live: bool          # a person at the controls (a real-time launch only)
-    # A live kind: its source for the argument after ':' and the run's Scenario (its [operator]).
-    open: Callable[[str, Any], LiveSource] | None = None
+    # A live kind: its source for the argument after ':', the run's Scenario (its [operator]) and
+    # the leader's run directory (where it may leave what the person needs: the console's URL).
+    open: Callable[[str, Any, Path], LiveSource] | None = None
 
 
 def builtin() -> dict[str, SourceKind]:
-    from teleop.operator import device   # here: it is loaded (and loads evdev) only to open a device
+    from teleop.operator import console, device   # here: they import sources' types
 
     return {k.name: k for k in (
         SourceKind("script", "the scenario's tau_h windows, [operator] windows (the paper's operator)", False),
         SourceKind("replay", "replay:RUN_DIR, the operator stream an earlier run recorded, the same q_d tick by tick",
                    False),
+        SourceKind("console", "console or console:PORT, the web console: keyboard, pointer stick, gamepad (a "
+                   "browser on this machine)", True, console.open_source),
         SourceKind("device", "device:auto or device:/dev/input/eventN, a Linux joystick or gamepad (evdev)", True,
                    device.open_source),
     )}

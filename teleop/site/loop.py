@@ -436,7 +436,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     if link_setup.hold_initial:
         site.initial_remote(held)
     # used: what the controller uses (supervision; teleop/kernels/body.py); body: the message body
-    used, ev, body = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
+    used, ev, body = np.zeros(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
     site.outgoing(body)     # the state at t_0; each exchange writes the next one
     arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))  # delivered this tick: seq, t, body
     name, run_id, put = cfg.site, cfg.run_id, outlet.put
@@ -451,7 +451,7 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
             counters.lateness_ns.append(pacing.pace(mono0 + t_ns))
         if hands is not None:
             state = int(sv.link_state(site.sup))
-            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state)
+            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used)
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, time.time_ns(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))

@@ -45,7 +45,7 @@ def test_each_tick_writes_q_d_into_the_row_and_the_stream(tmp_path):
         now[0] = j * 1e-3
         if enable is not None:
             src.next = Sample(now[0], forward, (False,) * 5 + (enable,), enable)
-        op.tick(now[0], stopped, "safe_stop" if stopped else "ok", x)
+        op.tick(now[0], stopped, "safe_stop" if stopped else "ok", x, np.array([0.5, 0.0]))
         if j == 1:
             assert tuple(rows[0, 2:]) == (1.0, 0.0)     # engaged: full forward's q_d
     assert tuple(rows[0, 2:]) == (0.0, 0.0)             # the stop took the hands off; held enable does not restart
