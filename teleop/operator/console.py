@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import json
+import math
 import secrets
 import threading
 import time
@@ -47,7 +48,7 @@ class ConsoleSource:
         self.enable_button = enable_button
         self.token = secrets.token_urlsafe(24)
         self.newest: Sample | None = None
-        self.status: dict = {"link": "ok", "engaged": False, "reason": "no input"}
+        self.status: dict | None = None         # the leader's newest (LiveOperator.tick), none before its first tick
         self.latency_ms: float = float("nan")   # the newest input's page clock to its arrival
         self.controller = None                  # the controlling WebSocket
         self.clients: set = set()
@@ -101,10 +102,10 @@ class ConsoleSource:
         app.router.add_get("/", self._index)
         app.router.add_get("/page/{name}", self._file)
         app.router.add_get("/ws", self._socket)
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
         try:
             self._loop.run_until_complete(self._runner.setup())
-            site = web.TCPSite(self._runner, self.host, self.port, shutdown_timeout=1.0)
+            site = web.TCPSite(self._runner, self.host, self.port)
             self._loop.run_until_complete(site.start())
             self.port = site._server.sockets[0].getsockname()[1]
         except OSError as exc:
@@ -148,7 +149,7 @@ class ConsoleSource:
         html = (PAGE / "index.html").read_text().replace("{{TOKEN}}", self.token)
         return web.Response(text=html, content_type="text/html",
                             headers={"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
-                                     "Content-Security-Policy": "default-src 'self'; connect-src "
+                                     "Content-Security-Policy": "default-src 'self'; img-src data:; connect-src "
                                      + " ".join(o.replace("http", "ws") for o in sorted(self._origins))})
 
     async def _file(self, request):
@@ -200,8 +201,9 @@ class ConsoleSource:
     async def _broadcast(self) -> None:
         while True:
             await asyncio.sleep(1.0 / STATUS_HZ)
-            if self.clients:
-                text = json.dumps({"kind": "status", **self.status, "latency_ms": self.latency_ms})
+            status, latency = self.status, self.latency_ms
+            if self.clients and status is not None:
+                text = json.dumps({"kind": "status", **status, "latency_ms": latency if math.isfinite(latency) else None})
                 for ws in list(self.clients):
                     if not ws.closed:
                         await ws.send_str(text)

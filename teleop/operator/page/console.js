@@ -114,7 +114,7 @@ socket.addEventListener("message", (ev) => {
   $("hands").textContent = m.engaged ? "on: driving" : `off (${m.reason})`;
   $("speed").textContent = `${m.v[0].toFixed(2)} m/s, ${m.v[1].toFixed(2)} rad/s`;
   $("torque").textContent = `${torque.toFixed(2)} N m`;
-  $("latency").textContent = Number.isFinite(m.latency_ms) ? `${m.latency_ms.toFixed(1)} ms` : "-";
+  $("latency").textContent = m.latency_ms === null ? "-" : `${m.latency_ms.toFixed(1)} ms`;
   $("terrain").textContent = m.terrain === "before" ? "first terrain (μ_c 0.7)" : "second terrain (μ_c 0.4)";
   $("time").textContent = `${m.t_s.toFixed(1)} s`;
   const p = m.pose;
