@@ -6,6 +6,7 @@ at 1 kHz by a thread of the test, on a device state and a delivered velocity the
 import base64
 import http.client
 import math
+import re
 import threading
 import time
 import urllib.error
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from playwright.sync_api import sync_playwright
+from playwright.sync_api import expect, sync_playwright
 
 import waits
 from teleop.config import scenario
@@ -106,8 +107,8 @@ def open_page(browser):
 
 
 def _shows(page, element_id, prefix):
-    page.wait_for_function(f"document.getElementById('{element_id}').textContent.startsWith('{prefix}')",
-                           timeout=10_000)
+    """Wait until the element's text starts with prefix (a selector: the page's policy forbids eval)."""
+    expect(page.locator(f"#{element_id}")).to_have_text(re.compile("^" + re.escape(prefix)), timeout=10_000)
 
 
 def test_hold_w_drives_forward_and_release_lets_go_at_once(open_page, leader):
@@ -223,3 +224,4 @@ def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(leader):
 
     assert upgrade("http://evil.example") == 403
     assert upgrade(f"http://127.0.0.1:{leader.source.port}") == 101
+
