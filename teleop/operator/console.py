@@ -38,6 +38,9 @@ PAGE = Path(__file__).with_name("page")
 FILES = {"console.js": "application/javascript", "console.css": "text/css"}
 STATUS_HZ = 30.0
 MAX_MESSAGE = 4096        # bytes: an input message is ~100
+# A socket whose page answers no ping for half of this is closed, freeing the controlling seat
+# (its hands came off by the input timeout long before): long enough for a loaded machine.
+HEARTBEAT_S = 5.0
 
 
 class ConsoleSource:
@@ -165,7 +168,7 @@ class ConsoleSource:
 
         if request.headers.get("Origin") not in self._origins:
             raise web.HTTPForbidden(text="foreign origin")
-        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=1.0)
+        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=HEARTBEAT_S)
         await ws.prepare(request)
         self.clients.add(ws)
         if self.controller is None:
