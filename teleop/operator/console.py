@@ -110,7 +110,7 @@ class ConsoleSource:
             self._loop.run_until_complete(self._runner.setup())
             site = web.TCPSite(self._runner, self.host, self.port)
             self._loop.run_until_complete(site.start())
-            self.port = site._server.sockets[0].getsockname()[1]
+            self.port = self._runner.addresses[0][1]
         except OSError as exc:
             self._error = exc.strerror or exc
             self._ready.set()
@@ -136,6 +136,7 @@ class ConsoleSource:
 
     @property
     def _require_token(self):
+        """The middleware that answers 403 to any request without the token."""
         from aiohttp import web
 
         @web.middleware

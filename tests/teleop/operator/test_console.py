@@ -7,6 +7,7 @@ import base64
 import http.client
 import math
 import re
+import socket
 import threading
 import time
 import urllib.error
@@ -19,7 +20,7 @@ from playwright.sync_api import expect, sync_playwright
 
 import waits
 from teleop.config import scenario
-from teleop.operator import console
+from teleop.operator import OperatorError, console
 from teleop.operator.live import LiveOperator
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -225,3 +226,14 @@ def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(leader):
     assert upgrade("http://evil.example") == 403
     assert upgrade(f"http://127.0.0.1:{leader.source.port}") == 101
 
+
+
+def test_a_port_in_use_is_one_line_naming_it(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(OperatorError, match=f"console: cannot serve on 127.0.0.1:{port}"):
+            console.open_source(str(port), SC, tmp_path)
+    with pytest.raises(OperatorError, match="console:x: the port must be a number"):
+        console.open_source("x", SC, tmp_path)
