@@ -8,6 +8,8 @@ import http.client
 import math
 import re
 import socket
+import subprocess
+import sys
 import threading
 import time
 import urllib.error
@@ -15,12 +17,13 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from playwright.sync_api import expect, sync_playwright
 
 import waits
 from teleop.config import scenario
-from teleop.operator import OperatorError, console
+from teleop.operator import OperatorError, console, stream
 from teleop.operator.live import LiveOperator
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -237,3 +240,38 @@ def test_a_port_in_use_is_one_line_naming_it(tmp_path):
             console.open_source(str(port), SC, tmp_path)
     with pytest.raises(OperatorError, match="console:x: the port must be a number"):
         console.open_source("x", SC, tmp_path)
+
+
+FIGURE = ROOT / "docs" / "figures" / "console.png"
+
+
+def test_a_real_run_driven_from_the_page(open_page, tmp_path):
+    """A real-time launch with the console: W held 3 s drives the follower past 0.4 m/s, and
+    released, the follower falls below 0.2 m/s within 3 s; the page's screenshot goes to docs/."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "teleop.apps.cli", "launch", str(ROOT / "scenarios" / "test_b.toml"), "--case", "s0",
+           "--duration", "12", "--operator", "console", "--set", "operator.timeout_s=0.3", "--rerun", "off",
+           "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url_file = waits.until(lambda: next(iter(tmp_path.glob(".run.partial-*/leader/console.url")), None), 120.0,
+                               "the console's URL", procs=[proc])
+        page = open_page(url_file.read_text().strip())
+        page.wait_for_selector("text=You control the robot.", timeout=30_000)
+        _shows(page, "hands", "off (released)")
+        page.keyboard.down("KeyW")
+        _shows(page, "hands", "on")
+        page.wait_for_timeout(3000)   # the hold itself is the test's input: 3 s of W
+        page.screenshot(path=str(FIGURE))
+        page.keyboard.up("KeyW")
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    ops = pq.read_table(out / "leader" / stream.FILE_NAME).to_pydict()
+    engaged = np.array(ops["engaged"])
+    first, last = np.flatnonzero(engaged)[[0, -1]]
+    v = np.load(out / "trajectory.npz")["v_s"][:, 0]
+    assert last - first > 2500, "W held about 3 s"
+    assert v[first:last + 1].max() > 0.4
+    assert np.abs(v[last + 3000:]).max() < 0.2 if last + 3000 < len(v) else False, "no 3 s left after the release"
