@@ -13,12 +13,12 @@ TEST_B = str(ROOT / "scenarios" / "test_b.toml")
 def test_operators_lists_every_source(capsys):
     assert main(["operators"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [ln.split()[0] for ln in lines] == ["script", "replay", "device"]
-    assert "live" in lines[2].split()[1] and "simulate" in lines[0]
+    assert [ln.split()[0] for ln in lines] == ["script", "replay", "console", "device"]
+    assert all(ln.split()[1] == "live" for ln in lines[2:]) and "simulate" in lines[0]
 
 
 @pytest.mark.parametrize("command, source, words", [
-    ("simulate", "console2", ["--operator: unknown operator source 'console2'", "known: script, replay, device"]),
+    ("simulate", "console2", ["--operator: unknown operator source 'console2'", "known: script, replay, console, device"]),
     ("simulate", "device:auto", ["teleop simulate takes script or replay:RUN_DIR"]),
     ("simulate", "replay:/nonexistent/run", ["replay:/nonexistent/run: no operator stream there"]),
     ("launch", "device:auto", ["a live source needs --clock realtime"]),

@@ -58,4 +58,4 @@ def test_a_device_source_needs_a_device():
         sources.kind_of("device", "--operator")
     kind, arg = sources.kind_of("device:/dev/input/event99", "--operator")
     with pytest.raises(OperatorError, match=r"device:/dev/input/event99: cannot open /dev/input/event99"):
-        kind.open(arg, scenario.load(ROOT / "scenarios" / "paper.toml"))
+        kind.open(arg, scenario.load(ROOT / "scenarios" / "paper.toml"), ROOT)
