@@ -19,6 +19,7 @@ LEVELS = (
     ("teleop.errors",),                                # the errors every program reports (imports nothing)
     ("teleop.kernels",),                               # Numba set-up, signals, FLNN
     ("teleop.host",),                                  # the host's facts: usable CPUs, CPU pressure, steal
+    ("teleop.operator",),                              # the operator's arm model, axis mapping, safety rules
     ("leader_site", "follower_site", "netem"),         # plants, controllers, ticks; delay, loss, release
     ("teleop.link",),                                  # exchange tick, supervision, Kalman bridge
     ("teleop.config",),                                # scenario, stability

@@ -38,6 +38,7 @@ from teleop.link import supervision as sv
 from teleop.net import pacing, process, security, transport, wire
 from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
+from teleop.operator import live
 from teleop.net.security import CLOCK_SKEW_NS, RATE_PER_PERIOD, STATUS_RATE_HZ
 from teleop.recording import RerunSink, add_rerun_args
 from teleop.results import record, trajectory
@@ -86,6 +87,7 @@ class _Site:
     name: str
     other: str
     inbound: str
+    hands = None   # the leader's live operator (teleop/operator/live.py), read before each tick
 
     def __init__(self, rs, setup, state, exchange_fn, static):
         self.rs, self.setup, self.state, self.c = rs, setup, state, setup.c0.copy()
@@ -109,7 +111,7 @@ class _Leader(_Site):
     def __init__(self, rs):
         S = system.leader(rs)
         super().__init__(rs, S, S.x0.copy(), exchange.exchanges(rs.scheme)[0],
-                         (S.plant, S.site, S.control, S.tau_h_windows))
+                         (S.plant, S.site, S.control, S.operator_rows))
 
     def outgoing(self, out):
         lsite.outgoing(self.state, self.setup.site, out)
@@ -515,16 +517,22 @@ def _ticks(cfg: SiteConfig, rs, site: _Site, link_setup, prof, ports: _Ports, ou
     if link_setup.hold_initial:
         site.initial_remote(held)
     # used: what the controller uses (supervision; teleop/kernels/body.py); body: the message body
-    used, ev, body = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
+    used, ev, body = np.zeros(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
     site.outgoing(body)     # the state at t_0; each exchange writes the next one
     name, run_id, put, now = cfg.site, cfg.run_id, outlet.put, clock.now_ns
     recorder, events, status, timing = outputs.rows, outputs.events, ports.status, outputs.timing
+    hands = site.hands
+    if hands is not None:
+        hands.start(lambda: (time.perf_counter_ns() - mono0) * 1e-9)
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
         t0 = exchange.tick_time(j, period_ns)
         if realtime:
             timing.row()[0] = pacing.pace(mono0 + t_ns)
             timing.commit()
+        if hands is not None:
+            state = int(sv.link_state(site.sup))
+            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used)
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, now(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))
@@ -577,6 +585,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
     link_setup = system.link(rs)
     site = _Leader(rs) if cfg.site == "leader" else _Follower(rs)
+    if cfg.site == "leader":
+        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out)
     prof = link_setup.delay(site.inbound).compiled()
     security.warn_if_insecure(cfg.site, cfg.secure is None)   # the input is valid: the run will start
     _warm_up(site, rs, prof)
@@ -611,6 +621,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
         outcome = f"failed: internal error: {describe(exc)}"
         raise
     finally:
+        if site.hands is not None:
+            site.hands.close()   # the device or page released, the operator stream written
         outputs.close(cfg, rs, site, outcome, counters, rejects, meta)
     return 0
 
