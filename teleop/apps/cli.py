@@ -94,10 +94,10 @@ def _check_operator(args, sc, simulate: bool) -> None:
     if kind.name == "replay":
         stream.find(arg)
     if kind.live and simulate:
-        raise ValueError(f"{where} {sc.operator.source}: teleop simulate takes script or replay:RUN_DIR; "
-                         "a person drives a real-time launch")
+        raise ScenarioError(f"{where} {sc.operator.source}: teleop simulate takes script or replay:RUN_DIR; "
+                            "a person drives a real-time launch")
     if kind.live and args.clock != "realtime":
-        raise ValueError(f"{where} {sc.operator.source}: a live source needs --clock realtime")
+        raise ScenarioError(f"{where} {sc.operator.source}: a live source needs --clock realtime")
 
 
 def _with_link(args, overrides: list[str]) -> list[str]:
