@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import NoReturn
 
-from teleop.config.scenario import ScenarioError, read_toml
+from teleop.config.scenario import ScenarioError
 from teleop.errors import USER_ERRORS, RunFailure, leave, report_bug, started
 from teleop.kernels import jit
 from teleop.recording import add_rerun_args
@@ -361,80 +361,14 @@ def cmd_launch(args) -> int:
     return 0
 
 
-# How long `teleop netem` waits for the router (TLS handshake included) and then for the proxy's
-# answer: a proxy on a loaded host (seen here: a CPU 5-70 times slower than on a quiet day) took
-# more than 3 s for either. An unreachable router is reported after this long.
-OPERATOR_WAIT_S = 10.0
-
-
 def cmd_netem(args) -> int:
-    from teleop.net import security, transport, wire
-    from teleop.net.keys import OPERATOR, Keys
-    from teleop.net.linkfile import read_link
+    from netem import control
 
-    if args.run is not None:   # a local launch's directory: its link.json says where and with what
-        info = read_link(args.run)
-        args.run_id = args.run_id or info.run_id
-        args.connect = args.connect or [info.endpoint]
-        if args.secure is None and not args.insecure:
-            args.secure, args.insecure = info.certs, info.certs is None
-    if not args.run_id:
-        raise ScenarioError("which run? --run DIR (a launch's output directory) or --run-id ID --connect ENDPOINT")
-    keys = Keys(args.run_id)
-    if args.action == "set" and not args.profile:
-        raise ScenarioError("netem set needs a PROFILE: an inline spec (constant:0.2;loss=bernoulli:p=0.05) or a .toml file")
-    request = {"op": "get"} if args.action == "get" else {"op": "set", "direction": args.direction,
-                                                          "profile": _link_profile(args.profile)}
-    if args.secure is None and not args.insecure:
-        raise ScenarioError("no credentials: --run DIR (a launch's own), --secure CERTDIR, or --insecure for a "
-                            "proxy on plain tcp")
-    tls = security.secured(args.secure, args.identity)
-    conf = transport.make_config("client", args.connect or [transport.DEFAULT_ENDPOINT], (),
-                                 connect_timeout_ms=int(OPERATOR_WAIT_S * 1000), tls=tls)
-    with transport.Link(conf) as link:
-        replies = link.query(keys.control, wire.encode_obj(request), timeout_s=OPERATOR_WAIT_S)
-    if not replies:
-        raise NetemError(f"no proxy answered for run '{args.run_id}' at {', '.join(args.connect or [transport.DEFAULT_ENDPOINT])}"
-                         + (f" (a secured proxy answers the {OPERATOR} identity only; this is "
-                            f"'{args.identity}')" if tls and args.identity != OPERATOR else ""))
-    reply = wire.decode_obj(replies[0])
-    if not reply.get("ok"):
-        raise NetemError(f"refused: {reply.get('error')}")
-    for name, d in reply["directions"].items():
-        extra = f"; {d['impairments']}" if d.get("impairments") else ""
-        print(f"{name}: {d['profile']}{extra} (epoch {d['epoch']}, bound {d['bound_s']:g} s; sent {d['sent']}, "
-              f"delivered {d['delivered']}, dropped {d['dropped']})")
+    target = control.find_run(args.run, args.run_id, args.connect, args.secure, args.insecure)
+    request = control.get_request() if args.action == "get" else control.set_request(args.direction, args.profile)
+    for line in control.direction_lines(control.ask(target, args.identity, request)):
+        print(line)
     return 0
-
-
-def _link_profile(profile: str) -> str:
-    """PROFILE as the proxy takes it: an inline spec as it is, or a TOML profile file turned into one
-    (keys delay, loss, dropouts; the proxy validates the result against its bounds)."""
-    path = Path(profile)
-    if not profile.endswith(".toml"):
-        return profile
-    data = read_toml(path, "profile file")
-    unknown = set(data) - {"delay", "loss", "dropouts", "impairments", "about"}
-    if unknown:
-        raise ScenarioError(f"profile file {path}: unknown key '{sorted(unknown)[0]}' (delay, loss, dropouts, impairments, about)")
-    parts = []
-    for key in ("delay", "loss", "impairments"):
-        if key in data:
-            if not isinstance(data[key], str):
-                raise ScenarioError(f"profile file {path}: {key} must be a string, e.g. constant:0.2")
-            parts.append(f"loss={data[key]}" if key == "loss" else data[key])
-    for i, item in enumerate(data.get("dropouts", [])):
-        if (not isinstance(item, list) or len(item) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in item)):
-            raise ScenarioError(f"profile file {path}: dropouts[{i}] must be [start_s, duration_s]")
-        parts.append(f"dropout={item[0]}:{item[1]}")
-    if not parts:
-        raise ScenarioError(f"profile file {path}: sets nothing (delay, loss, dropouts, impairments)")
-    return ";".join(parts)
-
-
-class NetemError(RunFailure):
-    pass
 
 
 def cmd_assemble(args) -> int:

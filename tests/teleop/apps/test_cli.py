@@ -132,9 +132,9 @@ def test_every_option_of_every_command_says_what_it_does():
 
 
 def test_netem_profile_files_become_inline_specs_and_bad_ones_are_named(tmp_path, capsys):
-    from teleop.apps.cli import _link_profile
+    from netem.control import link_profile
 
-    spec = _link_profile(str(Path(__file__).resolve().parents[3] / "scenarios" / "profiles" / "bad_link.toml"))
+    spec = link_profile(str(Path(__file__).resolve().parents[3] / "scenarios" / "profiles" / "bad_link.toml"))
     assert spec == "sine:mean=0.3,amp=0.1,period=4;loss=ge:p=0.01,r=0.3;dropout=40.0:0.6;dropout=70.0:0.1"
     bad = tmp_path / "bad.toml"
     bad.write_text('delay = "constant:0.1"\njitter = 3\n')
