@@ -57,8 +57,6 @@ def _link_args(p: argparse.ArgumentParser) -> None:
                    help="lose every message sent in [START, START + DURATION) (repeatable; adds to [link] dropouts)")
     p.add_argument("--loss", action="append", default=[], metavar="d1|d2|both:MODEL",
                    help="loss model of a direction: bernoulli:p=0.05 or ge:p=0.01,r=0.3 (sets [link] loss_d1/loss_d2)")
-
-
     p.add_argument("--netem", metavar="LINK",
                    help="link string for both directions: a delay profile and ;-separated suffixes, e.g. "
                         "'constant:0.05;jitter=normal:sigma=0.01;duplicate=0.01' (sets delay.d1 and delay.d2)")
@@ -132,9 +130,8 @@ def _with_link(args, overrides: list[str]) -> list[str]:
 
 def _check_memory(rs) -> None:
     """Refuse up front a run whose trajectory cannot fit in memory (naming what it would need)."""
-    from teleop.results import trajectory
-
     from teleop.kernels.body import BODY_WIDTH
+    from teleop.results import trajectory
 
     # Per tick: both sites' rows and the assembled copy, the message bodies and releases, t.
     rows = trajectory.width(rs.scheme, "leader") + trajectory.width(rs.scheme, "follower")
@@ -265,10 +262,8 @@ CERTIFIED = ("A", "B", "pd")   # the schemes whose stability (35), β_m and the 
 
 
 def cmd_check(args) -> int:
-    from teleop.config import scenario, stability
-
     from teleop import schemes
-    from teleop.config import system
+    from teleop.config import scenario, stability, system
 
     sc = scenario.load(args.scenario, args.overrides)
     cases = [args.case] if args.case else list(sc.cases)

@@ -99,7 +99,8 @@ def _await_safe_stop(children: list[Child], survivors: list[Child], events: Even
 
 
 class LaunchFailure(RunFailure):
-    pass
+    """A child failed for good (or a site ended other than completed); its outputs are kept in
+    DIR.failed."""
 
 
 @dataclass
@@ -123,8 +124,8 @@ class Child:
 
     def _read_peak_rss(self) -> None:
         """The child's own peak resident memory, VmHWM of /proc/PID/status (polled while it runs).
-        Not wait4's ru_maxrss: Linux carries that across fork and exec, so every child reported
-        the launcher's own size at the fork (333 MB for all three, whatever they did)."""
+        Not wait4's ru_maxrss: Linux carries that across fork and exec, so it is never less than
+        the launcher's own size at the fork, whatever the child did."""
         try:
             for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
                 if line.startswith("VmHWM:"):
@@ -185,8 +186,8 @@ def _stop(children: list[Child]) -> None:
 def _signals_stop_the_run():
     """SIGTERM and SIGHUP (a `kill`, a closed terminal) stop the run as Ctrl-C does: the children
     are stopped and the staged outputs removed, then the program exits with 128 + the signal.
-    Without this the default action would end launch at once and orphan its children, each in
-    its own session, to run to the end of their duration."""
+    The default action would end launch at once and orphan its children (each in its own
+    session), which would then run to the end of their duration."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
