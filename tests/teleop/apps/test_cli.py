@@ -131,11 +131,8 @@ def test_every_option_of_every_command_says_what_it_does():
     assert silent == []
 
 
-def test_netem_profile_files_become_inline_specs_and_bad_ones_are_named(tmp_path, capsys):
-    from netem.control import link_profile
-
-    spec = link_profile(str(Path(__file__).resolve().parents[3] / "scenarios" / "profiles" / "bad_link.toml"))
-    assert spec == "sine:mean=0.3,amp=0.1,period=4;loss=ge:p=0.01,r=0.3;dropout=40.0:0.6;dropout=70.0:0.1"
+def test_netem_bad_profile_files_and_dropouts_are_one_line(tmp_path, capsys):
+    # The conversion itself: tests/netem/test_control.py.
     bad = tmp_path / "bad.toml"
     bad.write_text('delay = "constant:0.1"\njitter = 3\n')
     rc = main(["netem", "set", str(bad), "--run-id", "x"])
