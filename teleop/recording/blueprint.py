@@ -1,46 +1,73 @@
 """The run's layout in the viewer: a column per site (its drawing, the coordination plot, tabs of
-the rest) and one for the link (monitor states, delays, ages, events)."""
+the rest) and one for the link (monitor states, delays, ages, events).
+
+Every plot draws exactly the series it names, one SeriesLines visualizer per series reading that
+series' field of its entity (entities.Series), with the series' own name and a colour of its own in
+the plot, so its legend lists those and nothing else. The time axis: the whole run for a recording
+opened after the run (save), the last LIVE_WINDOW_S before the cursor for a live view (connect,
+spawn)."""
 
 from teleop.recording import entities
 from teleop.results import trajectory
-
 
 # What each site's coordination plot shows (the paper's comparison): the leader's q_m, k_g q_m
 # and the z_s(t − d1) its controller used; the follower's z_s, v_s and k_g q_m(t − d2).
 COORDINATION = {"leader": ("q_m", entities.DERIVED_OWNER, *entities.COORDINATION_USED),
                 "follower": ("z_s", "v_s", entities.DERIVED_OWNER)}
+LIVE_WINDOW_S = 20.0        # a live view's plots show this much of the run before the cursor
+# A plot's series in order take these colours (Tableau 10: told apart on the light and the dark
+# theme); a plot has at most ten series (τ_m and its four parts, two joints each).
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 
 
-def visible_series(owners: list[str], names: list[str], picks) -> list[bool]:
-    """Which series of an entity a plot shows: those whose column (owners, entities.series_owners)
-    or whose own name (names) is among picks."""
-    return [o in picks or n in picks for o, n in zip(owners, names)]
+def picked(series: list[entities.Series], picks) -> list[entities.Series]:
+    """The series of an entity a plot shows: those whose column (Series.owner) or whose own name
+    is among picks."""
+    return [s for s in series if s.owner in picks or s.name in picks]
 
 
-def make_blueprint(scheme):
+def all_series(scheme) -> dict[str, list[entities.Series]]:
+    """{entity path: its series} of every series entity of a run under the scheme."""
+    out = {entities.path(site): entities.series(site, trajectory.columns(scheme, site)) for site in ("leader", "follower")}
+    for d in ("d1", "d2"):
+        out[entities.netem_path(d)] = entities.direction_series(d, entities.NETEM_SERIES, "proxy")
+        out[entities.link_path(d)] = entities.direction_series(d, entities.LINK_SERIES, "link")
+    return out
+
+
+def make_blueprint(scheme, live: bool = False):
     """The run's layout: a column per site (its drawing, the coordination plot, tabs of the rest)
-    and one for the link (monitor states, delays, ages, events)."""
+    and one for the link (monitor states, delays, ages, events). live: the plots follow the cursor
+    (a sliding window) instead of showing the whole run."""
     import rerun as rr
     import rerun.blueprint as rrb
+    from rerun.blueprint.encodings import VisualizerComponentMapping
 
+    series = all_series(scheme)
     cols = {site: trajectory.columns(scheme, site) for site in ("leader", "follower")}
-    owners = {entities.path(site): entities.series_owners(site, c) for site, c in cols.items()}
-    names = {entities.path(site): entities.series_names(site, c) for site, c in cols.items()}
-    for d in ("d1", "d2"):
-        owners[entities.netem_path(d)] = list(entities.NETEM_SERIES)
-        names[entities.netem_path(d)] = [f"{d} {n}" for n in entities.NETEM_SERIES]
     other = {site: entities.other_columns(site, c) for site, c in cols.items()}
+    window = (rrb.TimeRange(start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+                            end=rrb.TimeRangeBoundary.cursor_relative()) if live
+              else rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()))
 
-    def ts(name, *picks):
-        """picks: entity paths (all their series) or (path, names) pairs: only the series of those
-        columns (or DERIVED_OWNER) and those series by name."""
-        contents, overrides = [], {}
-        for pick in picks:
-            path, cols = (pick, None) if isinstance(pick, str) else pick
+    def line(s: entities.Series, colour):
+        return rr.SeriesLines(names=s.name, colors=[colour]).visualizer(mappings=[VisualizerComponentMapping(
+            target="Scalars:scalars", source_kind="SourceComponent", source_component=entities.COMPONENT,
+            selector=f".{s.field}")])
+
+    def ts(name, *picks, legend="RightTop"):
+        """picks: (entity path, columns or series names); legend: the corner it sits in (where the
+        plot is empty in the paper's runs: most signals settle from an early transient, so the top
+        right; a norm that grows from 0, the top left)."""
+        contents, overrides, k = [], {}, 0
+        for path, wanted in picks:
+            shown = picked(series[path], wanted)
             contents.append(path)
-            if cols is not None and path in owners:
-                overrides[path] = rr.SeriesLines(names=names[path], visible_series=visible_series(owners[path], names[path], cols))
-        return rrb.TimeSeriesView(name=name, contents=contents, overrides=overrides or None)
+            overrides[path] = [line(s, PALETTE[(k + i) % len(PALETTE)]) for i, s in enumerate(shown)]
+            k += len(shown)
+        return rrb.TimeSeriesView(name=name, contents=contents, overrides=overrides,
+                                  plot_legend=rrb.PlotLegend(corner=legend), axis_x=rrb.TimeAxis(view_range=window))
 
     def of(site, *columns):
         """Those series of the site's entity."""
@@ -57,21 +84,21 @@ def make_blueprint(scheme):
             rrb.Spatial3DView(name="leader: the arm", origin="/leader/arm",
                               eye_controls=rrb.EyeControls3D(position=[0.45, -0.35, 0.25], look_target=[0.0, 0.0, -0.05],
                                                              eye_up=[0.0, 0.0, 1.0])),
-            ts("leader: q_m, k_g q_m against z_s(t − d1)", of("leader", *COORDINATION["leader"])),
+            ts("leader: q_m, k_g q_m, z_s(t − d1)", of("leader", *COORDINATION["leader"])),
             column_shares=[1, 1.4]),
         rrb.Tabs(
             ts("τ_m and its parts", of("leader", "tau_m", "tau_K", "tau_nn", "tau_delta", "tau_damp")),
             ts("τ_h", of("leader", "tau_h")),
             ts("e_m, r_m", of("leader", "e_m", "r_m")),
             ts("q̇_m", of("leader", "qdot_m")),
-            ts("‖Ŵ_m‖", of("leader", "W_m_norm")),
+            ts("‖Ŵ_m‖", of("leader", "W_m_norm"), legend="LeftTop"),
             *others("leader"),
             active_tab=0),
         name="leader")
     follower = rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial2DView(name="follower: top view (trail, body, slip)", origin="/follower/top", overrides=trail),
-            ts("follower: v_s, z_s against k_g q_m(t − d2)", of("follower", *COORDINATION["follower"])),
+            ts("follower: v_s, z_s, k_g q_m(t − d2)", of("follower", *COORDINATION["follower"])),
             column_shares=[1, 1.4]),
         rrb.Tabs(
             ts("u_s and its parts", of("follower", "u_s", "u_K", "u_nn", "u_delta", "u_damp")),
@@ -79,19 +106,20 @@ def make_blueprint(scheme):
             ts("ż_s, v_y", of("follower", "zdot_s", "v_y")),
             ts("f_e", of("follower", "f_e")),
             ts("μ_c, μ_v", of("follower", "mu_c", "mu_v")),
-            ts("‖Ŵ_s‖", of("follower", "W_s_norm")),
+            ts("‖Ŵ_s‖", of("follower", "W_s_norm"), legend="LeftTop"),
             *others("follower"),
             active_tab=0),
         name="follower")
     link = rrb.Vertical(
         rrb.StateTimelineView(name="link monitor", contents=["/leader/link_state", "/follower/link_state"]),
-        ts("delay: imposed (sites, proxy), achieved (proxy)", of("leader", "d1"), of("follower", "d2"),
-           (entities.netem_path("d1"), ["imposed", "achieved"]), (entities.netem_path("d2"), ["imposed", "achieved"])),
-        ts("age of the sample held", of("leader", "age1"), of("follower", "age2")),
-        ts("channel energy observed (< 0: the link generated energy)", of("leader", "E_obs1"),
+        ts("delay [s]: imposed (sites; proxy or link), achieved", of("leader", "d1"), of("follower", "d2"),
+           *((entities.netem_path(d), ["imposed", "achieved"]) for d in ("d1", "d2")),
+           *((entities.link_path(d), ["imposed", "achieved"]) for d in ("d1", "d2"))),
+        ts("age of the sample held [s]", of("leader", "age1"), of("follower", "age2")),
+        ts("channel energy E_obs [J] (< 0: generated)", of("leader", "E_obs1"),
            of("follower", "E_obs2")),
         rrb.TextLogView(name="events", contents=["/leader/events", "/follower/events", "/netem/events"]),
-        row_shares=[1, 2, 2, 2, 2],
+        row_shares=[1.4, 2, 2, 2, 2],
         name="link")
     return rrb.Blueprint(rrb.Horizontal(leader, follower, link, column_shares=[2, 2, 1.4]),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),

@@ -1,28 +1,47 @@
 """Which entity and series each row column of a site is recorded as (the blueprint's views pick
 series from these)."""
 
+from typing import NamedTuple
+
 from teleop.results import trajectory
 
 
+# Series of the link's plots, where both sites' are drawn together: named with their site.
+_AT_SITE = {n for fields in (*trajectory.LINK_FIELDS.values(), *trajectory.CHANNEL_FIELDS.values())
+            for n, width in fields if width == 1}
+# The paper's symbols for the row columns that have one (the plots' titles and docs/recording.md
+# use them); a column not here is named as it is in trajectory.npz.
+SYMBOLS = {"qdot_m": "q̇_m", "tau_m": "τ_m", "tau_K": "τ_K", "tau_nn": "τ_nn", "tau_delta": "τ_δ",
+           "tau_damp": "τ_damp", "tau_h": "τ_h", "W_m_norm": "‖Ŵ_m‖", "zdot_s": "ż_s", "u_delta": "u_δ",
+           "mu_c": "μ_c", "mu_v": "μ_v", "W_s_norm": "‖Ŵ_s‖"}
+
+
 def _series_names(site: str, name: str, width: int) -> list[str]:
+    symbol = SYMBOLS.get(name, name)
+    if name in _AT_SITE:
+        return [f"{symbol} ({site})"]
     if width == 1:
-        return [name]
+        return [symbol]
     if name == "pose":
         return ["x", "y", "φ"]
-    if name.startswith("used"):
+    if name.startswith("used"):     # the remote signal the controller used: z_s(t − d1), q_m(t − d2)
+        k = name[len("used"):]
         base = ("z_s", "ż_s") if site == "leader" else ("q_m", "q̇_m")
-        return [f"{name}: {base[0]} 1", f"{name}: {base[0]} 2", f"{name}: {base[1]} 1", f"{name}: {base[1]} 2"]
+        return [f"{b}(t−d{k}) {i}" for b in base for i in (1, 2)]
     if width == 2:
-        return [f"{name} {i}" for i in ((1, 2) if site == "leader" else ("v", "ω"))]
-    return [f"{name} {i}" for i in range(width)]
+        return [f"{symbol} {i}" for i in ((1, 2) if site == "leader" else ("v", "ω"))]
+    return [f"{symbol} {i}" for i in range(width)]
 
 
-# A site's row columns are one Scalars entity, /<site>/series: every column in row order, then
-# the derived series (DERIVED). Each entity costs every row its row id and timestamps (16 + 8,
-# + 8 in real time, bytes): one entity per plot (eleven per-tick entities, 2026-12-15) made a 5 s
+# A site's row columns are one entity, /<site>/series: every column in row order, then the
+# derived series (DERIVED). Each entity costs every row its row id and timestamps (16 + 8, + 8 in
+# real time, bytes): one entity per plot (eleven per-tick entities, 2026-12-15) made a 5 s
 # recording 3.64 MB where one entity per site makes it 2.43, and cost a chunk per entity per
-# block. The viewer's plots pick their series from it (visible_series, blueprint.py): PLOTS
-# names them; the link columns (trajectory.LINK_FIELDS) and the channel (the site's channel
+# block. A row is one struct (COMPONENT) with a float64 field per series (Series.field), so a
+# plot draws exactly the series it names: a SeriesLines visualizer per series, reading its field
+# (blueprint.py). (As k instances of one Scalars component, a plot could only hide the others,
+# and the viewer's legend lists the hidden series of every entity in the plot.) PLOTS names the
+# plots' columns; the link columns (trajectory.LINK_FIELDS) and the channel (the site's channel
 # port and the channel energy it observes, teleop/link/exchange.py) have plots of their own, and
 # a column in none of these (a scheme's own signals) is plotted under "other", so a new column is
 # recorded without a change here.
@@ -46,8 +65,21 @@ DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2"),
 COORDINATION_USED = tuple(_series_names("leader", "used1", 4)[:2])
 DERIVED_OWNER = "derived"
 # The proxy's per-message series, an entity per direction: the imposed delay [s], the drops so
-# far and the achieved delay [s] (teleop/recording/netemlog.py).
-NETEM_SERIES = ("imposed", "dropped (count)", "achieved")   # achieved: NaN unless forwarded in real time
+# far and the achieved delay [s] (teleop/recording/netemlog.py); achieved: NaN unless forwarded
+# in real time. `teleop simulate`'s link series (runs.record_link): imposed and achieved delay.
+NETEM_SERIES = ("imposed", "dropped", "achieved")
+LINK_SERIES = ("imposed", "achieved")
+# The component every series entity holds: a struct per row, one float64 field per series.
+ARCHETYPE, COMPONENT = "series", "series:values"
+
+
+class Series(NamedTuple):
+    """One series of an entity: its struct field (COMPONENT), the name a plot's legend shows, and
+    the row column (or DERIVED_OWNER) it comes from."""
+
+    field: str
+    name: str
+    owner: str
 
 
 def path(site: str) -> str:
@@ -60,6 +92,31 @@ def netem_path(direction: str) -> str:
     return f"/netem/{direction}/messages"
 
 
+def link_path(direction: str) -> str:
+    """The entity of `teleop simulate`'s delays of a direction (LINK_SERIES)."""
+    return f"/link/{direction}/delay"
+
+
+def _field(owner: str, width: int, i: int) -> str:
+    """A series' struct field: its column, and its index from 1 if the column has several (the
+    viewer's selector reads plain identifiers: no spaces, no Greek)."""
+    return owner if width == 1 else f"{owner}_{i + 1}"
+
+
+def series(site: str, columns) -> list[Series]:
+    """The series of a site's entity, in order: every row column's, then DERIVED."""
+    out = [Series(_field(name, width, i), n, name)
+           for name, width in columns for i, n in enumerate(_series_names(site, name, width))]
+    return out + [Series(_field(DERIVED_OWNER, len(DERIVED[site]), i), n, DERIVED_OWNER)
+                  for i, n in enumerate(DERIVED[site])]
+
+
+def direction_series(direction: str, names, source: str) -> list[Series]:
+    """The series of a direction's entity (netem_path: NETEM_SERIES, source "proxy"; link_path:
+    LINK_SERIES, source "link"), named with the direction and the source ("d1 imposed (proxy)")."""
+    return [Series(n, f"{direction} {n} ({source})", n) for n in names]
+
+
 def series_of(site: str, columns) -> dict[str, tuple[str, slice]]:
     """Where each row column is recorded: {column: (entity path, its series in that entity)}."""
     out, i = {}, 0
@@ -70,13 +127,8 @@ def series_of(site: str, columns) -> dict[str, tuple[str, slice]]:
 
 
 def series_names(site: str, columns) -> list[str]:
-    """The names of the site entity's series (SeriesLines), in order."""
-    return [n for name, width in columns for n in _series_names(site, name, width)] + list(DERIVED[site])
-
-
-def series_owners(site: str, columns) -> list[str]:
-    """The row column (or DERIVED_OWNER) each series of the site's entity comes from."""
-    return [name for name, width in columns for _ in range(width)] + [DERIVED_OWNER] * len(DERIVED[site])
+    """The names of the site entity's series, in order."""
+    return [s.name for s in series(site, columns)]
 
 
 def other_columns(site: str, columns) -> list[str]:

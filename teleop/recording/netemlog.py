@@ -29,9 +29,6 @@ class NetemLog:
         self.n = {"d1": 0, "d2": 0}
         self.dropped = {"d1": 0, "d2": 0}
         self.latest_t_ns = 0     # the newest send time seen: when a profile change takes effect
-        rr = rec.rr
-        for d in ("d1", "d2"):
-            rec.guard(rec.static, entities.netem_path(d), rr.SeriesLines(names=[f"{d} {n}" for n in entities.NETEM_SERIES]))
 
     def message(self, direction: str, send_t_ns: int, send_wall_ns: int, release_ns: int,
                 forward_wall_ns: int | None, dropped: bool) -> None:
@@ -59,7 +56,8 @@ class NetemLog:
         drops = self.dropped[d] + np.cumsum(rows[:, 3])
         self.dropped[d] = int(drops[-1])
         achieved = np.where(rows[:, 2] >= 0, rows[:, 2] * 1e-9, np.nan)
-        rec.scalars(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops, achieved]))   # NETEM_SERIES
+        rec.series(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops, achieved]),
+                   entities.NETEM_SERIES)
 
     def event(self, text: str) -> None:
         """A line in /netem/events, at the newest message's simulation time (safe from any thread)."""

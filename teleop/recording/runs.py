@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.recording import entities
 from teleop.recording.sink import RerunSink, warn
 from teleop.recording.sitelog import Geometry, SiteLog
 from teleop.recording.stream import Recording, open_recording
@@ -34,7 +35,7 @@ def record_link(rec: Recording, series: dict) -> None:
     time (teleop/results/realised.py's series; the link figure's data)."""
     for d, (t_s, imposed_s, achieved_s) in sorted(series.items()):
         times = rec._times(np.round(np.asarray(t_s) * 1e9).astype(np.int64), None)
-        rec.guard(rec.scalars, f"/link/{d}/delay", times, np.column_stack([imposed_s, achieved_s]))
+        rec.guard(rec.series, entities.link_path(d), times, np.column_stack([imposed_s, achieved_s]), entities.LINK_SERIES)
 
 
 def record_simulation(sink: RerunSink, rs, traj: dict[str, np.ndarray], events, out_dir: Path,

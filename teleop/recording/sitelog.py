@@ -1,4 +1,4 @@
-"""What a site logs: its rows, block by block, as one Scalars entity (entities.path), the link
+"""What a site logs: its rows, block by block, as one entity of series (entities.path), the link
 monitor's state changes, and two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its
 trail)."""
 
@@ -57,13 +57,13 @@ class SiteLog:
         self.every = max(1, round(1e9 / (VIEW_HZ * period_ns)))
         self.pending: deque = deque()   # generators, one per queued block: each next() sends one chunk
         self.path = entities.path(site)
+        self.fields = [s.field for s in entities.series(site, self.column_spec)]
         rec.logs.append(self)
         rec.guard(self._statics)
         rec.guard(rec.warm_up)
 
     def _statics(self) -> None:
         rr, s = self.rec.rr, self.site
-        self.rec.static(self.path, rr.SeriesLines(names=entities.series_names(s, self.column_spec)))
         if s == "leader":
             # negative radii: UI points (the same thickness at any zoom)
             self.rec.static("/leader/arm/base", rr.LineStrips3D([[[0, 0, -0.1], [0, 0, 0]]], colors=[[120, 120, 120]],
@@ -126,7 +126,7 @@ class SiteLog:
             parts.append(k_g * cols["q_m"])
         else:
             parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
-        rec.scalars(self.path, times, np.concatenate(parts, axis=1))
+        rec.series(self.path, times, np.concatenate(parts, axis=1), self.fields)
         yield
         if self.link:
             self._link_state(j, wall_ns, cols[self.link])

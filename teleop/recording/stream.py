@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.recording import entities
 from teleop.recording.blueprint import make_blueprint
 from teleop.recording.sink import APP_ID, FILE_NAME, RerunSink, resolve, warn
 
@@ -41,7 +42,7 @@ class Recording:
         self.path = path
         self.ok = True
         self.logs: list = []    # SiteLogs whose queued blocks close() sends
-        self._desc = rr.Scalars.descriptor_scalars()
+        self._desc = rr.ComponentDescriptor(entities.COMPONENT, archetype=entities.ARCHETYPE)
         self._text, self._level = rr.TextLog.descriptor_text(), rr.TextLog.descriptor_level()
 
     # Low level: one chunk per call.
@@ -59,12 +60,17 @@ class Recording:
         one = np.zeros(1, dtype=np.int64)
         self._times(one, one)
         self.rr.ComponentColumn(self._text, _ArrowBatch(self.pa.array([""], self.pa.string())), offsets=offsets(1, 1))
-        self.rr.ComponentColumn(self._desc, _ArrowBatch(self.pa.array(np.zeros(1))), offsets=offsets(1, 1))
+        self.rr.ComponentColumn(self._desc, _ArrowBatch(self._struct(np.zeros((1, 1)), ("x",))), offsets=offsets(1, 1))
 
-    def scalars(self, path: str, times: list, values: np.ndarray) -> None:
-        """values (n,) or (n, k): k series of one entity."""
-        v = np.ascontiguousarray(values, dtype=np.float64)
-        self.send(path, times, [(self._desc, self.pa.array(v.ravel()), offsets(len(v), v.size // max(len(v), 1)))])
+    def _struct(self, values: np.ndarray, fields) -> object:
+        """(n, k) → n structs of k float64 fields (an Arrow StructArray)."""
+        columns = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(len(values), -1).T)
+        return self.pa.StructArray.from_arrays([self.pa.array(c) for c in columns], names=list(fields))
+
+    def series(self, path: str, times: list, values: np.ndarray, fields) -> None:
+        """values (n, k): k series of one entity, as one struct a row (entities.COMPONENT) whose
+        field fields[i] holds series i."""
+        self.send(path, times, [(self._desc, self._struct(values, fields), offsets(len(values), 1))])
 
     def send(self, path: str, times: list, parts) -> None:
         """One chunk: parts = [(component descriptor, Arrow array of all instances, row offsets)].
@@ -151,7 +157,7 @@ def open_recording(sink: RerunSink, run_id: str, save_dir: Path | None, who: str
     import rerun as rr
 
     stream = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=blueprint is not None)
-    bp = make_blueprint(blueprint) if blueprint is not None else None
+    bp = make_blueprint(blueprint, live=sink.mode != "save") if blueprint is not None else None
     try:
         if sink.mode == "save":
             path.parent.mkdir(parents=True, exist_ok=True)

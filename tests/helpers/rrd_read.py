@@ -4,10 +4,13 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.recording import entities
+
 
 def read_scalars(path: Path) -> tuple[list[str], dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """(recording ids, {entity: (sim_time [ns] (n,), values (n, k))}) of every Scalars entity in
-    an .rrd, sorted by sim_time. Works on a file without footer (a killed process's) too."""
+    """(recording ids, {entity: (sim_time [ns] (n,), values (n, k))}) of every series entity
+    (entities.COMPONENT: a struct a row, field i series i) in an .rrd, sorted by sim_time. Works
+    on a file without footer (a killed process's) too."""
     import warnings
 
     from rerun.chunk import RrdReader
@@ -20,10 +23,11 @@ def read_scalars(path: Path) -> tuple[list[str], dict[str, tuple[np.ndarray, np.
     for chunk in reader.stream():
         batch = chunk.to_record_batch()
         names = batch.schema.names
-        if "Scalars:scalars" not in names or "sim_time" not in names:
+        if entities.COMPONENT not in names or "sim_time" not in names:
             continue
         t = batch.column("sim_time").cast("int64").to_numpy()
-        v = batch.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False).reshape(len(t), -1)
+        rows = batch.column(entities.COMPONENT).flatten()   # one struct a row
+        v = np.column_stack([rows.field(i).to_numpy(zero_copy_only=False) for i in range(rows.type.num_fields)])
         parts.setdefault(chunk.entity_path, []).append((t, v))
     out = {}
     for entity, ps in parts.items():

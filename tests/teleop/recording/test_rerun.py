@@ -26,13 +26,7 @@ from teleop.schemes.paper import B as PAPER  # the layout of the paper's scheme 
 
 ROOT = Path(__file__).resolve().parents[3]
 SCENARIO = ROOT / "scenarios" / "test_b.toml"
-RUN = [str(SCENARIO), "--case", "s2", "--setting", "B", "--duration", "2"]
-
-
-def _launch(out: Path, *extra: str) -> float:
-    t0 = time.perf_counter()
-    assert teleop_main(["launch", *RUN, "--clock", "lockstep", "--out", str(out), *extra]) == 0
-    return time.perf_counter() - t0
+RUN = [str(SCENARIO), "--case", "s2", "--setting", "B", "--duration", "2"]   # the `launched` fixture's run
 
 
 def _parse(*argv: str) -> recording.RerunSink:
@@ -53,14 +47,13 @@ def test_flag_parses_every_sink_and_refuses_nonsense():
             _parse(*bad)
 
 
-def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
-    out = tmp_path / "run"
-    _launch(out, "--run-id", "rec-a", "--rerun", "save")
+def test_launch_merges_one_recording_whose_series_are_the_run(launched):
+    out = launched
     merged = out / recording.FILE_NAME
     for name in ("leader", "follower", "netem"):   # merged, the parts are removed: one copy
         assert not (out / name / recording.FILE_NAME).exists(), name
     ids, series = rrd_read.read_scalars(merged)
-    assert ids == ["rec-a"]
+    assert ids == [launched.name]   # the run id
     paths = rrd_read.entity_paths(merged)
     for root in ("/leader/", "/follower/", "/netem/"):
         assert any(p.startswith(root) for p in paths), root
@@ -98,14 +91,11 @@ def test_launch_merges_one_recording_whose_series_are_the_run(tmp_path):
 def test_the_coordination_plots_show_the_paper_s_comparison():
     """Leader: q_m, k_g q_m and the z_s(t − d1) its controller used (used1's first series, not a
     copy); follower: z_s, v_s and k_g q_m(t − d2)."""
-    from teleop.recording.blueprint import COORDINATION, visible_series
+    from teleop.recording.blueprint import COORDINATION, picked
 
-    shown = {}
-    for site, cols in ((s, trajectory.columns(PAPER, s)) for s in ("leader", "follower")):
-        names = entities.series_names(site, cols)
-        seen = visible_series(entities.series_owners(site, cols), names, COORDINATION[site])
-        shown[site] = [n for n, v in zip(names, seen) if v]
-    assert shown["leader"] == ["q_m 1", "q_m 2", "used1: z_s 1", "used1: z_s 2", "k_g q_m 1", "k_g q_m 2"]
+    shown = {site: [s.name for s in picked(entities.series(site, trajectory.columns(PAPER, site)), COORDINATION[site])]
+             for site in ("leader", "follower")}
+    assert shown["leader"] == ["q_m 1", "q_m 2", "z_s(t−d1) 1", "z_s(t−d1) 2", "k_g q_m 1", "k_g q_m 2"]
     assert shown["follower"] == ["v_s v", "v_s ω", "z_s v", "z_s ω", "k_g q_m(t−d2) v", "k_g q_m(t−d2) ω"]
 
 
@@ -126,14 +116,13 @@ def test_the_proxy_records_the_achieved_delay_of_what_it_forwarded_in_real_time(
     np.testing.assert_allclose(values[:, 2], [0.03, np.nan, 0.05], rtol=1e-12)   # achieved
 
 
-def test_simulate_records_the_same_series_as_the_networked_run(tmp_path):
+def test_simulate_records_the_same_series_as_the_networked_run(tmp_path, launched):
     """The in-process run and the lockstep run are equal bit for bit, and so are their recordings."""
     assert teleop_main(["simulate", *RUN, "--out", str(tmp_path / "sim"), "--rerun", "save"]) == 0
-    _launch(tmp_path / "net", "--rerun", "save")
     _, sim = rrd_read.read_scalars(tmp_path / "sim" / recording.FILE_NAME)
-    _, net = rrd_read.read_scalars(tmp_path / "net" / recording.FILE_NAME)
+    _, net = rrd_read.read_scalars(launched / recording.FILE_NAME)
     # simulate adds the link's imposed and achieved delays (/link/<d>/delay); the networked run has the proxy's.
-    assert {"/link/d1/delay", "/link/d2/delay"} <= set(sim)
+    assert {entities.link_path("d1"), entities.link_path("d2")} <= set(sim)
     sim = {e: v for e, v in sim.items() if not e.startswith("/link/")}
     assert set(sim) == {e for e in net if not e.startswith("/netem/")}
     for entity in sim:
