@@ -13,12 +13,14 @@ Timelines: `sim_time` (duration, the tick time t_j = j·period, exact in ns) on 
 site committed each row (the end of its tick). The proxy's messages are on `sim_time` only
 (their wall clocks are the proxy's log's, `messages.parquet`; their achieved delay is a series).
 
-Entities. A site's row columns (trajectory.columns(scheme, site)) are one Scalars entity,
-/<site>/series, in row order, then the derived series of the paper's comparison (entities.py:
-one entity per plot cost every row a row id and timestamps per entity, a third of the file).
-SeriesLines names every series ("q_m 1", "u_s ω", ...), `series_of` says which series holds a
-column, and each of the blueprint's plots shows its series of it (visible_series; a column that
-no plot names, a scheme's own signal, is plotted under "other columns").
+Entities. A site's row columns (trajectory.columns(scheme, site)) are one entity, /<site>/series,
+in row order, then the derived series of the paper's comparison (entities.py: one entity per plot
+cost every row a row id and timestamps per entity, a third of the file). A row is one struct
+(entities.COMPONENT) with a float64 field per series (entities.Series: its field, its name
+"q_m 1", "u_s ω", ..., its column); `series_of` says which series hold a column. Each of the
+blueprint's plots has one line per series it shows, reading that field, so its legend lists
+exactly those (a column that no plot names, a scheme's own signal, is plotted under "other
+columns"). The proxy's and `teleop simulate`'s per-message delays are struct entities likewise.
 
 | path                                   | what                                                     |
 |----------------------------------------|----------------------------------------------------------|

@@ -1,0 +1,96 @@
+"""The recording as a person sees it: every plot of the blueprint draws the series it names from
+the entity it names (read back from the .rrd with the SDK), and the Rerun web viewer, in a real
+browser (Debian's Chromium), loads the run, reports no view it failed to draw, opens on the whole
+run, and paints it: docs/figures/rerun.png is that picture."""
+
+from collections import defaultdict
+from pathlib import Path
+
+import rrd_read
+import webviewer
+from rerun.chunk import RrdReader
+
+from teleop import recording
+from teleop.recording import blueprint, entities
+from teleop.schemes.paper import B as PAPER  # the `launched` run's scheme
+
+FIGURE = Path(__file__).resolve().parents[3] / "docs" / "figures" / "rerun.png"
+VIEWER_TIMEOUT_S = 600      # loading a recording on two loaded cores with a software rasterizer
+
+
+def _plots(rrd: Path) -> dict[str, list[tuple[str, str, str, str]]]:
+    """Each time-series view of the recording's blueprint: {its name: [(entity in its contents,
+    entity the series reads, the struct field it reads, the series' name)]}."""
+    reader = RrdReader(rrd)
+    (store,) = reader.blueprints()
+    views, contents, lines = {}, {}, defaultdict(dict)
+    for chunk in reader.stream(store=store):
+        batch, path = chunk.to_record_batch(), chunk.entity_path
+        cols = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
+        view = path.split("/")[2] if path.startswith("/view/") else None
+        if cols.get("ViewBlueprint:class_identifier") == ["TimeSeries"]:
+            views[view] = cols["ViewBlueprint:display_name"][0]
+        if "ViewContents:query" in cols:
+            contents[view] = cols["ViewContents:query"]
+        if "/visualizers/" in path:   # /view/V/ViewContents/overrides/<entity>/visualizers/<id>
+            entity = path.split("/overrides", 1)[1].split("/visualizers/")[0]
+            lines[view].setdefault(path, {"entity": entity}).update(cols)
+    out = {}
+    for view, name in views.items():
+        out[name] = []
+        for line in lines[view].values():
+            (mapping,) = line["VisualizerInstruction:component_map"]
+            assert mapping["target"] == "Scalars:scalars" and mapping["source_component"] == entities.COMPONENT, (name, mapping)
+            in_view = line["entity"] if line["entity"] in contents[view] else None
+            out[name].append((in_view, line["entity"], mapping["selector"].lstrip("."), line["SeriesLines:names"][0]))
+    return out
+
+
+def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
+    """Read back from the recording: each plot's series read a field the entity it lists holds,
+    carry that series' own name (entities.Series), and are told apart; the link's plots name the
+    sites' and the proxy's series (the legend lists these and nothing else)."""
+    rrd = launched / recording.FILE_NAME
+    plots = _plots(rrd)
+    fields = {path: {s.field: s.name for s in series} for path, series in blueprint.all_series(PAPER).items()}
+    recorded = {chunk.entity_path: chunk.to_record_batch().column(entities.COMPONENT).type.value_type
+                for chunk in RrdReader(rrd).stream() if entities.COMPONENT in chunk.to_record_batch().schema.names}
+    assert recorded.keys() == {entities.path("leader"), entities.path("follower"), entities.netem_path("d1"),
+                               entities.netem_path("d2")}
+    for entity, struct in recorded.items():   # the recording's fields are the ones the blueprint reads
+        assert [struct.field(i).name for i in range(struct.num_fields)] == list(fields[entity]), entity
+    assert len(plots) >= 15
+    for name, lines in plots.items():
+        assert lines, name
+        for in_view, entity, field, series_name in lines:
+            assert in_view == entity, (name, entity)
+            assert fields[entity][field] == series_name, (name, entity, field)
+        assert len({n for *_, n in lines}) == len(lines), name   # no two series of a plot share a name
+    named = {name: [n for *_, n in lines] for name, lines in plots.items()}
+    assert named["delay [s]: imposed (sites; proxy or link), achieved"] == [
+        "d1 (leader)", "d2 (follower)", "d1 imposed (proxy)", "d1 achieved (proxy)", "d2 imposed (proxy)",
+        "d2 achieved (proxy)", "d1 imposed (link)", "d1 achieved (link)", "d2 imposed (link)", "d2 achieved (link)"]
+    assert named["age of the sample held [s]"] == ["age1 (leader)", "age2 (follower)"]
+    assert named["τ_m and its parts"] == [f"{s} {j}" for s in ("τ_m", "τ_K", "τ_nn", "τ_δ", "τ_damp") for j in (1, 2)]
+
+
+def test_the_web_viewer_draws_the_whole_run(launched):
+    """Served with `rerun --serve-web`, shown in headless Chromium: the viewer has loaded the whole
+    run (its sim_time range is the run's), every view of the blueprint is there and none reports a
+    failure, and a screenshot the viewer paints shows it."""
+    rrd = launched / recording.FILE_NAME
+    _, series = rrd_read.read_scalars(rrd)
+    last_ns = int(series[entities.path("leader")][0][-1])
+    plots = set(_plots(rrd))
+    with webviewer.serving(rrd) as viewer:
+        def loaded():
+            state = viewer.state()
+            done = not state["loading"] and state["timelines"].get("sim_time", (0, -1))[1] == last_ns
+            return state if done and plots <= {name for _, name, _, _ in state["views"]} else None
+
+        state = webviewer.waits.until(loaded, VIEWER_TIMEOUT_S, "the web viewer loading the run", poll_s=1.0)
+        assert state["timelines"]["sim_time"] == (0, last_ns)
+        assert not [(name, reports) for _, name, _, reports in state["views"] if reports]
+        viewer.screenshot(FIGURE)
+    png = FIGURE.read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 100_000   # a painted viewer, not a blank page
