@@ -82,7 +82,7 @@ def make_blueprint(scheme, live: bool = False):
     leader = rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial3DView(name="leader: the arm", origin="/leader/arm",
-                              eye_controls=rrb.EyeControls3D(position=[0.45, -0.35, 0.25], look_target=[0.0, 0.0, -0.05],
+                              eye_controls=rrb.EyeControls3D(position=[0.7, -0.55, 0.4], look_target=[0.0, 0.0, -0.05],
                                                              eye_up=[0.0, 0.0, 1.0])),
             ts("leader: q_m, k_g q_m, z_s(t − d1)", of("leader", *COORDINATION["leader"])),
             column_shares=[1, 1.4]),

@@ -126,7 +126,9 @@ class SiteLog:
             parts.append(k_g * cols["q_m"])
         else:
             parts.append(k_g * cols[self.used][:, :2] if self.used else cols["e_s"] + cols["z_s"])  # (9)
-        rec.series(self.path, times, np.concatenate(parts, axis=1), self.fields)
+        rows = rec.struct(np.concatenate(parts, axis=1), self.fields)
+        yield       # building the rows' struct costs a tick about what sending it does: a tick each
+        rec.send_series(self.path, times, rows)
         yield
         if self.link:
             self._link_state(j, wall_ns, cols[self.link])

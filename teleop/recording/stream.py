@@ -60,17 +60,23 @@ class Recording:
         one = np.zeros(1, dtype=np.int64)
         self._times(one, one)
         self.rr.ComponentColumn(self._text, _ArrowBatch(self.pa.array([""], self.pa.string())), offsets=offsets(1, 1))
-        self.rr.ComponentColumn(self._desc, _ArrowBatch(self._struct(np.zeros((1, 1)), ("x",))), offsets=offsets(1, 1))
+        self.rr.ComponentColumn(self._desc, _ArrowBatch(self.struct(np.zeros((1, 1)), ("x",))), offsets=offsets(1, 1))
 
-    def _struct(self, values: np.ndarray, fields) -> object:
-        """(n, k) → n structs of k float64 fields (an Arrow StructArray)."""
+    def struct(self, values: np.ndarray, fields) -> object:
+        """(n, k) → n structs of k float64 fields (an Arrow StructArray), field fields[i] holding
+        column i. ~0.4 ms for 1000 rows of 70 (a loaded host), as much as sending it: a site
+        builds in one tick and sends in the next (SiteLog._sends)."""
         columns = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(len(values), -1).T)
         return self.pa.StructArray.from_arrays([self.pa.array(c) for c in columns], names=list(fields))
+
+    def send_series(self, path: str, times: list, rows) -> None:
+        """One chunk of rows (a `struct`) as the entity's series (entities.COMPONENT)."""
+        self.send(path, times, [(self._desc, rows, offsets(len(rows), 1))])
 
     def series(self, path: str, times: list, values: np.ndarray, fields) -> None:
         """values (n, k): k series of one entity, as one struct a row (entities.COMPONENT) whose
         field fields[i] holds series i."""
-        self.send(path, times, [(self._desc, self._struct(values, fields), offsets(len(values), 1))])
+        self.send_series(path, times, self.struct(values, fields))
 
     def send(self, path: str, times: list, parts) -> None:
         """One chunk: parts = [(component descriptor, Arrow array of all instances, row offsets)].

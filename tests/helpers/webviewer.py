@@ -124,18 +124,16 @@ class Viewer:
         """The blueprint the viewer uses for the active recording, as the viewer's JSON."""
         return json.loads(_text(self._call(_message(12)), 2))
 
-    def screenshot(self, path: Path, width: int = 1600, height: int = 1000) -> None:
-        """The whole viewer at width × height as the viewer paints it (it answers after painting
-        the frame)."""
-        self.page.set_viewport_size({"width": width, "height": height})
+    def screenshot(self, path: Path) -> None:
+        """The whole viewer as the viewer paints it (it answers after painting the next frame)."""
         path.write_bytes(self._call(_message(5))[1][0])
 
 
 @contextmanager
-def serving(rrd: Path, width: int = 480, height: int = 300):
-    """A web viewer on rrd in headless Chromium: yields a Viewer once the viewer has started. The
-    page starts small: the viewer paints every frame while it loads, and a small frame is what
-    lets a software rasterizer keep up (Viewer.screenshot paints the picture at its own size)."""
+def serving(rrd: Path, width: int = 1600, height: int = 1000):
+    """A web viewer on rrd in headless Chromium, width × height: yields a Viewer once the viewer
+    has started. (The page keeps its size: after a resize the viewer paints the layout at once
+    and the plots' lines frames later, so a picture taken then shows empty plots.)"""
     from playwright.sync_api import sync_playwright
 
     web, grpc = free_port(), free_port()

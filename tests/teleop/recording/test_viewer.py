@@ -74,6 +74,31 @@ def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
     assert named["τ_m and its parts"] == [f"{s} {j}" for s in ("τ_m", "τ_K", "τ_nn", "τ_δ", "τ_damp") for j in (1, 2)]
 
 
+def _time_axes(rrd: Path) -> list[tuple]:
+    """The time axis of every time-series view of the recording's blueprint: ((kind, value) of its
+    start, (kind, value) of its end), kind Infinite, CursorRelative or Absolute, value in ns."""
+    reader = RrdReader(rrd)
+    (store,) = reader.blueprints()
+    axes = []
+    for chunk in reader.stream(store=store):
+        if chunk.entity_path.endswith("/TimeAxis"):
+            view_range = chunk.to_record_batch().column("TimeAxis:view_range").flatten()[-1:]   # a struct
+            axes.append(tuple((b.type[b.type_codes[0].as_py()].name, b.to_pylist()[0])
+                              for b in (view_range.field("start"), view_range.field("end"))))
+    return axes
+
+
+def test_a_saved_recording_opens_on_the_whole_run_and_a_live_view_slides(launched, tmp_path):
+    import rerun as rr
+
+    assert set(_time_axes(launched / recording.FILE_NAME)) == {(("Infinite", None), ("Infinite", None))}
+    live = rr.RecordingStream(recording.APP_ID, recording_id="live")
+    live.save(tmp_path / "live.rrd", default_blueprint=blueprint.make_blueprint(PAPER, live=True))
+    live.disconnect()
+    window_ns = round(blueprint.LIVE_WINDOW_S * 1e9)
+    assert set(_time_axes(tmp_path / "live.rrd")) == {(("CursorRelative", -window_ns), ("CursorRelative", 0))}
+
+
 def test_the_web_viewer_draws_the_whole_run(launched):
     """Served with `rerun --serve-web`, shown in headless Chromium: the viewer has loaded the whole
     run (its sim_time range is the run's), every view of the blueprint is there and none reports a
