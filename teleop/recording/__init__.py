@@ -40,7 +40,8 @@ the norms are logged.
 Cost: the sites hand over their rows in blocks (the row recorder's FLUSH_ROWS) and a block goes
 out as a few `send_columns` chunks (its rows, the link state's changes, the drawing), one chunk per
 tick (`SiteLog.step`), so no tick waits for a whole block: a chunk costs ~0.1-0.2 ms whatever its
-length. `make bench` prints what
+length, but the rows' (a struct of ~70 fields: ~0.4 ms to build, as much to send, on a loaded
+host; built in one tick, sent in the next). `make bench` prints what
 this adds to a site's per-tick CPU time. Nothing here may raise into a control loop: a failure
 warns once and turns the recording off. The SDK's batcher writes to the file every 200 ms, so a
 killed process's file holds all but its last moments (readable, without footer); close() (in the
