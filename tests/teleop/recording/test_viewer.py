@@ -108,12 +108,18 @@ def test_the_web_viewer_draws_the_whole_run(launched):
     last_ns = int(series[entities.path("leader")][0][-1])
     plots = set(_plots(rrd))
     with webviewer.serving(rrd) as viewer:
+        seen = []
+
         def loaded():
-            state = viewer.state()
+            seen[:] = [viewer.state()]
+            state = seen[0]
             done = not state["loading"] and state["timelines"].get("sim_time", (0, -1))[1] == last_ns
             return state if done and plots <= {name for _, name, _, _ in state["views"]} else None
 
-        state = webviewer.waits.until(loaded, VIEWER_TIMEOUT_S, "the web viewer loading the run", poll_s=1.0)
+        try:
+            state = webviewer.waits.until(loaded, VIEWER_TIMEOUT_S, "the web viewer loading the run", poll_s=1.0)
+        except AssertionError as exc:   # what the viewer showed last: loading, the timelines, the views
+            raise AssertionError(f"{exc}; last ns {last_ns}, the viewer's state {seen[0] if seen else None}") from None
         assert state["timelines"]["sim_time"] == (0, last_ns)
         assert not [(name, reports) for _, name, _, reports in state["views"] if reports]
         viewer.screenshot(FIGURE)
