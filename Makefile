@@ -16,7 +16,7 @@ OUT ?= runs
 COMPOSE_DIR ?= $(abspath $(OUT)/compose)
 COMPOSE_CERTS ?= $(abspath $(OUT)/certs)
 
-.PHONY: demo test bench venv kernels clean image compose
+.PHONY: demo test check bench venv kernels clean image compose
 
 # compileall: the project's bytecode, once (an editable install compiles none, and where
 # PYTHONDONTWRITEBYTECODE is set every command would compile ~50 modules: 0.1 s).
@@ -44,6 +44,10 @@ demo: kernels
 
 test: $(STAMP_TEST) kernels
 	$(PY) -m pytest -q
+
+# The fast tier, for the inner loop: no real time, no Docker, nothing slow (tests/helpers/tiers.py).
+check: $(STAMP_TEST) kernels
+	$(PY) -m pytest -q -m "not e2e and not realtime and not slow"
 
 bench: $(STAMP_TEST) kernels   # the test extras: psutil, with which the soak group samples memory
 	$(PY) -m teleop.apps.bench --docs docs/performance.md

@@ -1,6 +1,7 @@
 from pathlib import Path
 
 import pytest
+import tiers
 from hypothesis import settings
 
 from teleop.config import scenario
@@ -40,3 +41,12 @@ def _same_trajectory(got: dict, ref: dict) -> None:
 def same_trajectory():
     """same_trajectory(got, ref): a networked run's arrays against the in-process twin's."""
     return _same_trajectory
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tiers (tests/helpers/tiers.py): real-time and slow tests marked for `make check`."""
+    for item in items:
+        if tiers.named(item.nodeid, tiers.REALTIME):
+            item.add_marker(pytest.mark.realtime)
+        if tiers.named(item.nodeid, tiers.SLOW):
+            item.add_marker(pytest.mark.slow)

@@ -59,6 +59,8 @@ COVERED = {
               "tests/e2e/conftest.py", "def image("),
     "compose": ("run as `make compose` (shortened) by the e2e suite", "tests/e2e/test_compose.py",
                 "def test_make_compose_runs_secured_on_a_fresh_clone"),
+    "check": ("the fast tier: make test's suite less the e2e, realtime and slow tests, whose names "
+              "tests/test_tiers.py checks", "tests/test_tiers.py", "def test_every_name_of_the_tiers_is_a_test"),
     "venv": ("every other make target depends on it", "Makefile", "venv: $(STAMP)"),
     "clean": ("removes .venv and runs/ only: not run here (it would remove this suite's interpreter)", "Makefile", "clean:"),
 }
@@ -214,7 +216,7 @@ def _dropouts(args: list[str]) -> list[tuple[str, float, float]]:
 def _shortened_s(args: list[str]) -> int:
     """A run's shortened duration: DURATION, or long enough for its last dropout to end and the
     link to come back (a second after), so that what the docs show it doing still happens."""
-    return max(int(DURATION), *(math.ceil(start + duration + 1.0) for _, start, duration in _dropouts(args)))
+    return max([int(DURATION), *(math.ceil(start + duration + 1.0) for _, start, duration in _dropouts(args))])
 
 
 def _check_effect(args: list[str]) -> None:
