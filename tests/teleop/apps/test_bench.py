@@ -1,91 +1,111 @@
-"""`make bench`'s rows, run short where they run processes: the flood row (the sites keep their
-timing under a 10 kHz flood of garbage on the follower's inbound key, and the rate limit is what
-absorbs it), the targets table, the round trip, the tick profile and the floor."""
+"""`make bench`'s rows, the bench run as the program `make bench` runs (`python -m teleop.apps.bench
+--only GROUP`), short where its groups run processes, its printed rows read back: the flood row (the
+sites keep their timing under a 10 kHz flood of garbage on the follower's inbound key, and the rate
+limit is what absorbs it), the targets table, the round trip, the tick profile and the floor."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import host
 import pytest
 
-from teleop.apps import bench
+ROOT = Path(__file__).resolve().parents[3]
+NUMBER = r"([-+]?\d+(?:\.\d+)?)"
 
 
+def bench(*args: str, timeout_s: float = 600.0) -> str:
+    """The bench's stdout for these options; an AssertionError (with its stderr) if it fails, so
+    that host.retried counts a real-time run it could not finish as a failed attempt."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", "teleop.apps.bench", *args], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=timeout_s)
+    assert done.returncode == 0, f"bench {' '.join(args)} exited {done.returncode}:\n{done.stderr[-3000:]}"
+    return done.stdout
+
+
+def row(out: str, head: str, pattern: str) -> tuple[float, ...]:
+    """The numbers of the printed line that starts with head, read by pattern (NUMBER for each)."""
+    lines = [line for line in out.splitlines() if line.startswith(head)]
+    assert lines, f"no row {head!r} in:\n{out}"
+    found = re.search(pattern.replace("{n}", NUMBER), lines[0])
+    assert found, f"row {lines[0]!r} does not read as {pattern!r}"
+    return tuple(float(g) for g in found.groups())
 
 
 @pytest.mark.slow
-def test_flood_row(capsys):
+def test_flood_row():
     def attempt(k):
-        rows = bench.bench_flood(duration_s=4.0)
-        out = capsys.readouterr().out
+        # The bench exits 0 only if every site ended its run "completed" (launch raises otherwise).
+        out = bench("--only", "flood", "--flood-duration", "4")
         assert "flood 10 kHz garbage on the follower's inbound key, follower: tick lateness" in out
         assert "same run, no flood, leader: tick lateness" in out
-        flood, clean = rows[True], rows[False]
-        assert flood["sent"] > 20_000, flood["sent"]          # ~10 kHz over the run
+        counts = r": sent {n}, follower rate-limited {n}, rejected {n}, follower CPU {n} s over 4 s"
+        sent, limited, _, cpu_flood = row(out, "flood 10 kHz garbage on the follower's inbound key: sent", counts)
+        _, limited_clean, _, cpu_clean = row(out, "same run, no flood: sent", counts)
+        assert sent > 20_000, sent          # ~10 kHz over the run
         # a host too slow to take the flood at the limiter's rate sees none limited: real time
-        assert flood["meta"]["rate_limited"] > 0 and clean["meta"]["rate_limited"] == 0, (flood["meta"], clean["meta"])
-        assert flood["meta"]["outcome"] == "completed"
+        assert limited > 0 and limited_clean == 0, (limited, limited_clean)
         # Bounded cost: the follower's CPU under the flood stays within a small multiple of the clean run's.
-        cpu = {k: r["metrics"]["processes"]["follower"]["cpu_s"] for k, r in rows.items()}
-        assert cpu[True] < 3 * cpu[False] + 2.0, cpu
+        assert cpu_flood < 3 * cpu_clean + 2.0, (cpu_flood, cpu_clean)
 
     host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
 
 
-def test_sweep_row_runs_test_c_in_a_process_of_its_own(capsys, monkeypatch):
-    monkeypatch.setattr(bench, "RESULTS", [])
-    bench.bench_sweep(1, seeds=1, duration_s=0.2)
-    out = capsys.readouterr().out
-    assert "Test C sweep, 21 runs of 0.2 s on 1 workers:" in out, out
-    assert bench.RESULTS[0][0] == "Test C, 21 runs of 0.2 s on 1 workers"
-
-
-def test_the_targets_table_says_met_or_missed(capsys, monkeypatch):
-    monkeypatch.setattr(bench, "RESULTS", [])
-    bench._target("in-process 100 s", 0.123, 0.20, "s", ".3f")
-    bench._target("lockstep 100 s", 12.5, 10.0, "s", ".1f")
-    bench.print_targets()
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[1] == "targets:"
-    assert lines[2].split() == ["in-process", "100", "s", "0.123", "s", "<=", "0.200", "s", "met"]
-    assert lines[3].split()[-1] == "MISSED"
-
-
-def test_the_round_trip_row_runs_plain_and_secured(tmp_path):
-    from teleop.net import certs
-
-    certs.create(tmp_path, ("netem", "leader", "follower"))
-    for certdir in (None, tmp_path):
-        median, p99 = bench._round_trip_us(certdir, n=50, warm=10)
-        assert 0 < median <= p99 < 1e6
-
-
-def test_the_tick_profile_parts_measure_something():
-    from teleop.apps import tickprofile
-
-    assert 0 < tickprofile.exchange_call_us() < 1e4
-    enc, dec = tickprofile.wire_us()
-    assert 0 < enc < 1e3 and 0 < dec < 1e3
+def test_the_sweep_row_runs_test_c_in_a_process_of_its_own_and_the_targets_table_says_met_or_missed():
+    out = bench("--only", "sweep", "--jobs", "1", "--sweep-seeds", "1", "--sweep-duration", "0.2")
+    (wall,) = row(out, "Test C sweep, 21 runs of 0.2 s on 1 workers:", r": {n} s wall \(target <= 12 s;")
+    lines = out.splitlines()
+    table = lines[lines.index("targets:") + 1:]
+    assert len(table) == 2, table
+    # The host's row is a reference: its target "-" and no verdict.
+    assert table[0].split()[-1] == "-" and table[0].lstrip().startswith("host: a lone paced loop"), table[0]
+    figure, got, target, verdict = re.fullmatch(r"  (.+?)  +(\S+ s)  +(<= \S+ s)  (\w+)", table[1]).groups()
+    assert (figure, got, target) == ("Test C, 21 runs of 0.2 s on 1 workers", f"{wall:.1f} s", "<= 12.0 s")
+    assert verdict == ("met" if wall <= 12.0 else "MISSED"), table[1]
 
 
 @pytest.mark.slow
-def test_the_tick_profile_splits_each_process_by_thread():
-    from teleop.apps import tickprofile
+def test_the_tls_group_runs_plain_and_secured_and_the_round_trip():
+    def attempt(k):
+        out = bench("--only", "tls", "--tls-duration", "2", "--tls-pairs", "1")
+        for site in ("leader", "follower"):
+            assert f"realtime 2 s x 1, plain -> TLS, {site}: tick lateness p99" in out, out
+        plain50, tls50, _, plain99, tls99, _ = row(
+            out, "round trip site -> router -> site, plain -> TLS:",
+            r"median {n} -> {n} us \({n}\), p99 {n} -> {n} us \({n}\)")
+        assert 0 < plain50 <= plain99 < 1e6 and 0 < tls50 <= tls99 < 1e6, out
 
-    usage = tickprofile.thread_cpu(duration_s=8.0, window_s=2.0)
-    assert set(usage) == set(tickprofile.PROGRAMS)
-    for threads in usage.values():
-        assert "site or proxy loop (Python)" in threads and any(t.startswith(("rx", "tx")) for t in threads), threads
-        assert all(u >= 0 and s >= 0 for u, s in threads.values())
+    host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
+
+
+@pytest.mark.slow
+def test_the_tick_profile_measures_each_part_and_splits_each_process_by_thread():
+    out = bench("--only", "tick", "--repeat", "1", "--tick-duration", "8", "--tick-window", "2")
+    kernel, call, enc, dec = row(out, "tick profile, in-process:",
+                                 r"the compiled run {n} us per exchange tick .* from Python {n} us; "
+                                 r"a state message: encode {n} us, decode {n} us")
+    assert 0 < kernel < 1e4 and 0 < call < 1e4 and 0 < enc < 1e3 and 0 < dec < 1e3, out
+    for program in ("netem", "leader_site", "follower_site"):
+        line = next((x for x in out.splitlines() if x.startswith(f"tick profile, real time, {program}:")), None)
+        assert line is not None, out
+        threads = dict(re.findall(r"(?:^|, )([^,:]+?) (\d+) \(sys (\d+)\)", line.split("per tick: ", 1)[1]))
+        assert "site or proxy loop (Python)" in threads and any(t.startswith(("rx", "tx")) for t in threads), line
 
 
 @pytest.mark.slow
 def test_the_floor_relays_the_clients_states_in_each_arrangement():
-    from teleop.apps import zenohfloor
-
     def attempt(k):
-        for arrangement in zenohfloor.ARRANGEMENTS:
-            f = zenohfloor.floor(arrangement, duration_s=1.0)
-            assert set(f) == {"router", "leader", "follower"}
+        out = bench("--only", "floor", "--floor-duration", "1")
+        for arrangement in ("callback", "proxy polled", "all polled"):
+            router, leader, follower, put_router, put_client, relayed, got_l, got_f = row(
+                out, f"floor, {arrangement}:",
+                r"the router {n}, the clients {n} and {n} us of CPU per 1 ms period.*a put {n} us of the router's "
+                r"thread, {n} of a client's \(relayed {n}, received {n} \+ {n} in 1 s;")
             # 1000 a client in the common window, 2000 through the router (a starved host loses some)
-            assert all(n > 800 for _, n, _ in f.values()) and f["router"][1] > 1600, (arrangement, f)
-            assert all(0 < cpu < 1e4 and 0 < put < 1e4 for cpu, _, put in f.values()), (arrangement, f)
+            assert got_l > 800 and got_f > 800 and relayed > 1600, (arrangement, out)
+            assert all(0 < x < 1e4 for x in (router, leader, follower, put_router, put_client)), (arrangement, out)
 
     host.retried(attempt)   # real time on a shared host: tests/helpers/host.py

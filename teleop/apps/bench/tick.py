@@ -1,4 +1,5 @@
-"""`python -m teleop.apps.bench --only tick`: where a tick's microseconds go (docs/performance.md).
+"""The `tick` group (`python -m teleop.apps.bench --only tick`): where a tick's microseconds go
+(docs/performance.md).
 
 - The compiled in-process run per exchange tick (both sites), and a site's exchange called once
   from Python, as a networked site calls it (the compiled tick plus Numba's argument dispatch).
@@ -19,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.apps.bench.table import TEST_B
 from teleop.config import scenario, system
 from teleop.results import trajectory
 from teleop.runners import inprocess as runner
 from teleop.site import loop
 
-TEST_B = Path(__file__).resolve().parents[2] / "scenarios" / "test_b.toml"
 PROGRAMS = ("netem", "leader_site", "follower_site")
 
 
@@ -164,14 +165,14 @@ def thread_cpu(duration_s: float = 30.0, window_s: float = 15.0) -> dict[str, di
     return usage
 
 
-def bench_tick(repeat: int) -> None:
+def bench_tick(repeat: int, duration_s: float = 30.0, window_s: float = 15.0) -> None:
     kernel = kernel_per_tick(repeat)
     call = exchange_call_us()
     enc, dec = wire_us()
     print(f"tick profile, in-process: the compiled run {kernel:.2f} us per exchange tick (both sites, median of "
           f"{repeat} runs of 100 s); one site's exchange called from Python {call:.2f} us; a state message: "
           f"encode {enc:.2f} us, decode {dec:.2f} us")
-    for name, threads in thread_cpu().items():
+    for name, threads in thread_cpu(duration_s, window_s).items():
         total = sum(u + s for u, s in threads.values())
         parts = ", ".join(f"{t} {u + s:.0f} (sys {s:.0f})" for t, (u, s) in list(threads.items())[:5])
         print(f"tick profile, real time, {name}: {total:.0f} us of CPU per tick: {parts}")

@@ -1,4 +1,5 @@
-"""`python -m teleop.apps.bench --only floor`: what the real-time topology costs before any of our work.
+"""The `floor` group (`python -m teleop.apps.bench --only floor`): what the real-time topology costs
+before any of our work.
 
 Three processes exchange state messages at the exchange rate as the networked run does, and do
 nothing else: two clients (the sites) each publish one message per period and drain what came,
@@ -116,7 +117,7 @@ def floor(arrangement: str, duration_s: float) -> dict[str, tuple[float, int, fl
     procs = {}
     try:
         for role, polled in roles.items():
-            procs[role] = subprocess.Popen([sys.executable, "-m", "teleop.apps.zenohfloor", role, endpoint,
+            procs[role] = subprocess.Popen([sys.executable, "-m", "teleop.apps.bench.floor", role, endpoint,
                                             str(int(polled)), str(duration_s)], stdin=subprocess.PIPE,
                                            stdout=subprocess.PIPE, text=True)
             if role == "router":   # listening before the clients connect
