@@ -38,15 +38,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tick-duration", type=float, default=30.0, metavar="S",
                    help="seconds of the tick group's real-time run (default 30)")
     p.add_argument("--tick-window", type=float, default=15.0, metavar="S",
-                   help="seconds in that run's middle over which the tick group reads each thread's CPU (default 15)")
+                   help="seconds in the middle of that run over which each thread's CPU is read (default 15)")
     p.add_argument("--floor-duration", type=float, default=5.0, metavar="S",
                    help="seconds of each of the floor group's arrangements (default 5)")
-    p.add_argument("--sweep-seeds", type=int, default=5, metavar="N", help="seeds of the sweep group's Test C (default 5)")
+    p.add_argument("--sweep-seeds", type=int, default=5, metavar="N",
+                   help="seeds of the sweep group's Test C (default 5)")
     p.add_argument("--sweep-duration", type=float, metavar="S",
                    help="simulated seconds per run of the sweep group (default: Test C's)")
     p.add_argument("--tls-duration", type=float, default=10.0, metavar="S",
                    help="seconds of each of the tls group's real-time runs (default 10)")
-    p.add_argument("--tls-pairs", type=int, default=2, metavar="N", help="plain and TLS runs the tls group alternates (default 2)")
+    p.add_argument("--tls-pairs", type=int, default=2, metavar="N",
+                   help="pairs of plain and TLS runs the tls group alternates (default 2)")
     p.add_argument("--flood-duration", type=float, default=20.0, metavar="S",
                    help="seconds of each of the flood group's real-time runs (default 20)")
     p.add_argument("--docs", type=Path, metavar="PAGE",

@@ -91,8 +91,11 @@ def test_the_tick_profile_measures_each_part_and_splits_each_process_by_thread()
     for program in ("netem", "leader_site", "follower_site"):
         line = next((x for x in out.splitlines() if x.startswith(f"tick profile, real time, {program}:")), None)
         assert line is not None, out
-        threads = dict(re.findall(r"(?:^|, )([^,:]+?) (\d+) \(sys (\d+)\)", line.split("per tick: ", 1)[1]))
+        parts = line.split("per tick: ", 1)[1]   # the five busiest threads: "name total (sys s)", total = user + sys
+        threads = {t: (int(total), int(sys_))
+                   for t, total, sys_ in re.findall(r"(?:^|, )([^,:]+?) (-?\d+) \(sys (-?\d+)\)", parts)}
         assert "site or proxy loop (Python)" in threads and any(t.startswith(("rx", "tx")) for t in threads), line
+        assert all(total >= sys_ >= 0 for total, sys_ in threads.values()), line
 
 
 @pytest.mark.slow
