@@ -179,7 +179,7 @@ class Proxy:
         self.announced: dict[str, bytes] = {}
         self.last_sim_t = 0.0
         self.rerun: recording.NetemLog | None = None
-        # Plausibility (the receivers' test, teleop/site/loop.py): before a message is scheduled,
+        # Plausibility (the receivers' test, teleop/site/receiver.py): before a message is scheduled,
         # its time must not lead the run's clock, or it would hold every later one (FIFO).
         self.lookahead_ns = self._lookahead_ns()
         self.newest_t_ns = dict.fromkeys(self.dirs, 0)

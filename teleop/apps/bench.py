@@ -385,13 +385,13 @@ def _site_loop_cpu(site_name: str, rs, ticks: int, out: Path, sink) -> float:
     from teleop import recording
     from teleop.link import exchange
     from teleop.results import trajectory
-    from teleop.site import loop as netsite
+    from teleop.site import outputs, sites
 
-    site = netsite._Leader(rs) if site_name == "leader" else netsite._Follower(rs)
+    site = sites.Leader(rs) if site_name == "leader" else sites.Follower(rs)
     out.mkdir(parents=True, exist_ok=True)
     rec = recording.open_recording(sink, "bench", out, site_name)
     log = recording.SiteLog(rec, site_name, site.columns, recording.Geometry.of(rs), rs.period_ns) if rec else None
-    recorder = netsite._Recorder(out / "rows.f64", trajectory.records(netsite.FLUSH_ROWS, site.width),
+    recorder = outputs.Recorder(out / "rows.f64", trajectory.records(outputs.FLUSH_ROWS, site.width),
                                  sink=log and log.rows, step=log and log.step)
     from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 

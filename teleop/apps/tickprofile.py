@@ -22,7 +22,7 @@ import numpy as np
 from teleop.config import scenario, system
 from teleop.results import trajectory
 from teleop.runners import inprocess as runner
-from teleop.site import loop
+from teleop.site import outputs
 
 TEST_B = Path(__file__).resolve().parents[2] / "scenarios" / "test_b.toml"
 PROGRAMS = ("netem", "leader_site", "follower_site")
@@ -66,14 +66,14 @@ def exchange_call_us() -> float:
     """µs of one leader exchange called from Python (what a networked site's tick pays)."""
     from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
     from teleop.link import exchange
-    from teleop.site import loop
+    from teleop.site import sites
 
     rs = system.spec(scenario.load(TEST_B), "s2", "B", duration_s=1.0)
-    site = loop._Leader(rs)
+    site = sites.Leader(rs)
     prof = system.link(rs).d1.compiled()
     arrived, held = np.zeros((1, exchange.ARRIVED_WIDTH)), np.zeros(BODY_WIDTH)
     used, ev, out = np.empty(REMOTE_WIDTH), np.zeros(4), np.empty(BODY_WIDTH)
-    row = trajectory.records(loop.FLUSH_ROWS, site.width)[0]   # a site's row, as its recorder gives it
+    row = trajectory.records(outputs.FLUSH_ROWS, site.width)[0]   # a site's row, as its recorder gives it
     h, n_sub = rs.period_ns * 1e-9 / rs.scenario.run.substeps, rs.scenario.run.substeps
     return 1e6 * median_s(lambda: site.step(arrived, 0, held, 0.5, h, n_sub, True, prof, 0.1, 0.0, used, ev, row, out),
                           n=20_000)
@@ -122,7 +122,7 @@ def _threads(pid: int) -> dict[str, tuple[str, int, int]]:
 
 def _recorded_s(rs, stages) -> float:
     """Run time both sites have recorded so far in their rows.f64 (in the launch's stage)."""
-    return max((min(loop.recorded_s(stage / site / "rows.f64", trajectory.width(rs.scheme, site), rs.period_ns * 1e-9)
+    return max((min(outputs.recorded_s(stage / site / "rows.f64", trajectory.width(rs.scheme, site), rs.period_ns * 1e-9)
                     for site in ("leader", "follower")) for stage in stages), default=0.0)
 
 

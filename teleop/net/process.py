@@ -40,7 +40,7 @@ class _Held:
     """`with SIGTERM_HELD:` a block that a SIGTERM does not cut: its SystemExit comes at the end of
     the outermost held block. Otherwise it may come between any two statements, e.g. after a
     site's rows went to its file and before they went to its recording; a site holds it while it
-    hands rows on (teleop.site.loop._Recorder). Main thread only, as the handler runs there."""
+    hands rows on (teleop.site.outputs.Recorder). Main thread only, as the handler runs there."""
 
     def __init__(self) -> None:
         self.depth, self.pending = 0, None

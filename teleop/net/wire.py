@@ -419,7 +419,7 @@ def _decode_slowly(items, run_id: str, sender: str):
 # Batches (lockstep only): several sealed state messages of one stream as one Zenoh sample, so
 # that a put, a transmission and a receiving callback serve many messages. A site in virtual time
 # runs ahead of its peer by up to the delay, and holds what it sends until it must wait for the
-# peer (teleop/site/loop.py); the proxy forwards what one batch brought batched too (at most
+# peer (teleop/site/receiver.py); the proxy forwards what one batch brought batched too (at most
 # MAX_BATCH to a sample: drop notices and copies can make more than came in). Each message
 # keeps its own checksum and is decoded and judged on its own, so a batch changes nothing of what
 # is delivered. Layout: BATCH_MARK, then a msgpack array of the sealed messages (bin). The mark is

@@ -9,7 +9,7 @@ import socket
 import time
 from pathlib import Path
 
-from teleop.site import loop
+from teleop.site import outputs
 
 
 def until(condition, timeout_s: float, what: str, poll_s: float = 0.02, procs=()):
@@ -42,8 +42,8 @@ def wait_listening(port: int, timeout_s: float = 60.0) -> None:
 
 
 def recorded_s(rows: Path, width: int, period_s: float = 1e-3) -> float:
-    """Run time a site has recorded in its rows.f64 (teleop.site.loop.recorded_s; 1 kHz by default)."""
-    return loop.recorded_s(rows, width, period_s)
+    """Run time a site has recorded in its rows.f64 (teleop.site.outputs.recorded_s; 1 kHz by default)."""
+    return outputs.recorded_s(rows, width, period_s)
 
 
 def events(path: Path) -> list[dict]:

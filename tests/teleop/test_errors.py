@@ -6,7 +6,7 @@ import tempfile
 
 from teleop.errors import TRACEBACK_FILE, USER_ERRORS, RunFailure, report_bug, started
 from teleop.net import transport
-from teleop.site import loop
+from teleop.site import config as site_config
 
 
 def test_started_freezes_what_start_up_made_and_turns_the_collector_back_on():
@@ -61,4 +61,4 @@ def test_the_input_errors_are_user_errors_and_a_plain_value_error_is_not():
     assert all(issubclass(e, USER_ERRORS) for e in (ScenarioError, ProfileError, OutputError))
     assert not isinstance(ValueError("nan metric"), USER_ERRORS)
     assert not issubclass(WireError, USER_ERRORS)   # a malformed message is the sender's, counted, not the user's
-    assert issubclass(transport.TransportError, RunFailure) and issubclass(loop.SiteFailure, RunFailure)
+    assert issubclass(transport.TransportError, RunFailure) and issubclass(site_config.SiteFailure, RunFailure)

@@ -8,7 +8,7 @@ import pytest
 
 from teleop import schemes
 from teleop.config import scenario, system
-from teleop.site import loop
+from teleop.site import loop, sites
 
 TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 
@@ -16,7 +16,7 @@ TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 @pytest.mark.parametrize("name", schemes.builtin())
 def test_the_site_tick_neither_allocates_nor_counts_references(name):
     rs = system.spec(scenario.load(TEST_B), "s2", name, duration_s=0.01)
-    for site in (loop._Leader(rs), loop._Follower(rs)):
+    for site in (sites.Leader(rs), sites.Follower(rs)):
         loop._warm_up(site, rs, system.link(rs).d1.compiled())   # a networked site's calls
         # Without the runtime Numba emits no reference counts and refuses to compile an
         # allocation ("NRT required but not enabled"): that it ran is the proof.

@@ -219,12 +219,12 @@ def test_a_site_s_link_events_reach_the_recording_a_tick_later(tmp_path):
     """A link-state change is written to events.jsonl at once and queued for the recording, which
     a later tick sends (a chunk costs a tick ~0.4 ms: not the tick of the change)."""
     from teleop.config import scenario, system
-    from teleop.site import loop
+    from teleop.site import outputs, sites
 
     rs = system.spec(scenario.load(SCENARIO), "s2", "B")
     rec = recording.open_recording(recording.RerunSink("save"), "events", tmp_path, "follower")
-    log = recording.SiteLog(rec, "follower", loop._Follower(rs).columns, recording.Geometry.of(rs), rs.period_ns)
-    events = loop._Events(tmp_path / "events.jsonl", "follower")
+    log = recording.SiteLog(rec, "follower", sites.Follower(rs).columns, recording.Geometry.of(rs), rs.period_ns)
+    events = outputs.Events(tmp_path / "events.jsonl", "follower")
     events.rerun = log
     sent = []
     rec.link_event = lambda e, send=rec.link_event: (sent.append(e["to"]), send(e))[1]

@@ -10,20 +10,24 @@ from teleop.config import scenario, system
 from teleop.net import wire
 from teleop.net.clock import RunClock
 from teleop.results import sitefiles
-from teleop.site import loop
+from teleop.site.config import SiteConfig
+from teleop.site.outputs import FLUSH_ROWS, Counters, Outputs, Recorder
+from teleop.site import receiver as site_receiver
+from teleop.site.receiver import Receiver
+from teleop.site.sites import Follower
 
 SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 
 
-def _config(tmp_path: Path, clock: str) -> loop.SiteConfig:
-    return loop.SiteConfig("follower", SCENARIO, (), None, None, None, None, "r1", (), (), clock, False, tmp_path)
+def _config(tmp_path: Path, clock: str) -> SiteConfig:
+    return SiteConfig("follower", SCENARIO, (), None, None, None, None, "r1", (), (), clock, False, tmp_path)
 
 
 def test_each_ticks_lateness_streams_to_timing_f64_in_memory_that_does_not_grow(tmp_path):
     rs = system.spec(scenario.load(SCENARIO), None, "B", 1, 60.0)
-    site, cfg = loop._Follower(rs), _config(tmp_path, "realtime")
-    outputs = loop._Outputs(cfg, rs, site)
-    n = 40 * loop.FLUSH_ROWS + 7   # 40 s of ticks: as a list of ints, ~1.4 MB
+    site, cfg = Follower(rs), _config(tmp_path, "realtime")
+    outputs = Outputs(cfg, rs, site)
+    n = 40 * FLUSH_ROWS + 7   # 40 s of ticks: as a list of ints, ~1.4 MB
     tracemalloc.start()
     try:
         for j in range(n):
@@ -32,7 +36,7 @@ def test_each_ticks_lateness_streams_to_timing_f64_in_memory_that_does_not_grow(
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    outputs.close(cfg, rs, site, "completed", loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"), {})
+    outputs.close(cfg, rs, site, "completed", Counters(), wire.RejectCounter(run_id="r1", sender="leader"), {})
     assert peak < 64_000, peak
     np.testing.assert_array_equal(sitefiles.lateness_ns(tmp_path), np.arange(n, dtype=np.float64))
 
@@ -41,9 +45,9 @@ def test_a_lockstep_backlog_larger_than_the_inbox_is_delivered_whole(tmp_path):
     """Under FIFO a delay that falls from D to 0 releases the D / period messages sent meanwhile at
     one tick: 10 000 here, more than the 8192 rows the arrived buffer starts with."""
     rs = system.spec(scenario.load(SCENARIO, ["delay.d2=constant:10"]), None, "B", 1, 20.0)
-    site, cfg = loop._Follower(rs), _config(tmp_path, "lockstep")
-    arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
-    receiver = loop._Receiver(cfg, site, None, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
+    site, cfg = Follower(rs), _config(tmp_path, "lockstep")
+    arrivals = Recorder(tmp_path / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
+    receiver = Receiver(cfg, site, None, Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
                               arrivals, RunClock(), 0, system.link(rs), lambda: None)
     n, period, release = 10_000, rs.period_ns, 10_000_000_000
     for k in range(n):
@@ -56,11 +60,11 @@ def test_a_lockstep_backlog_larger_than_the_inbox_is_delivered_whole(tmp_path):
 
 
 def test_copies_are_told_from_new_messages_over_a_run_longer_than_the_window(tmp_path, monkeypatch):
-    monkeypatch.setattr(loop, "SEEN_WINDOW", 1)   # the window the delays need, no more: a shorter test
+    monkeypatch.setattr(site_receiver, "SEEN_WINDOW", 1)   # the window the delays need, no more: a shorter test
     rs = system.spec(scenario.load(SCENARIO), None, "B", 1, 60.0)
-    site, cfg = loop._Follower(rs), _config(tmp_path, "lockstep")
-    arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
-    receiver = loop._Receiver(cfg, site, None, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
+    site, cfg = Follower(rs), _config(tmp_path, "lockstep")
+    arrivals = Recorder(tmp_path / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
+    receiver = Receiver(cfg, site, None, Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
                               arrivals, RunClock(), 0, system.link(rs), lambda: None)
     n = 3 * receiver.seen.size
     assert n <= rs.n_ticks

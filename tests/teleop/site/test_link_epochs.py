@@ -27,7 +27,11 @@ from teleop.net import transport, wire
 from teleop.net.clock import RunClock
 from teleop.results import trajectory
 from teleop.schemes.paper import B as PAPER
-from teleop.site import loop
+from teleop.site import ports as site_ports
+from teleop.site.config import SiteConfig
+from teleop.site.outputs import FLUSH_ROWS, Counters, Recorder
+from teleop.site.receiver import Receiver
+from teleop.site.sites import Follower
 
 TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 PERIOD_NS = 1_000_000
@@ -58,13 +62,13 @@ class _ToInbox:
 
 
 def _receiver(tmp_path: Path, clock_mode: str, rs, clock: RunClock | None = None, start_ns: int = 0):
-    cfg = loop.SiteConfig("follower", TEST_B, (), "s2", "B", 1, rs.duration_s, "r1", (), (), clock_mode, False,
+    cfg = SiteConfig("follower", TEST_B, (), "s2", "B", 1, rs.duration_s, "r1", (), (), clock_mode, False,
                           tmp_path)
-    ports = loop._Ports(transport.Inbox(4096), transport.Inbox(8), transport.Presence(), None, None, set(),
+    ports = site_ports.Ports(transport.Inbox(4096), transport.Inbox(8), transport.Presence(), None, None, set(),
                         transport.Inbox(16))
     tmp_path.mkdir(parents=True, exist_ok=True)
-    arrivals = loop._Recorder(tmp_path / "arrivals.i64", np.empty((loop.FLUSH_ROWS, 4), np.int64))
-    rx = loop._Receiver(cfg, loop._Follower(rs), ports, loop._Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
+    arrivals = Recorder(tmp_path / "arrivals.i64", np.empty((FLUSH_ROWS, 4), np.int64))
+    rx = Receiver(cfg, Follower(rs), ports, Counters(), wire.RejectCounter(run_id="r1", sender="leader"),
                         arrivals, clock or RunClock(), start_ns, system.link(rs), lambda: None)
     return rx, ports
 
@@ -140,8 +144,8 @@ def test_the_proxy_takes_the_run_start_from_the_leader_announcement(tmp_path):
         def put(self, payload):
             said.append(payload)
 
-    cfg = loop.SiteConfig("leader", TEST_B, (), "s2", "B", 1, 5.0, "r1", (), (), "realtime", False, tmp_path)
-    start = loop._agree_start(cfg, _Status(), None)
+    cfg = SiteConfig("leader", TEST_B, (), "s2", "B", 1, 5.0, "r1", (), (), "realtime", False, tmp_path)
+    start = site_ports.agree_start(cfg, _Status(), None)
     proxy = Proxy(rs, "r1", "realtime", tmp_path / "netem")
     proxy.statuses = transport.Inbox(8)
     proxy.statuses.push(transport.Received("teleop/r1/leader/status", said[0], time.time_ns()))

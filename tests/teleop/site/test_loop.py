@@ -9,7 +9,7 @@ import pytest
 
 from teleop.apps import health
 from teleop.net import pacing, process, transport
-from teleop.site import loop
+from teleop.site import loop, ports
 
 SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 
@@ -48,7 +48,7 @@ def _free_port() -> int:
 
 
 def test_a_follower_with_no_proxy_to_reach_exits_1_and_says_it_failed(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(loop, "CONNECT_TIMEOUT_MS", 200)
+    monkeypatch.setattr(ports, "CONNECT_TIMEOUT_MS", 200)
     out = tmp_path / "follower"
     assert _site_main(monkeypatch, "follower", ["--connect", f"tcp/127.0.0.1:{_free_port()}", "--out", str(out)]) == 1
     (line,) = _errors(capsys)
@@ -63,7 +63,7 @@ def test_an_internal_fault_is_a_bug_exit_1_one_line_and_its_traceback_beside_the
     def broken_invariant(*args):
         raise ValueError("injected fault")   # a ValueError, but not the user's: nothing of the input was wrong
 
-    monkeypatch.setattr(loop, "_join", broken_invariant)
+    monkeypatch.setattr(loop, "join", broken_invariant)
     out = tmp_path / "leader"
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     assert _site_main(monkeypatch, "leader", ["--direct", "--listen", endpoint, "--out", str(out)]) == 1

@@ -118,16 +118,16 @@ def test_launcher_stops_everything_when_a_child_dies(tmp_path):
 # exchange raises at t = 1 s, as a bug would.
 FAULT = """import sys
 if "follower_site" in sys.orig_argv:
-    from teleop.site import loop
+    from teleop.site import sites
 
-    step = loop._Follower.step
+    step = sites.Follower.step
 
     def faulty(self, arrived, n_arrived, held, t0, *rest):
         if t0 >= 1.0:
             raise ValueError("injected fault")
         return step(self, arrived, n_arrived, held, t0, *rest)
 
-    loop._Follower.step = faulty
+    sites.Follower.step = faulty
 """
 
 
