@@ -47,7 +47,7 @@ from netem.profiles import DelayProfile, ProfileError
 from teleop import recording
 from teleop.config import scenario, system
 from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
-from teleop.net import pacing, process, security, transport, wire
+from teleop.net import flags, pacing, process, security, transport, wire
 from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
 from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
@@ -105,7 +105,7 @@ class Direction:
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels before the sites can reach us: a first message must not
-        wait for a compiler (that held real-time messages ~0.3 s once)."""
+        wait for a compiler (a compilation holds real-time messages far past their release)."""
         _, _, (code, params, kt, kd), (lcode, lparams, windows), ip, _, _ = self._versions[-1]
         is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
         ist, fst = impair.new_state()
@@ -192,8 +192,8 @@ class Proxy:
         # what is still in flight, and a site's last messages count): it says done with its count,
         # and the proxy acknowledges on its own status key once it has heard that many.
         # Messages taken from each sender (refused ones too; a malformed batch is one). On an insecure
-        # lockstep run, a forger on a raw key can make it reach a site's count early (as one message
-        # could before batches, by 256 at once now): the site then closes with states in flight.
+        # lockstep run, a forger on a raw key can make it reach a site's count early (by up to a batch,
+        # wire.MAX_BATCH, at once): the site then closes with states in flight.
         self.heard = dict.fromkeys(ROUTES, 0)
         self.owed: dict[str, tuple[int, float]] = {}   # sender -> (the count it said done with, when): to acknowledge
         self.inbox: transport.Inbox | transport.Polled | None = None   # the sites' raw keys (_serve)
@@ -574,20 +574,7 @@ def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], ou
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m netem", description="The netem proxy between the two sites.")
-    p.add_argument("--scenario", type=Path, required=True)
-    p.add_argument("--set", dest="overrides", action="append", default=[])
-    p.add_argument("--case")
-    p.add_argument("--setting", metavar="SCHEME")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--duration", type=float)
-    p.add_argument("--run-id", required=True)
-    p.add_argument("--listen", action="append", default=[])
-    p.add_argument("--connect", action="append", default=[], help="unused: the proxy is the hub")
-    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--out", type=Path, required=True)
-    security.add_security_args(p, "the netem")
-    p.add_argument("--rt-priority", type=int, metavar="N",
-                   help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
+    flags.add_run_args(p, "the netem")
     recording.add_rerun_args(p, default="off")
     a = p.parse_args(argv)
     try:

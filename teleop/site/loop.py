@@ -18,7 +18,6 @@ however long the run; meta.json closes the run, with what the bounded queues ref
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +26,7 @@ from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
-from teleop.net import pacing, process, security, transport, wire
+from teleop.net import flags, pacing, process, security, transport, wire
 from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
 from teleop.operator import live
@@ -38,9 +37,6 @@ from teleop.site.outputs import FLUSH_ROWS, Counters, Outputs
 from teleop.site.ports import Liveness, Ports, agree_start, join, overflows, say_done, session_config
 from teleop.site.receiver import Receiver
 from teleop.site.sites import Follower, Leader, Site
-
-CLOCKS = ("realtime", "lockstep")
-
 
 def _warm_up(site, rs, prof) -> None:
     """Load (or compile) the kernels before joining, on copies: a cold first tick must not look
@@ -88,19 +84,22 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
         t0 = exchange.tick_time(j, period_ns)
-        if realtime:
+        if realtime:   # wait for t_j's deadline; its lateness recorded
             timing.row()[0] = pacing.pace(mono0 + t_ns)
             timing.commit()
-        if hands is not None:
+        if hands is not None:   # the live operator's input for t_j, told the link's state
             state = int(sv.link_state(site.sup))
             hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used)
+        # 1. send the state at t_j
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, now(), b[0], b[1], b[2], b[3], None, 0, False,
                               b[4], b[5], b[6], b[7], b[8]))
         counters.sent += 1
+        # 2. take the remote samples due by t_j
         receiver.take(j, t_ns)
         n_arrived = receiver.deliver(t_ns)
         held_t_ns = receiver.held_t_ns
+        # 3. supervise and integrate to t_{j+1}: the row of t_j and the next state written
         row = recorder.row()
         site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof,
                   (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, receiver.due, used, ev, row, body)
@@ -164,22 +163,10 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
 
 
 def add_site_args(p) -> None:
-    """The flags every site program takes (same names, same meaning)."""
-    p.add_argument("--scenario", type=Path, required=True)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE")
-    p.add_argument("--case")
-    p.add_argument("--setting", metavar="SCHEME", help="control scheme (teleop schemes); default: the scenario's")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--duration", type=float)
-    p.add_argument("--run-id", required=True)
-    p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (repeatable)")
-    p.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
-    p.add_argument("--clock", choices=CLOCKS, default="realtime")
+    """The flags every site program takes: the run's (teleop/net/flags.py), then a site's own:
+    --direct, the Rerun sink and the record level."""
+    flags.add_run_args(p, "this site's")
     p.add_argument("--direct", action="store_true", help="no proxy: the leader listens, the follower connects")
-    p.add_argument("--out", type=Path, required=True)
-    security.add_security_args(p, "this site's")
-    p.add_argument("--rt-priority", type=int, metavar="N",
-                   help="run under SCHED_FIFO at priority N (1..99; needs CAP_SYS_NICE or ulimit -r >= N)")
     add_rerun_args(p, default="off")
     record.add_record_args(p)
 
