@@ -1,4 +1,7 @@
-"""Zenoh transport of the co-simulation (the one module that speaks Zenoh).
+"""Zenoh transport of the co-simulation: the one module that speaks Zenoh.
+
+One cohesive thing, over ~400 lines for that reason: the session configuration, the link, its
+inboxes, publishers and presence all wrap the one Zenoh API, and no other module imports zenoh.
 
 Topology: the netem proxy is the hub. It opens a ROUTER-mode session listening on an endpoint
 (DEFAULT_ENDPOINT) and both sites connect to it as CLIENTS, so every sample physically crosses
@@ -87,10 +90,10 @@ def make_config(
 
     mode: "router" (the proxy, or the leader in direct mode) needs `listen`; "client" (a site)
     needs `connect` and no `listen`. lease_ms: transport lease [ms] this process declares; if it
-    stops responding, the others drop it after ~0.75 lease (measured; a killed process at once,
-    its socket closes), so every process of a run uses the same short lease. connect_timeout_ms: how long the first connection is retried before `Link` raises
-    (0: one attempt; -1: forever). After a loss a client reconnects by itself (the
-    router restarting, measured: back within 0.3 s, subscriptions and tokens re-declared).
+    stops responding, the others drop it after about 0.75 lease (a killed process at once: its
+    socket closes), so every process of a run uses the same short lease. connect_timeout_ms: how long the first connection is retried before `Link` raises
+    (0: one attempt; -1: forever). After a loss a client reconnects by itself (a
+    router restarting: its subscriptions and tokens re-declared).
     tls: secure the session as the identity of these files: TLS only (tcp endpoints become tls,
     see secure_endpoint), this identity's certificate presented on every link, peers verified
     against the authority and, on connect, against the endpoint's host name; a link closes when
@@ -278,8 +281,7 @@ class Polled(_Receiving):
     """The inbox of a real-time loop that takes what arrived at each of its wake-ups (the proxy's):
     Zenoh's receive thread queues each sample in a ring of `maxlen` per subscription, in Rust,
     without Python; `drain` takes them all. No Zenoh thread takes the GIL per message, and the
-    loop is not woken by arrivals (measured: docs/performance.md, "The round of 2026-12-21,
-    evening"). A full ring drops its oldest sample, uncounted (an Inbox counts its overflows);
+    loop is not woken by arrivals, so its CPU per message is the drain's alone. A full ring drops its oldest sample, uncounted (an Inbox counts its overflows);
     under a flood the rate limit's drops (`limited`) are counted as samples are taken.
 
     What `drain` returns is stamped with the time each sample was taken (`Received.recv_wall_ns`),
@@ -362,11 +364,10 @@ class Presence:
 class Outlet:
     """Publisher of payloads on one key: reliable, real-time priority. Two kinds:
     - block=True, for throughput (lockstep): a put waits under back-pressure (never drops), and
-      Zenoh may batch samples into one write (measured: a lockstep run 25 % faster, each site's
-      CPU per tick 150 -> 92 us, than with express);
+      Zenoh may batch samples into one write (fewer writes per tick than express);
     - block=False, for latency (real time): express (sent at once, not batched), and a full queue
-      drops the sample: a peer cut off the network must not stall the loop (measured: a blocking
-      proxy froze for 10 s when one site's link went dark, and took the other site down with it)."""
+      drops the sample: a peer cut off the network must not stall the loop (a blocking publisher
+      would wait on the dark link, and the loop's other peer would then wait on it)."""
 
     def __init__(self, session: zenoh.Session, key: str, block: bool = True) -> None:
         self._publisher = session.declare_publisher(
@@ -378,7 +379,7 @@ class Outlet:
         )
         self._matched = False
         self._cond = threading.Condition()
-        # The listener also reports the current status once it is known (measured, zenoh 1.10).
+        # The listener also reports the current status once it is known (zenoh 1.10).
         self._listener = self._publisher.declare_matching_listener(self._on_matching)
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:

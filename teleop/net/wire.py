@@ -1,4 +1,7 @@
-"""Wire format of the state exchange and of the control plane (the one module that speaks msgpack).
+"""Wire format of the state exchange and of the control plane: the one module that speaks msgpack.
+
+One cohesive thing, over ~400 lines for that reason: the state message, its batches, its checks
+and the control-plane objects are one format, and no other module imports msgpack.
 
 State message, one per exchange tick and direction, encoded as a msgpack array in a fixed order
 (positional: about 100 bytes, no key strings to parse, and "missing or extra field" becomes a

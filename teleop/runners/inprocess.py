@@ -46,7 +46,8 @@ MAX_EVENTS = 4096
 # publishing does not take the lines the other writes.
 PROGRESS = (0, 16)
 # Every PUBLISH ticks (and at a call's last): the other thread, when it waits, reads the cache line
-# a site publishes in, which then has to come back for the next; once a tick, that was 40 % of it.
+# a site publishes in, which then has to come back for the next: publishing every tick would make
+# that traffic a large share of the tick.
 PUBLISH = 16
 
 
@@ -192,7 +193,7 @@ def site_workspace(n_ticks: int, par) -> tuple:
 def apart(*arrays: np.ndarray) -> list[np.ndarray]:
     """Copies of small vectors, each in cache lines of its own, 128 bytes at least from any other
     allocation: the two sites' threads write their own state every tick, and arrays that malloc
-    had put side by side made them write the same cache lines (false sharing). A copy has the
+    puts side by side would have them write the same cache lines (false sharing). A copy has the
     vector's Numba type (1-D, C, aligned, writeable), so the compiled code is the same."""
     if any(a.ndim != 1 for a in arrays):
         raise ValueError("apart copies vectors only (a copy of another shape would change its layout)")
@@ -258,7 +259,7 @@ NAP_S = 5e-5
 def default_threads() -> int:
     """`teleop simulate`'s threads: 2 where this process may use two CPUs or more and other work is
     not keeping them busy, else 1. The sites' threads need a CPU each at once: when they do not
-    get them, each waits for the other, and one thread is faster (measured: docs/performance.md)."""
+    get them, each waits for the other, and one thread is faster."""
     return 2 if host.usable_cpus() >= 2 and not host.cpus_busy() else 1
 
 

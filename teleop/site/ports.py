@@ -100,11 +100,11 @@ def overflows(ports: Ports) -> dict[str, int]:
 
 def say_done(cfg: SiteConfig, site: Site, ports: Ports, sent: int) -> None:
     """Tell the peer and the proxy, with the count of messages sent; close only once the proxy has
-    heard them all (or is gone): closing a session drops what is still in flight (seen in CI: a
-    finished leader's last ~110 states never reached the proxy, whose counts then differed from the
-    in-process run's). In lockstep, also wait until the peer is done too (or gone): a site may
-    finish up to a delay ahead, and the peer still needs what it sends (seen on a loaded host: a
-    finished follower's last ~300 states never left it)."""
+    heard them all (or is gone): closing a session drops what is still in flight (the last
+    states would never reach the proxy, whose counts would then differ from the in-process run's).
+    In lockstep, also wait until the peer is done too (or gone): a site may finish up to a delay
+    ahead, and the peer still needs what it sends (a closed session would never send its last
+    states)."""
     ports.status.put(wire.encode_obj({"kind": "done", "site": cfg.site, "sent": sent}))
     deadline = time.monotonic() + WAIT_REMOTE_S
     if ports.proxy_status is not None:
