@@ -13,6 +13,10 @@ Per exchange tick j, as in teleop/runners/inprocess.py:
 Records stream to disk (rows.f64, arrivals.i64, timing.f64) in blocks of FLUSH_ROWS, and every
 queue is bounded or bounded by the delays (never by the run's length), so memory stays flat
 however long the run; meta.json closes the run, with what the bounded queues refused.
+
+This module runs the ticks (_ticks) and the process (run, site_main); the parts it drives live
+beside it: config (SiteConfig), sites (the two sites' kernels), ports (joining the link, the
+start, presence, done), receiver (step 2) and outputs (the row files, events, meta.json).
 """
 
 import argparse
