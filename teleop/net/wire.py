@@ -1,4 +1,7 @@
-"""Wire format of the state exchange and of the control plane (the one module that speaks msgpack).
+"""Wire format of the state exchange and of the control plane: the one module that speaks msgpack.
+
+One cohesive thing, over ~400 lines for that reason: the state message, its batches, its checks
+and the control-plane objects are one format, and no other module imports msgpack.
 
 State message, one per exchange tick and direction, encoded as a msgpack array in a fixed order
 (positional: about 100 bytes, no key strings to parse, and "missing or extra field" becomes a
@@ -419,7 +422,7 @@ def _decode_slowly(items, run_id: str, sender: str):
 # Batches (lockstep only): several sealed state messages of one stream as one Zenoh sample, so
 # that a put, a transmission and a receiving callback serve many messages. A site in virtual time
 # runs ahead of its peer by up to the delay, and holds what it sends until it must wait for the
-# peer (teleop/site/loop.py); the proxy forwards what one batch brought batched too (at most
+# peer (teleop/site/receiver.py); the proxy forwards what one batch brought batched too (at most
 # MAX_BATCH to a sample: drop notices and copies can make more than came in). Each message
 # keeps its own checksum and is decoded and judged on its own, so a batch changes nothing of what
 # is delivered. Layout: BATCH_MARK, then a msgpack array of the sealed messages (bin). The mark is
