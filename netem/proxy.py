@@ -183,7 +183,7 @@ class Proxy:
         # its time must not lead the run's clock, or it would hold every later one (FIFO).
         self.lookahead_ns = self._lookahead_ns()
         self.newest_t_ns = dict.fromkeys(self.dirs, 0)
-        self.epoch_ns = self.run_clock.now_ns()   # the run's start [run clock]; until the leader's is heard, ours
+        self.start_ns = self.run_clock.now_ns()   # the run's start [run clock]; until the leader's is heard, ours
         self.heard_start_ns: int | None = None     # the leader's start as it announced it (its wall clock)
         self.wall_steps: list[dict] = []            # the wall clock's steps seen (watch_clock)
         self._offset_ns = 0
@@ -300,7 +300,7 @@ class Proxy:
                           self.run_clock.now_ns(), epoch)
             else:
                 self._order += 1   # ties leave in the order scheduled: FIFO holds on equal releases too
-                heapq.heappush(self.queues[direction], (self.epoch_ns + release, self._order, data,
+                heapq.heappush(self.queues[direction], (self.start_ns + release, self._order, data,
                                                         msg, recv_ns, release, is_copy, corrupt,
                                                         size, epoch))
         if corrupt and self.clock == "lockstep":
@@ -341,7 +341,7 @@ class Proxy:
             limit = self.newest_t_ns[other] + self.lookahead_ns
         else:
             self.hear_status()
-            limit = self.run_clock.now_ns() - self.epoch_ns + CLOCK_SKEW_NS
+            limit = self.run_clock.now_ns() - self.start_ns + CLOCK_SKEW_NS
         if msg.t_ns > limit or msg.seq * self.period_ns > limit:
             return False
         self.newest_t_ns[direction] = max(self.newest_t_ns[direction], msg.t_ns)
@@ -355,12 +355,12 @@ class Proxy:
                 report = wire.decode_obj(item.payload)
             except wire.WireError:
                 continue
-            site, epoch, sent = report.get("site"), report.get("epoch_ns"), report.get("sent")
+            site, start, sent = report.get("site"), report.get("start_wall_ns"), report.get("sent")
             if site not in ROUTES or not item.key.endswith(f"/{site}/status"):
                 continue   # a status names its own sender
-            if site == "leader" and isinstance(epoch, int) and not isinstance(epoch, bool) and epoch != self.heard_start_ns:
+            if site == "leader" and isinstance(start, int) and not isinstance(start, bool) and start != self.heard_start_ns:
                 # Converted once (the leader repeats it every second): a later wall-clock step moves nothing.
-                self.heard_start_ns, self.epoch_ns = epoch, self.run_clock.from_wall(epoch)
+                self.heard_start_ns, self.start_ns = start, self.run_clock.from_wall(start)
             if report.get("kind") == "done" and isinstance(sent, int) and not isinstance(sent, bool):
                 self.owed[site] = (sent, time.monotonic())
 
@@ -413,7 +413,7 @@ class Proxy:
         clock parted from the run's times, for whoever compares them with it."""
         offset = self.run_clock.offset_ns()
         if abs(offset - self._offset_ns) > CLOCK_SKEW_NS:
-            t_s = (self.run_clock.now_ns() - self.epoch_ns) * 1e-9
+            t_s = (self.run_clock.now_ns() - self.start_ns) * 1e-9
             step = {"t_s": round(t_s, 6), "step_s": (offset - self._offset_ns) * 1e-9}
             self.wall_steps.append(step)
             self._offset_ns = offset
@@ -421,7 +421,7 @@ class Proxy:
                   "(the run goes on by its monotonic clock)", file=sys.stderr, flush=True)
 
     def _log(self, direction, msg, recv_wall, rel, fate, is_copy, corrupt, size, forward_wall, epoch):
-        release_wall = self.epoch_ns + rel   # the scheduled release on the run clock
+        release_wall = self.start_ns + rel   # the scheduled release on the run clock
         dropped = fate != impair.DELIVERED
         self.log_fh.write(f"{direction},{msg.seq},{msg.t_ns},{msg.wall_ns},{recv_wall},{rel},{release_wall},"
                           f"{'' if forward_wall is None else forward_wall},{int(dropped)},{epoch},{messagelog.FATES[fate]},"

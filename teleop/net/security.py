@@ -54,7 +54,7 @@ class TlsFiles:
 
 # Plausibility of a state sample, judged by every receiver (the sites, and the proxy before it
 # schedules one; docs/security.md): its time may lead the receiver's own clock by at most
-# CLOCK_SKEW_NS in real time (the processes share the start epoch by wall clock, so only the hosts'
+# CLOCK_SKEW_NS in real time (the processes agree the start by wall clock, so only the hosts'
 # clock difference can put a genuine sample ahead), and by at most the longest delay bound T plus
 # two periods in lockstep (a site waits for the other's samples, so it runs ahead only by what the
 # delay lets it see in advance). Later ones are rejected as `future`.

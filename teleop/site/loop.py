@@ -59,7 +59,7 @@ def _warm_up(site, rs, prof) -> None:
 
 
 def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outputs: Outputs,
-           counters: Counters, rejects, epoch_ns: int) -> int | None:
+           counters: Counters, rejects, start_wall_ns: int) -> int | None:
     """Every exchange tick of the run; the real-time drift at the end [ns] (None in lockstep)."""
     realtime = cfg.clock == "realtime"
     period_ns, n_sub = rs.period_ns, rs.scenario.run.substeps
@@ -67,7 +67,7 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
     # The run's clock: the wall clock read once (the start agreed by it), then pacing's monotonic
     # clock (teleop/net/clock.py): a step of the wall clock mid-run moves no deadline and no stamp.
     clock = RunClock(mono_ns=time.perf_counter_ns)
-    start_ns = clock.from_wall(epoch_ns)
+    start_ns = clock.from_wall(start_wall_ns)
     mono0 = clock.mono_at(start_ns)   # the common start on the monotonic clock
     # Lockstep: the states go out in batches, held until the site must wait for its peer.
     outlet = ports.outlet if realtime else transport.Batched(ports.outlet, wire.pack_batch, wire.MAX_BATCH)
@@ -112,7 +112,7 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
         recorder.commit()
         if j % 1000 == 0:
             # The epoch too: a restarted proxy learns the run's clock from it (netem/proxy.py).
-            status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "epoch_ns": epoch_ns}))
+            status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "start_wall_ns": start_wall_ns}))
     outlet.flush()
     return (time.perf_counter_ns() - mono0) - rs.n_ticks * period_ns if realtime else None
 
@@ -138,11 +138,11 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     try:
         with transport.Link(conf) as link:
             ports = join(cfg, link, keys, site, outputs.events)
-            epoch_ns = agree_start(cfg, ports.status, ports.peer_status)
+            start_wall_ns = agree_start(cfg, ports.status, ports.peer_status)
             started()   # the loop runs on with the collector (teleop.errors.started)
             loop_cpu0 = time.process_time()  # meta.json's loop_cpu_s (make bench)
             try:
-                meta["drift_ns"] = _ticks(cfg, rs, site, link_setup, prof, ports, outputs, counters, rejects, epoch_ns)
+                meta["drift_ns"] = _ticks(cfg, rs, site, link_setup, prof, ports, outputs, counters, rejects, start_wall_ns)
             finally:
                 meta["loop_cpu_s"] = time.process_time() - loop_cpu0
                 meta["rate_limited"] = ports.inbox.limited + ports.peer_status.limited

@@ -145,11 +145,11 @@ def _said_done(peer_status) -> bool:
 def agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
     """The common start (wall ns): the leader announces it on its status key, the follower waits for it."""
     if cfg.site == "leader":
-        epoch = time.time_ns() + START_LEAD_NS
+        start = time.time_ns() + START_LEAD_NS
         for _ in range(3):
-            status.put(wire.encode_obj({"kind": "start", "site": "leader", "epoch_ns": epoch}))
+            status.put(wire.encode_obj({"kind": "start", "site": "leader", "start_wall_ns": start}))
             time.sleep(0.02)
-        return epoch
+        return start
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline:
         item = starts.get(timeout_s=0.5)
@@ -159,8 +159,8 @@ def agree_start(cfg: SiteConfig, status: transport.Outlet, starts) -> int:
             obj = wire.decode_obj(item.payload)
         except wire.WireError:
             continue
-        if obj.get("kind") == "start" and isinstance(obj.get("epoch_ns"), int):
-            return obj["epoch_ns"]
+        if obj.get("kind") == "start" and isinstance(obj.get("start_wall_ns"), int):
+            return obj["start_wall_ns"]
     raise SiteFailure("the leader never announced the start")
 
 

@@ -124,10 +124,10 @@ def test_realtime_holds_until_release(tmp_path):
     outlets = {"d2": sink, "d1": sink}
     proxy.statuses = _Statuses()
     start = time.time_ns()
-    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "epoch_ns": start})
+    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "start_wall_ns": start})
     _send(proxy, sink, 0)
     due = proxy.release_due(outlets)   # the run's start (on the proxy's run clock) + the delay
-    assert sink.msgs == [] and due == proxy.epoch_ns + 50_000_000 and abs(proxy.epoch_ns - start) < 1_000_000
+    assert sink.msgs == [] and due == proxy.start_ns + 50_000_000 and abs(proxy.start_ns - start) < 1_000_000
     waits.until(lambda: proxy.release_due(outlets) is None and sink.msgs, 2.0, "the held message's release",
                 poll_s=0.002)
     proxy.close("completed")
@@ -318,7 +318,7 @@ def test_realtime_release_is_fifo_and_no_wall_clock_step_moves_it(tmp_path):
                      "s2", "B", 1, 10.0)
     proxy, sink = Proxy(rs, "r1", "realtime", tmp_path, RunClock(c.wall_ns, c.mono_ns)), _Sink()
     proxy.statuses = _Statuses()
-    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "epoch_ns": c.wall_ns()})
+    proxy.statuses.add("leader", {"kind": "start", "site": "leader", "start_wall_ns": c.wall_ns()})
     outlets = {"d2": sink, "d1": _Discard()}
     rng = np.random.default_rng(3)
     start_mono = c.mono
@@ -340,7 +340,7 @@ def test_realtime_release_is_fifo_and_no_wall_clock_step_moves_it(tmp_path):
     forward = np.array([int(r["forward_wall_ns"]) for r in rows])
     release = np.array([int(r["release_wall_ns"]) for r in rows])
     assert [int(r["seq"]) for r in rows] == list(range(3000)) and np.all(np.diff(forward) >= 0)
-    np.testing.assert_array_equal(release, proxy.epoch_ns + np.array([int(r["release_ns"]) for r in rows]))
+    np.testing.assert_array_equal(release, proxy.start_ns + np.array([int(r["release_ns"]) for r in rows]))
     due = release <= end   # (the rest left at the last look)
     assert np.all(forward >= release) and np.all(forward[due] - release[due] < 2_000_000) and due.sum() > 2800
     assert [round(s["step_s"], 3) for s in proxy.wall_steps] == [-1.0, 2.0]

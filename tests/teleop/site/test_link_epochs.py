@@ -151,7 +151,7 @@ def test_the_proxy_takes_the_run_start_from_the_leader_announcement(tmp_path):
     proxy.statuses.push(transport.Received("teleop/r1/leader/status", said[0], time.time_ns()))
     proxy.hear_status()
     proxy.close("completed")
-    assert proxy.heard_start_ns == start and abs(proxy.epoch_ns - start) < 1_000_000
+    assert proxy.heard_start_ns == start and abs(proxy.start_ns - start) < 1_000_000
 
 
 def test_assumption3_over_epochs_says_when_and_by_how_much():
