@@ -66,7 +66,10 @@ class EvdevSource:
     """The device at `path` ("auto": found), read on a thread of its own."""
 
     def __init__(self, path: str, enable_button: int):
-        import evdev   # here: the one module that speaks evdev, loaded only for a device source
+        try:
+            import evdev   # here: the one module that speaks evdev, loaded only for a device source
+        except ImportError:
+            raise OperatorError(f"device:{path}: needs the evdev package (pip install 'teleop-flnn[device]')") from None
 
         self._evdev = evdev
         self.path = _find_pad(evdev) if path == "auto" else path
