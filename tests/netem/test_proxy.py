@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import waits
+from clocks import HandClocks
 
 from netem.proxy import Proxy
 from teleop.config import scenario, system
@@ -293,27 +294,13 @@ def test_a_lockstep_inbox_that_overflowed_fails_the_run_and_meta_json_counts_it(
     assert meta["inbound_overflows"] == 3 and meta["rate_limited"] == {"leader": 0, "follower": 0}
 
 
-class _Clocks:
-    """A host's clocks for a RunClock: monotonic time moved by hand, a wall clock that follows it
-    plus `step` (what NTP or a person may do mid-run)."""
-
-    def __init__(self):
-        self.mono, self.step = 5_000_000_000, 0
-
-    def mono_ns(self):
-        return self.mono
-
-    def wall_ns(self):
-        return 1_800_000_000_000_000_000 + self.mono + self.step
-
-
 def test_realtime_release_is_fifo_and_no_wall_clock_step_moves_it(tmp_path):
     """A time-varying delay, senders whose stamps jitter by ±3 ms (tick jitter) and step, and the
     proxy's own wall clock stepped back then forward by 1 s: every message leaves in sequence
     order at the run's start + its release, none is refused, and both steps are reported."""
     from teleop.net.clock import RunClock
 
-    c = _Clocks()
+    c = HandClocks()
     rs = system.spec(scenario.load(SCENARIOS / "test_b.toml", ["delay.d2=sine:mean=0.1,amp=0.05,period=0.5"]),
                      "s2", "B", 1, 10.0)
     proxy, sink = Proxy(rs, "r1", "realtime", tmp_path, RunClock(c.wall_ns, c.mono_ns)), _Sink()

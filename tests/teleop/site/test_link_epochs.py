@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import waits
+from clocks import HandClocks
 
 from netem import messagelog
 from netem.proxy import Proxy
@@ -35,19 +36,6 @@ from teleop.site.sites import Follower
 
 TEST_B = Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"
 PERIOD_NS = 1_000_000
-
-
-class _Clocks:
-    """A host's clocks: monotonic time moved by hand, a wall clock following it plus `step`."""
-
-    def __init__(self):
-        self.mono, self.step = 7_000_000_000, 0
-
-    def mono_ns(self):
-        return self.mono
-
-    def wall_ns(self):
-        return 1_800_000_000_000_000_000 + self.mono + self.step
 
 
 class _ToInbox:
@@ -117,7 +105,7 @@ def test_a_stepped_wall_clock_at_a_site_moves_no_arrival_and_refuses_nothing(tmp
     """A real-time follower whose wall clock steps back, then forward, by 1 s: every sample is
     taken, and its arrivals are recorded on the run's clock, one period apart."""
     rs = system.spec(scenario.load(TEST_B), "s2", "B", 1, 5.0)
-    c = _Clocks()
+    c = HandClocks(7_000_000_000)
     clock = RunClock(c.wall_ns, c.mono_ns)
     rx, ports = _receiver(tmp_path, "realtime", rs, clock, clock.from_wall(c.wall_ns()))
     for j in range(300, 3000):
