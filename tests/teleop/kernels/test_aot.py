@@ -16,6 +16,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from teleop.errors import RunFailure
 from teleop.apps import precompile
 from teleop.kernels import aot, jit
 
@@ -198,7 +199,7 @@ def test_teleop_compile_goes_on_when_nothing_can_be_compiled_ahead(monkeypatch, 
     monkeypatch.setattr(precompile, "compiled_schemes", lambda: {"B"})
 
     def no_compiler(*a):
-        raise RuntimeError("error: command 'gcc' failed: No such file or directory")
+        raise RunFailure("error: command 'gcc' failed: No such file or directory")   # as compile_ahead raises it
 
     monkeypatch.setattr(precompile, "compile_ahead", no_compiler)
     assert precompile.main(TEST_B, [], ["B"]) == 0
