@@ -16,8 +16,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from teleop.errors import RunFailure
 from teleop.apps import precompile
+from teleop.errors import RunFailure
 from teleop.kernels import aot, jit
 
 ROOT = Path(__file__).resolve().parents[3]
