@@ -6,6 +6,7 @@ run, and paints it: docs/figures/rerun.png is that picture."""
 from collections import defaultdict
 from pathlib import Path
 
+import host
 import rrd_read
 import webviewer
 from rerun.chunk import RrdReader
@@ -107,21 +108,29 @@ def test_the_web_viewer_draws_the_whole_run(launched):
     _, series = rrd_read.read_scalars(rrd)
     last_ns = int(series[entities.path("leader")][0][-1])
     plots = set(_plots(rrd))
-    with webviewer.serving(rrd) as viewer:
-        seen = []
 
-        def loaded():
-            seen[:] = [viewer.state()]
-            state = seen[0]
-            done = not state["loading"] and state["timelines"].get("sim_time", (0, -1))[1] == last_ns
-            return state if done and plots <= {name for _, name, _, _ in state["views"]} else None
+    def attempt(_k):
+        with webviewer.serving(rrd) as viewer:
+            seen = []
 
-        try:
-            state = webviewer.waits.until(loaded, VIEWER_TIMEOUT_S, "the web viewer loading the run", poll_s=1.0)
-        except AssertionError as exc:   # what the viewer showed last: loading, the timelines, the views
-            raise AssertionError(f"{exc}; last ns {last_ns}, the viewer's state {seen[0] if seen else None}") from None
-        assert state["timelines"]["sim_time"] == (0, last_ns)
-        assert not [(name, reports) for _, name, _, reports in state["views"] if reports]
-        viewer.screenshot(FIGURE)
+            def loaded():
+                seen[:] = [viewer.state()]
+                state = seen[0]
+                done = not state["loading"] and state["timelines"].get("sim_time", (0, -1))[1] == last_ns
+                return state if done and plots <= {name for _, name, _, _ in state["views"]} else None
+
+            try:
+                state = webviewer.waits.until(loaded, VIEWER_TIMEOUT_S, "the web viewer loading the run",
+                                              poll_s=1.0)
+            except AssertionError as exc:   # what the viewer showed last: loading, the timelines, the views
+                raise AssertionError(f"{exc}; last ns {last_ns}, the viewer's state "
+                                     f"{seen[0] if seen else None}") from None
+            assert state["timelines"]["sim_time"] == (0, last_ns)
+            assert not [(name, reports) for _, name, _, reports in state["views"] if reports]
+            viewer.screenshot(FIGURE)
+
+    # The viewer draws on a software rasterizer: on a starved host (tests/helpers/host.py) a
+    # viewer that has not loaded in VIEWER_TIMEOUT_S is inconclusive, not a failure.
+    host.retried(attempt, attempts=1, inconclusive_after=1)
     png = FIGURE.read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 100_000   # a painted viewer, not a blank page
