@@ -17,6 +17,10 @@ from teleop.results import trajectory
 VIEW_HZ = 20.0              # the arm drawing, the robot's top view and its trail
 SLIP_ARROW_S = 2.0          # the lateral-slip arrow is v_y times this long [s]
 NOSE = 0.6                  # the body outline's front point sits this far (× a) ahead: the heading
+# Rows a chunk of a saved recording holds at least: the file keeps an index entry per chunk for
+# its footer (~2 KB of a site's memory per block at 1 kHz), so a decimated record level sends
+# its rows in chunks of this many instead of one a block, and the memory stays flat over an hour.
+SAVED_CHUNK_ROWS = 1000
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,9 @@ class SiteLog:
     In a control loop a block is not sent at once (its chunks, a few ms, would make one tick late
     every block): `rows` queues it and `step`, called once per tick, sends one chunk. A link-state
     change (`event`) is queued likewise: a chunk of one line costs a tick ~0.4 ms on a loaded host.
-    Rerun's and Arrow's builders are warmed up before the loop: their first use cost ~20 ms."""
+    Rerun's and Arrow's builders are warmed up before the loop: their first use cost ~20 ms.
+    Saved to a file, the rows of decimated blocks are held until they make SAVED_CHUNK_ROWS (a
+    live viewer gets every block as it comes)."""
 
     def __init__(self, rec: Recording, site: str, columns, geometry: Geometry, period_ns: int, stride: int = 1):
         self.rec, self.site, self.column_spec, self.stride = rec, site, tuple(columns), stride
@@ -56,6 +62,9 @@ class SiteLog:
         self.prev_state = None
         self.every = max(1, round(1e9 / (VIEW_HZ * period_ns)))
         self.pending: deque = deque()   # generators, one per queued block: each next() sends one chunk
+        self.held: list = []            # (first, cols, wall) of the decimated rows not yet queued
+        self.held_rows = 0
+        self.chunk_rows = SAVED_CHUNK_ROWS if rec.path is not None else 1
         self.path = entities.path(site)
         self.fields = [s.field for s in entities.series(site, self.column_spec)]
         rec.logs.append(self)
@@ -94,7 +103,20 @@ class SiteLog:
             skip = (-first) % self.stride
             cols = trajectory.split(block[skip::self.stride].copy(), self.column_spec)
             wall = None if wall_ns is None else wall_ns[skip::self.stride].copy()
-            self.pending.append(self._sends(first + skip, cols, wall, self.stride))
+            self.held.append((first + skip, cols, wall))
+            self.held_rows += len(block[skip::self.stride])
+            if self.held_rows >= self.chunk_rows:
+                self._queue_held()
+
+    def _queue_held(self) -> None:
+        """The held rows (contiguous at the stride) as one queued block."""
+        if not self.held:
+            return
+        first, held = self.held[0][0], self.held
+        cols = held[0][1] if len(held) == 1 else {k: np.concatenate([h[1][k] for h in held]) for k in held[0][1]}
+        wall = None if held[0][2] is None else np.concatenate([h[2] for h in held])
+        self.held, self.held_rows = [], 0
+        self.pending.append(self._sends(first, cols, wall, self.stride))
 
     def step(self) -> None:
         """Send one queued chunk, if any (once per tick)."""
@@ -106,7 +128,8 @@ class SiteLog:
             self.pending.popleft()
 
     def drain(self) -> None:
-        """Send everything queued."""
+        """Send everything queued and held."""
+        self._queue_held()
         while self.pending and self.rec.ok:
             self.rec.guard(self._advance)
 

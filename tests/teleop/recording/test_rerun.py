@@ -255,3 +255,32 @@ def test_arm_drawing_follows_the_inertia_of_36():
         v = (kinematics.arm_points((q + h * qd)[None], L1, l2)[0, 2] - kinematics.arm_points((q - h * qd)[None], L1, l2)[0, 2]) / (2 * h)
         M = np.array([[L1**2 + l2**2 * np.sin(q[1]) ** 2, L1 * l2 * np.cos(q[1])], [L1 * l2 * np.cos(q[1]), l2**2]])
         np.testing.assert_allclose(v @ v, qd @ M @ qd, rtol=1e-6)
+
+
+def test_a_saved_decimated_record_sends_its_rows_in_chunks_of_a_thousand(tmp_path):
+    """The file keeps an index entry per chunk for its footer: at a decimated level (one row in
+    ten) a saved site sends its blocks' rows together, SAVED_CHUNK_ROWS at a time, so an hour's
+    site does not grow with its blocks; every row still reaches the file, in order."""
+    from rerun.chunk import RrdReader
+
+    from teleop.config import scenario, system
+    from teleop.recording import sitelog
+    from teleop.site import sites
+
+    rs = system.spec(scenario.load(SCENARIO), "s2", "B")
+    spec = sites.Follower(rs).columns
+    width = sum(w for _, w in spec)
+    rec = recording.open_recording(recording.RerunSink("save"), "chunks", tmp_path, "follower")
+    log = recording.SiteLog(rec, "follower", spec, recording.Geometry.of(rs), rs.period_ns, stride=10)
+    block = 1000
+    for k in range(25):   # 25 blocks of 1000 ticks: 2500 rows at the stride
+        log.rows(k * block, np.full((block, width), float(k)))
+        log.step()
+    rec.close()
+    path = tmp_path / recording.FILE_NAME
+    sizes = [chunk.to_record_batch().num_rows for chunk in RrdReader(path).stream()
+             if chunk.entity_path == entities.path("follower")]
+    assert sizes == [sitelog.SAVED_CHUNK_ROWS, sitelog.SAVED_CHUNK_ROWS, 500]
+    t, v = rrd_read.read_scalars(path)[1][entities.path("follower")]
+    assert np.array_equal(t, np.arange(0, 25 * block, 10) * rs.period_ns)
+    assert np.array_equal(v[:, 0], np.repeat(np.arange(25.0), 100))
