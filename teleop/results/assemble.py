@@ -66,23 +66,25 @@ def link_metrics(stage: Path, direct: bool, rs: system.RunSpec, clock: str) -> t
     for direction, receiver, sender in (("d1", "leader", "follower"), ("d2", "follower", "leader")):
         rmeta = json.loads((stage / receiver / "meta.json").read_text())
         smeta = json.loads((stage / sender / "meta.json").read_text())
-        arr = sitefiles.arrivals(stage / receiver)
-        achieved_ms = (arr[:, 2] - arr[:, 1]) * 1e-6
-        error_ms = achieved_ms - arr[:, 3] * 1e-6
+        rows, chunks = sitefiles.arrival_chunks(stage / receiver)
+        sample = realised.Sample(rows)   # bounded: the per-message arrays of one direction at a time
+        first = 0
+        for chunk in chunks:
+            realised.take_arrivals(sample, first, chunk, rs, clock)
+            first += len(chunk)
         changed = epochs(stage, rs, ls, direction)
         if len(changed) > 1:   # the link changed while the run went on: each profile over its own time
             a3[direction] = system.assumption3_over_epochs(rs, direction, changed)
         out[direction] = {"sent": smeta["sent"], "delivered": rmeta["delivered"],
                           "dropped": rmeta["drop_notices"] if not direct else 0,
                           "rejected": rmeta["rejected"] + rmeta["stale"],
-                          "delay_error_ms": _percentiles(error_ms), "assumption3": a3[direction],
-                          "realised": None}
+                          "delay_error_ms": sample.exact(_percentiles(sample.values("error_ms")), "error_ms"),
+                          "assumption3": a3[direction], "realised": None}
         if log is not None:
-            out[direction]["realised"], full = realised.networked(rs, ls, direction, log.pop(direction), arr, rmeta,
-                                                                  clock)
+            out[direction]["realised"], full = realised.networked(rs, ls, direction, log.pop(direction), sample, rmeta)
             # the figure's: at most FIGURE_ROWS messages, evenly spaced (as the run figures' rows)
             series[direction] = tuple(a[::rowfiles.figure_stride(len(a))].copy() for a in full)
-        del arr, achieved_ms, error_ms   # (one direction's per-message arrays at a time)
+        del sample
     return out, series
 
 
@@ -90,9 +92,15 @@ def timing_metrics(stage: Path, period_s: float) -> dict:
     out = {}
     for site in ("leader", "follower"):
         meta = json.loads((stage / site / "meta.json").read_text())
-        late_ms = sitefiles.lateness_ns(stage / site) * 1e-6
-        out[site] = {"tick_lateness_ms": _percentiles(late_ms),
-                     "overruns": int(np.sum(late_ms > period_s * 1e3)),
+        ticks, chunks = sitefiles.lateness_chunks(stage / site)
+        sample, first, overruns = realised.Sample(ticks), 0, 0
+        for chunk in chunks:
+            late_ms = chunk * 1e-6
+            sample.take(first + np.arange(len(chunk)), late_ms=late_ms)
+            overruns += int(np.sum(late_ms > period_s * 1e3))
+            first += len(chunk)
+        out[site] = {"tick_lateness_ms": sample.exact(_percentiles(sample.values("late_ms")), "late_ms"),
+                     "overruns": overruns,
                      "drift_ms": None if meta["drift_ns"] is None else meta["drift_ns"] * 1e-6,
                      "scheduling": meta.get("scheduling", "normal")}
     return out

@@ -15,8 +15,6 @@
 The self-check netem lacks (measured studies report netem's realised jitter below the one asked).
 """
 
-import csv
-from array import array
 from pathlib import Path
 
 import numpy as np
@@ -135,79 +133,150 @@ def simulated(rs, link, direction: str, imposed, reordered: int) -> tuple[dict, 
 
 LOG_FIELDS = ("seq", "send_t_ns", "fate", "copy", "corrupt")
 LOG_TYPES = ("q", "q", "b", "b", "b")   # int64, int64, then three int8: codes and flags
+LOG_CHUNK = 1 << 18   # log lines read at a time
 
 
-def read_proxy_log(stage: Path) -> dict[str, dict[str, np.ndarray]] | None:
-    """The proxy's message logs of a run (restarts included), per direction: seq, send_t_ns, fate
-    (netem.impair's codes), copy, corrupt; None without a proxy. Its CSV parts as the proxy wrote
-    them, else the Parquet table `teleop launch` made of them (netem/messagelog.py). Read into
-    typed arrays (LOG_TYPES: 19 bytes a line; an hour's log is millions of lines)."""
+class LogTally:
+    """One direction's proxy log, taken chunk by chunk: the counts, and the fate of each
+    message's first copy by sequence number (1 byte a message: -1 where none was logged)."""
+
+    def __init__(self) -> None:
+        self.fate_by_seq = np.full(0, -1, np.int8)
+        self.queue_drops = self.corrupted = self.duplicated = 0
+
+    def add(self, seq: np.ndarray, fate: np.ndarray, copy: np.ndarray, corrupt: np.ndarray) -> None:
+        first = copy == 0
+        top = int(seq.max(initial=-1)) + 1
+        if top > self.fate_by_seq.size:
+            grown = np.full(max(top, 2 * self.fate_by_seq.size), -1, np.int8)
+            grown[:self.fate_by_seq.size] = self.fate_by_seq
+            self.fate_by_seq = grown
+        self.fate_by_seq[seq[first]] = fate[first]
+        forwarded = fate == 0
+        self.queue_drops += int(np.sum(fate == 2))
+        self.corrupted += int(np.sum(forwarded & (corrupt == 1)))
+        self.duplicated += int(np.sum(forwarded & (copy == 1) & (corrupt == 0)))
+
+    def seq_fate(self) -> tuple[np.ndarray, np.ndarray]:
+        """(seq, fate) of every message logged, by seq."""
+        seq = np.flatnonzero(self.fate_by_seq >= 0)
+        return seq, self.fate_by_seq[seq]
+
+
+def _log_chunks(stage: Path):
+    """(direction, seq, fate, copy, corrupt) arrays of the proxy's logs (restarts included), at
+    most LOG_CHUNK lines at a time: its CSV parts as the proxy wrote them, else the Parquet table
+    `teleop launch` made of them (netem/messagelog.py)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    fates = pa.array(messagelog.FATES)
+    columns = ["direction", *LOG_FIELDS]
+    for d in sorted(d for d in stage.glob("netem*") if d.is_dir()):
+        parts = messagelog.csv_parts(d)
+        if parts:
+            types = {name: pa.string() if name in ("direction", "fate") else pa.int64() for name in columns}
+            opts = pcsv.ConvertOptions(column_types=types, include_columns=columns)
+            batches = (b for _, path in parts
+                       for b in pcsv.open_csv(path, read_options=pcsv.ReadOptions(block_size=LOG_CHUNK * 64),
+                                              convert_options=opts))
+        elif (d / messagelog.PARQUET).exists():
+            batches = pq.ParquetFile(d / messagelog.PARQUET).iter_batches(batch_size=LOG_CHUNK, columns=columns)
+        else:
+            continue
+        for b in batches:
+            direction = b.column("direction")
+            code = pc.index_in(b.column("fate"), value_set=fates).to_numpy(zero_copy_only=False).astype(np.int8)
+            cols = [b.column(name).to_numpy(zero_copy_only=False) for name in ("seq", "copy", "corrupt")]
+            for name in ("d1", "d2"):
+                mine = pc.equal(direction, name).to_numpy(zero_copy_only=False)
+                seq, copy, corrupt = (np.asarray(c[mine], dtype=np.int64) for c in cols)
+                yield name, seq, code[mine], copy.astype(np.int8), corrupt.astype(np.int8)
+
+
+def read_proxy_log(stage: Path) -> dict[str, LogTally] | None:
+    """The proxy's message logs of a run, per direction, tallied (LogTally); None without a proxy."""
     dirs = sorted(d for d in stage.glob("netem*") if d.is_dir())
     if not any(messagelog.csv_parts(d) or (d / messagelog.PARQUET).exists() for d in dirs):
         return None
-    fates = {name: code for code, name in enumerate(messagelog.FATES)}
-    got: dict[str, list] = {"d1": [], "d2": []}   # per direction, per part: its fields
-    for d in dirs:
-        parts = messagelog.csv_parts(d)
-        for _, path in parts:
-            fields = {direction: [array(code) for code in LOG_TYPES] for direction in got}
-            with open(path, newline="") as fh:
-                lines = csv.reader(fh)
-                at = {name: k for k, name in enumerate(next(lines, ()))}
-                cols = [at[name] for name in ("direction", *LOG_FIELDS)]
-                for line in lines:
-                    direction, seq, send, fate, copy, corrupt = (line[k] for k in cols)
-                    seq_a, send_a, fate_a, copy_a, corrupt_a = fields[direction]
-                    seq_a.append(int(seq))
-                    send_a.append(int(send))
-                    fate_a.append(fates[fate])
-                    copy_a.append(int(copy))
-                    corrupt_a.append(int(corrupt))
-            for direction in got:
-                got[direction].append([np.frombuffer(f, dtype=np.dtype(f.typecode)) for f in fields[direction]])
-        if not parts and (d / messagelog.PARQUET).exists():
-            import pyarrow as pa
-            import pyarrow.compute as pc
-            import pyarrow.parquet as pq
-
-            t = pq.read_table(d / messagelog.PARQUET, columns=["direction", *LOG_FIELDS])
-            code = pc.index_in(t["fate"], value_set=pa.array(messagelog.FATES)).to_numpy(zero_copy_only=False)
-            for direction in got:
-                mine = pc.equal(t["direction"], direction).to_numpy(zero_copy_only=False)
-                got[direction].append([np.asarray(t[name].to_numpy(zero_copy_only=False)[mine], dtype=np.dtype(typ))
-                                       if name != "fate" else code[mine].astype(np.int8)
-                                       for name, typ in zip(LOG_FIELDS, LOG_TYPES)])
-    out = {}
-    for direction, parts in got.items():
-        out[direction] = {name: (np.concatenate([p[k] for p in parts]) if parts else np.empty(0, np.dtype(typ)))
-                          for k, (name, typ) in enumerate(zip(LOG_FIELDS, LOG_TYPES))}
+    out = {"d1": LogTally(), "d2": LogTally()}
+    for direction, seq, fate, copy, corrupt in _log_chunks(stage):
+        out[direction].add(seq, fate, copy, corrupt)
     return out
 
 
-def networked(rs, link, direction: str, log: dict[str, np.ndarray], arrivals: np.ndarray, receiver_meta: dict,
-              clock: str) -> dict:
-    """The report of a networked run from the proxy's log of the direction and the receiver's
-    arrivals.i64 rows [seq, send wall, receive wall, imposed delay] and meta.json. The delays are
-    those of the messages due within the run (a site stops at its last tick: what it drained
-    beyond depends on timing); the counts are the proxy's (every message), but `reordered`, which
+SAMPLE_CAP = 1 << 20   # messages whose delays a direction's statistics keep at most (~17 min at 1 kHz)
+
+
+class Sample:
+    """Columns of a per-message (or per-tick) record taken chunk by chunk, in bounded memory:
+    every row while the record has at most SAMPLE_CAP rows, else every k-th row of the record
+    (k = `every`, from its length); each column's count and max exact. The quantiles, the mean
+    and the KS distance of a longer record are its sample's, and say so (`sampled_every`)."""
+
+    def __init__(self, rows: int) -> None:
+        self.every = max(1, -(-rows // SAMPLE_CAP))
+        self.parts: dict[str, list] = {}
+        self.maxima: dict[str, list] = {}
+        self.n: dict[str, int] = {}
+
+    def take(self, index: np.ndarray, **columns: np.ndarray) -> None:
+        """Rows of the record at positions index (ascending), one array per column."""
+        pick = slice(None) if self.every == 1 else index % self.every == 0
+        for name, c in columns.items():
+            self.parts.setdefault(name, []).append(c[pick])
+            if c.size:
+                self.maxima.setdefault(name, []).append(np.max(c))
+            self.n[name] = self.n.get(name, 0) + c.size
+
+    def values(self, name: str) -> np.ndarray:
+        return np.concatenate(self.parts.get(name) or [np.empty(0)])
+
+    def exact(self, stats: dict, name: str, scale: float = 1.0) -> dict:
+        """stats (quantiles_ms's or the like, of values(name) × scale) with the exact count and
+        max of the column when sampled, and `sampled_every`."""
+        if self.every > 1 and self.n.get(name):
+            if "n" in stats:
+                stats["n"] = self.n[name]
+            if "max" in stats:
+                stats["max"] = float(np.max(np.array(self.maxima[name]))) * scale
+            stats["sampled_every"] = self.every
+        return stats
+
+
+def take_arrivals(sample: Sample, first: int, rows: np.ndarray, rs, clock: str) -> None:
+    """A chunk of a receiver's arrivals (rows first.. of arrivals.i64: seq, send wall, receive
+    wall, imposed delay) into sample: `error_ms` (achieved − imposed wall-clock delay) of every
+    row; `send_s`, `imposed_s` and `achieved_s` of the messages due within the run (a site stops
+    at its last tick: what it drained beyond depends on timing). In virtual time the achieved
+    delay is the first exchange tick at or after the release minus the send time."""
+    index = first + np.arange(len(rows), dtype=np.int64)
+    sample.take(index, error_ms=((rows[:, 2] - rows[:, 1]) * 1e-6 - rows[:, 3] * 1e-6))
+    due = rows[:, 0] * rs.period_ns + rows[:, 3] <= (rs.n_ticks - 1) * rs.period_ns
+    rows = rows[due]
+    if clock == "lockstep":
+        achieved_s = virtual_achieved_s(rows[:, 0], rows[:, 0] * rs.period_ns + rows[:, 3], rs.period_ns)
+    else:
+        achieved_s = (rows[:, 2] - rows[:, 1]) * 1e-9
+    sample.take(index[due], send_s=rows[:, 0] * rs.period_ns * 1e-9, imposed_s=rows[:, 3] * 1e-9,
+                achieved_s=achieved_s)
+
+
+def networked(rs, link, direction: str, log: LogTally, sample: Sample, receiver_meta: dict) -> tuple[dict, tuple]:
+    """The report of a networked run from the proxy's log of the direction (tallied) and the
+    receiver's arrivals (take_arrivals) and meta.json; and the figure's series (send time,
+    imposed, achieved) [s]. The counts are the proxy's (every message), but `reordered`, which
     only the receiver knows."""
     model = link.loss(direction)
-    first = log["copy"] == 0
-    seq, fate = log["seq"][first], log["fate"][first]
-    idx = np.argsort(seq, kind="stable")
-    seq, fate = seq[idx], fate[idx]
+    seq, fate = log.seq_fate()
     keep = outside_dropouts(model, seq * rs.period_ns * 1e-9)
-    due = arrivals[:, 0] * rs.period_ns + arrivals[:, 3] <= (rs.n_ticks - 1) * rs.period_ns
-    arrivals = arrivals[due]
-    imposed_s = arrivals[:, 3] * 1e-9
-    if clock == "lockstep":
-        achieved_s = virtual_achieved_s(arrivals[:, 0], arrivals[:, 0] * rs.period_ns + arrivals[:, 3], rs.period_ns)
-    else:
-        achieved_s = (arrivals[:, 2] - arrivals[:, 1]) * 1e-9
-    forwarded = log["fate"] == 0
-    counts = {"sent": int(seq.size), "lost": int(np.sum(fate == 1)), "queue_drops": int(np.sum(log["fate"] == 2)),
-              "corrupted": int(np.sum(forwarded & (log["corrupt"] == 1))),
-              "duplicated": int(np.sum(forwarded & (log["copy"] == 1) & (log["corrupt"] == 0))),
+    imposed_s, achieved_s = sample.values("imposed_s"), sample.values("achieved_s")
+    counts = {"sent": int(seq.size), "lost": int(np.sum(fate == 1)), "queue_drops": log.queue_drops,
+              "corrupted": log.corrupted, "duplicated": log.duplicated,
               "reordered": int(receiver_meta.get("reordered", 0))}
-    return (report(imposed_s, achieved_s, (fate == 1)[keep], model, counts),
-            (arrivals[:, 0] * rs.period_ns * 1e-9, imposed_s, achieved_s))
+    out = report(imposed_s, achieved_s, (fate == 1)[keep], model, counts)
+    sample.exact(out["imposed_delay_ms"], "imposed_s", 1e3)
+    sample.exact(out["achieved_delay_ms"], "achieved_s", 1e3)
+    return out, (sample.values("send_s"), imposed_s, achieved_s)

@@ -20,6 +20,7 @@ with os._exit, for the reason netem/messagelog.py gives (Arrow's thread pools at
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -31,27 +32,57 @@ SITES = ("leader", "follower")
 ARRIVAL_COLUMNS = ("seq", "send_wall_ns", "recv_wall_ns", "imposed_ns")
 RAW = {"arrivals": "arrivals.i64", "timing": "timing.f64"}
 PARQUET = {"arrivals": "arrivals.parquet", "timing": "timing.parquet"}
+CHUNK = 1 << 18   # rows read (and converted) at a time: memory bounded whatever the run's length
+
+
+def _chunks(site_dir: Path, which: str, columns: tuple[str, ...], dtype) -> tuple[int, Iterator[np.ndarray]]:
+    """(rows, chunks): the record `which` of the site, from its raw file or its Parquet table,
+    as (CHUNK, len(columns)) arrays of dtype."""
+    raw, table = site_dir / RAW[which], site_dir / PARQUET[which]
+    width = len(columns)
+    if raw.exists() or not table.exists():
+        size = raw.stat().st_size if raw.exists() else 0
+        row_bytes = width * np.dtype(dtype).itemsize
+        if size % row_bytes:
+            raise ValueError(f"{raw}: {size} bytes is not a whole number of {row_bytes}-byte rows")
+
+        def from_raw():
+            with open(raw, "rb") as fh:
+                while (block := np.fromfile(fh, dtype=dtype, count=CHUNK * width)).size:
+                    yield block.reshape(-1, width)
+        return size // row_bytes, from_raw()
+    import pyarrow.parquet as pq
+
+    pf = pq.ParquetFile(table)
+
+    def from_table():
+        for batch in pf.iter_batches(batch_size=CHUNK, columns=list(columns)):
+            yield np.column_stack([batch.column(name).to_numpy() for name in columns]).astype(dtype, copy=False)
+    return pf.metadata.num_rows, from_table()
+
+
+def arrival_chunks(site_dir: Path) -> tuple[int, Iterator[np.ndarray]]:
+    """(rows, chunks of at most CHUNK rows (k, 4) int64 with ARRIVAL_COLUMNS) of the site's arrivals."""
+    return _chunks(site_dir, "arrivals", ARRIVAL_COLUMNS, np.int64)
+
+
+def lateness_chunks(site_dir: Path) -> tuple[int, Iterator[np.ndarray]]:
+    """(ticks, chunks of at most CHUNK ticks' lateness [ns], float64) of the site."""
+    n, chunks = _chunks(site_dir, "timing", ("lateness_ns",), np.float64)
+    return n, (c[:, 0] for c in chunks)
 
 
 def arrivals(site_dir: Path) -> np.ndarray:
-    """The site's arrivals, (n, 4) int64 with ARRIVAL_COLUMNS, from arrivals.i64 or arrivals.parquet."""
-    raw = site_dir / RAW["arrivals"]
-    if raw.exists() or not (site_dir / PARQUET["arrivals"]).exists():
-        return np.fromfile(raw, dtype=np.int64).reshape(-1, len(ARRIVAL_COLUMNS))
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(site_dir / PARQUET["arrivals"], columns=list(ARRIVAL_COLUMNS))
-    return np.column_stack([table[name].to_numpy() for name in ARRIVAL_COLUMNS]).astype(np.int64, copy=False)
+    """The site's arrivals, whole: (n, 4) int64 with ARRIVAL_COLUMNS (a run's statistics read
+    them chunk by chunk: arrival_chunks)."""
+    _, chunks = arrival_chunks(site_dir)
+    return np.concatenate([*chunks, np.empty((0, len(ARRIVAL_COLUMNS)), np.int64)])
 
 
 def lateness_ns(site_dir: Path) -> np.ndarray:
-    """Each tick's lateness [ns], float64, from timing.f64 or timing.parquet."""
-    raw = site_dir / RAW["timing"]
-    if raw.exists() or not (site_dir / PARQUET["timing"]).exists():
-        return np.fromfile(raw, dtype=np.float64)
-    import pyarrow.parquet as pq
-
-    return pq.read_table(site_dir / PARQUET["timing"])["lateness_ns"].to_numpy().astype(np.float64)
+    """Each tick's lateness [ns], float64, whole (see lateness_chunks)."""
+    _, chunks = lateness_chunks(site_dir)
+    return np.concatenate([*chunks, np.empty(0)])
 
 
 def to_parquet(run_dir: Path) -> str | None:
@@ -62,35 +93,52 @@ def to_parquet(run_dir: Path) -> str | None:
     return messagelog.in_child("teleop.results.sitefiles", run_dir)
 
 
-def _convert(run_dir: Path) -> None:
-    """Every raw record first written beside it as Parquet; then, all in place, the raw files removed."""
+def _write_table(path: Path, chunks, names: tuple[str, ...], integer) -> None:
+    """The chunks (k, len(names)) as a Parquet table at path, a row group per chunk (integers
+    delta-encoded, zstd); integer(chunk): whether a float chunk's values are all whole (kept as
+    int64) — the table's type is the first chunk's."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    done = []
-    for site in SITES:
-        d = run_dir / site
-        if (d / RAW["arrivals"]).exists():
-            try:
-                a = arrivals(d)
-            except ValueError as exc:   # not whole rows
-                raise ValueError(f"{d / RAW['arrivals']}: {exc}") from None
-            done.append((d / RAW["arrivals"], d / PARQUET["arrivals"],
-                         pa.table({name: a[:, k] for k, name in enumerate(ARRIVAL_COLUMNS)})))
-        if (d / RAW["timing"]).exists():
-            late = lateness_ns(d)
-            whole = bool(np.all(late == np.round(late))) and late.size > 0
-            # pacing.pace gives integer nanoseconds: kept as int64 (delta-encoded) where they all are.
-            column = pa.array(late.astype(np.int64) if whole else late)
-            done.append((d / RAW["timing"], d / PARQUET["timing"], pa.table({"lateness_ns": column})))
+    writer = None
+    try:
+        for chunk in chunks:
+            cols = [chunk[:, k] for k in range(len(names))]
+            if writer is None:
+                whole = integer(chunk)
+                types = [pa.int64() if whole or c.dtype.kind == "i" else pa.float64() for c in cols]
+                schema = pa.schema([pa.field(n, t) for n, t in zip(names, types)])
+                ints = [n for n, t in zip(names, types) if pa.types.is_integer(t)]
+                writer = pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=False,
+                                          column_encoding={n: "DELTA_BINARY_PACKED" for n in ints})
+            writer.write_table(pa.table([pa.array(c.astype(t.to_pandas_dtype(), copy=False)) for c, t in zip(cols, types)],
+                                        schema=schema))
+        if writer is None:   # no rows
+            pq.write_table(pa.table({n: pa.array([], pa.int64()) for n in names}), path, compression="zstd")
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def _convert(run_dir: Path) -> None:
+    """Every raw record first written beside it as Parquet, chunk by chunk; then, all in place,
+    the raw files removed."""
     staged = []
     try:
-        for raw, final, table in done:
-            tmp = final.with_name(f".{final.name}.partial")
-            staged.append((raw, final, tmp))
-            ints = [f.name for f in table.schema if pa.types.is_integer(f.type)]
-            pq.write_table(table, tmp, compression="zstd", use_dictionary=False,
-                           column_encoding={name: "DELTA_BINARY_PACKED" for name in ints})
+        for site in SITES:
+            d = run_dir / site
+            for which, names, chunks in (("arrivals", ARRIVAL_COLUMNS, arrival_chunks),
+                                         ("timing", ("lateness_ns",), lateness_chunks)):
+                if not (d / RAW[which]).exists():
+                    continue
+                final = d / PARQUET[which]
+                tmp = final.with_name(f".{final.name}.partial")
+                staged.append((d / RAW[which], final, tmp))
+                _, got = chunks(d)
+                if which == "timing":
+                    got = (c[:, None] for c in got)
+                # pacing.pace gives integer nanoseconds: a lateness kept as int64 where it is whole.
+                _write_table(tmp, got, names, lambda c: c.size > 0 and bool(np.all(c == np.round(c))))
     except BaseException:   # nothing replaced yet: the raw files stay, the partial tables go
         for _, _, tmp in staged:
             tmp.unlink(missing_ok=True)

@@ -43,8 +43,11 @@ def test_parts_become_one_table_read_back_as_the_csv_was(tmp_path):
     assert rows[0]["release_ns"] - rows[0]["send_t_ns"] == 400_000
     after = realised.read_proxy_log(tmp_path)
     for d in ("d1", "d2"):
-        for k in before[d]:
-            assert before[d][k].tolist() == after[d][k].tolist(), (d, k)
+        assert [a.tolist() for a in before[d].seq_fate()] == [a.tolist() for a in after[d].seq_fate()], d
+        assert vars(before[d]).keys() == vars(after[d]).keys()
+        for k in ("queue_drops", "corrupted", "duplicated"):
+            assert getattr(before[d], k) == getattr(after[d], k), (d, k)
+    assert [a.tolist() for a in before["d2"].seq_fate()] == [[0, 1], [1, 2]]   # lost, queue_drop
 
 
 def test_a_failed_conversion_keeps_the_csv_and_says_why(tmp_path):

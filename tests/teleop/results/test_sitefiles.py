@@ -41,7 +41,7 @@ def test_a_file_that_does_not_convert_stays_raw_and_the_reason_is_given(tmp_path
     (d / "arrivals.i64").write_bytes(b"\0" * 12)   # not whole rows of 4 int64
     (d / "timing.f64").write_bytes(b"\0" * 16)
     why = sitefiles.to_parquet(tmp_path)
-    assert why and "leader/arrivals.i64" in why and "reshape" in why, why
+    assert why and "leader/arrivals.i64" in why and "not a whole number of 32-byte rows" in why, why
     assert sorted(p.name for p in d.iterdir()) == ["arrivals.i64", "timing.f64"]
 
 
@@ -57,18 +57,17 @@ def test_the_documented_reader_runs(tmp_path):
 
 
 def test_a_table_that_cannot_be_written_leaves_the_raw_files_and_no_partial_one(tmp_path, monkeypatch):
-    import pyarrow.parquet as pq
-
     _raw_site(tmp_path / "leader", np.arange(8).reshape(2, 4), np.zeros(3))
-    real, calls = pq.write_table, []
+    real, calls = sitefiles._write_table, []
 
-    def full_disk(table, where, **kw):   # the first table is written, the second fails
+    def full_disk(where, *args):   # the first table is written, the second fails half way
         calls.append(where)
         if len(calls) == 2:
+            where.write_bytes(b"PAR1")
             raise OSError(28, "No space left on device")
-        real(table, where, **kw)
+        real(where, *args)
 
-    monkeypatch.setattr(pq, "write_table", full_disk)
+    monkeypatch.setattr(sitefiles, "_write_table", full_disk)
     with pytest.raises(OSError):
         sitefiles._convert(tmp_path)
     assert sorted(p.name for p in (tmp_path / "leader").iterdir()) == ["arrivals.i64", "timing.f64"]
