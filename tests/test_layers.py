@@ -30,6 +30,7 @@ LEVELS = (
     ("teleop.site", "teleop.runners", "netem.proxy",   # the site process loop; in-process runs; the proxy
      "netem.control"),                                 # and its control plane's client (teleop netem)
     ("teleop.studies",),                               # parameter studies over the runners
+    ("teleop.trials",),                                # trials with people: conditions, their order, the table
     ("leader_site.__main__", "follower_site.__main__", "netem.__main__"),
     ("teleop.apps",),                                  # cli, launch, bench, health
 )
