@@ -11,6 +11,7 @@ import host
 import numpy as np
 import pytest
 import waits
+from faults import follower_fault
 
 from teleop.apps.cli import main
 from teleop.apps.launch import LaunchFailure, launch
@@ -114,28 +115,8 @@ def test_launcher_stops_everything_when_a_child_dies(tmp_path):
     assert f"outputs are in {out.with_name('run.failed')}" in err
 
 
-# On the children's path (a sitecustomize, imported by every Python at start): the follower's
-# exchange raises at t = 1 s, as a bug would.
-FAULT = """import sys
-if "follower_site" in sys.orig_argv:
-    from teleop.site import sites
-
-    step = sites.Follower.step
-
-    def faulty(self, arrived, n_arrived, held, t0, *rest):
-        if t0 >= 1.0:
-            raise ValueError("injected fault")
-        return step(self, arrived, n_arrived, held, t0, *rest)
-
-    sites.Follower.step = faulty
-"""
-
-
 def test_a_site_that_fails_fails_the_launch_with_its_outcome_and_traceback(tmp_path, monkeypatch):
-    inject = tmp_path / "inject"
-    inject.mkdir()
-    (inject / "sitecustomize.py").write_text(FAULT)
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(inject), os.environ.get("PYTHONPATH")])))
+    monkeypatch.setenv("PYTHONPATH", follower_fault(tmp_path, 1.0))   # the follower raises at t = 1 s
     path = SCENARIOS / "test_b.toml"
     rs = system.spec(scenario.load(path), "s0", "B", 1, 3.0)
     with pytest.raises(LaunchFailure) as failure:
