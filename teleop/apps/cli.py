@@ -1,4 +1,4 @@
-"""The `teleop` command: simulate, sweep, study, check, launch, netem, assemble, certs, compile, schemes and operators.
+"""The `teleop` command: simulate, sweep, study, trial, check, launch, netem, assemble, certs, compile, schemes and operators.
 
 A user mistake (bad scenario, unknown case, invalid profile, unknown --set key, occupied output
 directory) exits with status 2 and one line naming the problem; nothing is written. A run that
@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import NoReturn
 
+from teleop.apps import trial
 from teleop.config.scenario import ScenarioError
 from teleop.errors import USER_ERRORS, RunFailure, leave, report_bug, started
 from teleop.kernels import jit
@@ -439,6 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: one per CPU this process may use); with --cluster, wait for N "
                         "to join")
     p.set_defaults(func=cmd_study)
+
+    trial.add_parser(sub)
 
     p = sub.add_parser("launch", help="the networked co-simulation: proxy, leader and follower processes")
     _scenario_args(p)
