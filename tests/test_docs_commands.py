@@ -9,6 +9,8 @@ substitutions only, so that the suite stays short and never writes into the repo
   messages are then checked in its metrics.json; a sweep at most `--seeds 1`;
 - `teleop study` commands, which depend on each other (a run, then its --resume) and on a Dask
   scheduler, are docs/studies.md's only and run there by tests/teleop/studies/test_docs_studies.py;
+  `teleop trial` commands (participants, then the summary) docs/trials.md's only, run by
+  tests/teleop/trials/test_docs_trials.py;
 - every output or certificate directory (`--out X`, `teleop certs X`, `--secure X`, `--run X`)
   becomes a directory of the test's own temporary tree (the same X, the same directory; `--force`
   added where it already exists, as the docs' repeated `--out runs/b_s2` needs);
@@ -292,6 +294,13 @@ def run_documented(command: str, ws: Workspace) -> subprocess.CompletedProcess |
         assert command in (ROOT / "docs" / "studies.md").read_text(), f"`{command}`: no rule to run it outside docs/studies.md"
         assert marker in (ROOT / where).read_text(), f"`{command}`: {where} no longer runs docs/studies.md"
         return f"covered: run shortened, in order with the page's other study commands ({where})"
+    elif sub == "trial":
+        # A trial's commands (its participants one after the other, then its summary) depend on
+        # each other: tests/teleop/trials/test_docs_trials.py runs docs/trials.md's in order, shortened.
+        where, marker = "tests/teleop/trials/test_docs_trials.py", 'PAGE = ROOT / "docs" / "trials.md"'
+        assert command in (ROOT / "docs" / "trials.md").read_text(), f"`{command}`: no rule to run it outside docs/trials.md"
+        assert marker in (ROOT / where).read_text(), f"`{command}`: {where} no longer runs docs/trials.md"
+        return f"covered: run shortened, in order with the page's other trial commands ({where})"
     elif sub not in ("check", "schemes", "operators", "compile"):
         raise AssertionError(f"`{command}`: no rule to run `teleop {sub}` here")
     proc = _ok(teleop(*args[1:], env=env))
