@@ -3,9 +3,10 @@
 Conditions are numbered 0..n-1. Row 0 is 0, 1, n-1, 2, n-2, 3, ...; row r adds r to every entry,
 modulo n. For an even n these n rows are a Latin square (each condition once in each position) in
 which each condition is followed by each other condition exactly once, so that a condition's
-carry-over into the next one is balanced too. For an odd n no square of n rows balances the
-carry-over: the n rows and then their reverses, 2n rows (Williams' two-square design), have each
-condition twice in each position and each ordered pair of conditions adjacent exactly twice.
+carry-over into the next one is balanced too. For an odd n above 1 no square of n rows balances
+the carry-over: the n rows and then their reverses, 2n rows (Williams' two-square design), have
+each condition twice in each position and each ordered pair of conditions adjacent exactly twice.
+One condition has one order.
 
 The participant of index i takes row i mod size(n): the order is a function of n and i alone, and
 a full set of participants is size(n) consecutive indices (or a multiple of size(n)).
