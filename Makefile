@@ -40,7 +40,7 @@ kernels: $(STAMP)
 	$(VENV)/bin/teleop compile scenarios/test_b.toml
 
 demo: kernels
-	$(VENV)/bin/teleop launch scenarios/test_b.toml --case s2 --setting B --clock realtime --out $(OUT)/demo --force
+	$(VENV)/bin/teleop launch scenarios/test_b.toml --case s2 --scheme B --clock realtime --out $(OUT)/demo --force
 
 test: $(STAMP_TEST) kernels
 	$(PY) -m pytest -q

@@ -8,7 +8,7 @@
 #   mkdir -p runs/compose
 #   TELEOP_UID=$(id -u) TELEOP_GID=$(id -g) docker-compose up --exit-code-from report
 #
-# Every setting is an environment variable (or a line of a .env file next to this one); the
+# Every parameter is an environment variable (or a line of a .env file next to this one); the
 # defaults follow ":-". Empty TELEOP_DURATION, TELEOP_SEED, TELEOP_PROFILE mean the scenario's.
 # Outputs: TELEOP_RUN_DIR/{netem,leader,follower}/ and the assembled run in TELEOP_RUN_DIR; each
 # `up` replaces the previous run there. The processes run as TELEOP_UID:TELEOP_GID (default
@@ -22,7 +22,8 @@ x-teleop: &teleop
   environment:
     TELEOP_SCENARIO: ${TELEOP_SCENARIO:-scenarios/test_b.toml}
     TELEOP_CASE: ${TELEOP_CASE:-s2}
-    TELEOP_SETTING: ${TELEOP_SETTING:-B}
+    TELEOP_SCHEME: ${TELEOP_SCHEME:-B}
+    TELEOP_SETTING: ${TELEOP_SETTING:-}        # TELEOP_SCHEME's old name: refused, named (docker/service.sh)
     TELEOP_CLOCK: ${TELEOP_CLOCK:-realtime}
     TELEOP_RUN_ID: ${TELEOP_RUN_ID:-compose}
     TELEOP_DURATION: ${TELEOP_DURATION:-}
@@ -123,7 +124,7 @@ services:
     # One single-threaded worker process per container: a run is one compiled call holding a core;
     # --scale worker=N gives N of them.
     command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
-    # Only this (a worker reads no TELEOP_* setting): glibc's malloc parameters with which a worker
+    # Only this (a worker reads no TELEOP_* variable): glibc's malloc parameters with which a worker
     # keeps the memory its runs free for the next run, instead of faulting it in again each run
     # (teleop/studies/heap.py; they replace the nanny's MALLOC_TRIM_THRESHOLD_, with which every
     # run mapped its arrays anew). The 256 MB mmap threshold needs glibc 2.35 or later (this

@@ -9,7 +9,7 @@
 #                                                and the figures next to the three outputs
 #   teleop-service health netem | leader | follower    the health check (python -m teleop.apps.health)
 #
-# Required: TELEOP_SCENARIO, TELEOP_CASE, TELEOP_SETTING, TELEOP_CLOCK, TELEOP_RUN_ID,
+# Required: TELEOP_SCENARIO, TELEOP_CASE, TELEOP_SCHEME, TELEOP_CLOCK, TELEOP_RUN_ID,
 # TELEOP_LISTEN (netem), TELEOP_CONNECT (sites). Optional, empty = the scenario's value:
 # TELEOP_DURATION [s], TELEOP_SEED, TELEOP_PROFILE (an inline delay profile for both directions,
 # e.g. constant:0.2), TELEOP_SECURE (a certificate directory in the container: mutual TLS and the
@@ -21,9 +21,13 @@ set -eu
 
 role=${1:?usage: teleop-service netem|leader|follower|report|health PROCESS}
 out=${TELEOP_OUT:-/runs}
+if [ -n "${TELEOP_SETTING:-}" ]; then   # the old name, refused: a run of another scheme than asked is worse than none
+    echo "teleop-service: TELEOP_SETTING is now called TELEOP_SCHEME" >&2
+    exit 2
+fi
 
 run_flags() {
-    flags="--scenario ${TELEOP_SCENARIO:?} --case ${TELEOP_CASE:?} --setting ${TELEOP_SETTING:?}"
+    flags="--scenario ${TELEOP_SCENARIO:?} --case ${TELEOP_CASE:?} --scheme ${TELEOP_SCHEME:?}"
     flags="$flags --clock ${TELEOP_CLOCK:?} --run-id ${TELEOP_RUN_ID:?} --out $out/$role"
     if [ -n "${TELEOP_DURATION:-}" ]; then flags="$flags --duration $TELEOP_DURATION"; fi
     if [ -n "${TELEOP_SEED:-}" ]; then flags="$flags --seed $TELEOP_SEED"; fi

@@ -580,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         Keys(a.run_id)
         sc = scenario.load(a.scenario, a.overrides)
-        rs = system.spec(sc, a.case, a.setting, a.seed, a.duration)
+        rs = system.spec(sc, a.case, a.scheme, a.seed, a.duration)
         security.secured(a.secure, "netem")
         transport.check_listen(tuple(a.listen) or (transport.DEFAULT_ENDPOINT,))
         pacing.use_priority(a.rt_priority)  # before Zenoh starts its threads: they inherit it

@@ -1,4 +1,4 @@
-"""The build of teleop.kernels.aot's module (`python -m teleop.apps.ahead SCENARIO --setting S ...`,
+"""The build of teleop.kernels.aot's module (`python -m teleop.apps.ahead SCENARIO --scheme S ...`,
 which `teleop compile` runs once the kernels are in Numba's cache, with TELEOP_AOT=off and under
 its lock): a short in-process run of each scheme records the kernels it calls from Python and the
 types of their arguments, and numba.pycc compiles each into an export of one extension module,
@@ -19,8 +19,8 @@ WARM_DURATION_S = 2.0   # simulated seconds of each recording run: long enough f
                         # that every kernel runs (the link reports of a run of no delivery call fewer)
 
 
-def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tuple]:
-    """The kernels a short in-process run of each setting calls from Python (in one thread and in
+def record(scenario: Path, overrides: list[str], schemes: list[str]) -> list[tuple]:
+    """The kernels a short in-process run of each scheme calls from Python (in one thread and in
     two), each with the arguments of one call per set of argument types: [(kernel, argument types,
     args)]."""
     from teleop.config import scenario as scenario_mod
@@ -30,10 +30,10 @@ def record(scenario: Path, overrides: list[str], settings: list[str]) -> list[tu
     sc = scenario_mod.load(scenario, overrides)
     jit.record_calls(True)   # every kernel, even one called before, records its calls from here
     try:
-        for setting in settings:
+        for scheme in schemes:
             for threads in (1, 2):   # the run in one thread, and the sites in a thread each
                 inprocess.forget_networks()
-                inprocess.simulate(system.spec(sc, None, setting, duration_s=WARM_DURATION_S), threads=threads)
+                inprocess.simulate(system.spec(sc, None, scheme, duration_s=WARM_DURATION_S), threads=threads)
     finally:
         calls = jit.record_calls(False)
     seen, out = set(), []
@@ -92,7 +92,7 @@ def c_compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc").split()[0])
 
 
-def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
+def build(scenario: Path, overrides: list[str], schemes: list[str]) -> str:
     """Compile the kernels `record` finds into this version's module and manifest, and put the
     directory in place of the one of before (two renames, the old one removed after; a reader
     between them finds no module and uses Numba); returns a line saying what was built."""
@@ -102,7 +102,7 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
     if me is None:
         raise RuntimeError("this platform has no /proc/cpuinfo to key the module by")
     where = aot.where(me)
-    calls = record(scenario, overrides, settings)
+    calls = record(scenario, overrides, schemes)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # numba.pycc's pending deprecation
         from numba.pycc import CC
@@ -129,7 +129,7 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
         if len(built) != 1:
             raise RuntimeError(f"numba.pycc left {len(built)} modules in {stage}")
         manifest = {"format": aot.FORMAT, "host": me, "module": module, "file": built[0].name,
-                    "schemes": sorted(settings), "exports": entries}
+                    "schemes": sorted(schemes), "exports": entries}
         (stage / aot.MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         old = where.with_name(f".{where.name}-old-{token}")
         if where.exists():
@@ -138,20 +138,22 @@ def build(scenario: Path, overrides: list[str], settings: list[str]) -> str:
         shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    return f"{len(entries)} kernels of {', '.join(sorted(settings))} compiled ahead into {where}"
+    return f"{len(entries)} kernels of {', '.join(sorted(schemes))} compiled ahead into {where}"
 
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
+
+    from teleop.net.flags import add_scheme_arg
 
     p = argparse.ArgumentParser(prog="python -m teleop.apps.ahead",
                                 description="compile the kernels a run calls from Python ahead of time "
                                             "(teleop compile runs it)")
     p.add_argument("scenario", type=Path)
     p.add_argument("--set", dest="overrides", action="append", default=[])
-    p.add_argument("--setting", dest="settings", action="append", required=True)
+    add_scheme_arg(p, "a scheme to build (repeatable)", dest="schemes", action="append", required=True)
     args = p.parse_args(argv)
-    print(build(args.scenario, args.overrides, args.settings))
+    print(build(args.scenario, args.overrides, args.schemes))
     return 0
 
 

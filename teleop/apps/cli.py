@@ -23,6 +23,7 @@ from typing import NoReturn
 from teleop.config.scenario import ScenarioError
 from teleop.errors import USER_ERRORS, RunFailure, leave, report_bug, started
 from teleop.kernels import jit
+from teleop.net.flags import add_scheme_arg
 from teleop.recording import add_rerun_args
 from teleop.results.record import add_record_args
 
@@ -39,8 +40,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", help="delay case (s0, s1, ...); default: the scenario's")
-    p.add_argument("--setting", metavar="SCHEME",
-                   help="control scheme (A, B, pd, ...: `teleop schemes`); default: the scenario's [control] scheme")
+    add_scheme_arg(p, "control scheme (A, B, pd, ...: `teleop schemes`); default: the scenario's [control] scheme")
     p.add_argument("--duration", type=float, help="simulated seconds; default: the scenario's")
     p.add_argument("--seed", type=int, help="seed of the networks' input weights V and of the link's loss draws; "
                                             "default: the scenario's [run] seed (a sweep also draws the initial "
@@ -134,7 +134,7 @@ def _check_memory(rs) -> None:
     from teleop.results import trajectory
 
     # Per tick: both sites' rows and the assembled copy, the message bodies and releases, t.
-    rows = trajectory.width(rs.scheme, "leader") + trajectory.width(rs.scheme, "follower")
+    rows = trajectory.width(rs.laws, "leader") + trajectory.width(rs.laws, "follower")
     need = rs.n_ticks * (2 * 8 * rows + 2 * 8 * BODY_WIDTH + 2 * 8 + 8)
     available = _available_memory()
     if need > available:
@@ -177,7 +177,7 @@ def cmd_simulate(args) -> int:
 
     sc = scenario.load(args.scenario, _with_operator(args, _with_link(args, args.overrides)))
     _check_operator(args, sc, simulate=True)
-    rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
+    rs = system.spec(sc, args.case, args.scheme, args.seed, args.duration)
     _check_memory(rs)
     system.link(rs)  # validate the profiles before any work
     check_target(args.out, args.force)
@@ -195,7 +195,7 @@ def cmd_simulate(args) -> int:
         if args.figures:
             from teleop.results import figures
 
-            figures.link_figure(result.link_series, stage / "link.png", f"{sc.name} {rs.case} setting {rs.setting}")
+            figures.link_figure(result.link_series, stage / "link.png", f"{sc.name} {rs.case} scheme {rs.scheme}")
         if args.rerun.mode != "off":
             from teleop import recording
 
@@ -204,7 +204,7 @@ def cmd_simulate(args) -> int:
     write_run(args.out, result.spec, result.trajectory, result.metrics, args.force, extra={"wall_s": elapsed},
               also=also, figures=args.figures)
     m = result.metrics
-    print(f"{sc.name} {rs.case} setting {rs.setting}: {rs.duration_s:g} s simulated in {elapsed:.2f} s | "
+    print(f"{sc.name} {rs.case} scheme {rs.scheme}: {rs.duration_s:g} s simulated in {elapsed:.2f} s | "
           f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
           f"e_ω {m['rms_e_w']:.4f}" + _certificate_note(m["link"]) + f" -> {args.out}")
     return 0
@@ -267,22 +267,22 @@ def cmd_check(args) -> int:
 
     sc = scenario.load(args.scenario, args.overrides)
     cases = [args.case] if args.case else list(sc.cases)
-    settings = [args.setting] if args.setting else list(CERTIFIED)
+    names = [args.scheme] if args.scheme else list(CERTIFIED)
     for case in cases:
         sc.bounds(case)
-    certified = [s for s in settings if s in CERTIFIED]
+    certified = [s for s in names if s in CERTIFIED]
     if certified:
         print(stability.format_table(sc, cases, certified))
-    for setting in settings:
-        if setting not in CERTIFIED:
-            scheme = schemes.get(setting)   # an unknown name: the registry's error, naming the known ones
+    for name in names:
+        if name not in CERTIFIED:
+            scheme = schemes.get(name)   # an unknown name: the registry's error, naming the known ones
             print(f"scheme {scheme.name}: the conditions (35), β_m and the P+d certificate are those of the "
                   f"paper's laws (A, B, pd) and do not certify it; its own argument: "
                   f"{scheme.reference or 'none stated by the scheme'}. The link's Assumption 3 is checked for it as for any "
                   f"scheme.")
 
     for case in cases:
-        rs = system.spec(sc, case, settings[0])
+        rs = system.spec(sc, case, names[0])
         for d, a3 in system.assumption3(rs).items():
             if not a3["holds"]:
                 print(f"{case} {d}: the delay profile breaks Assumption 3 (0 ≤ d ≤ T, |ḋ| ≤ μ = {sc.delay.mu:g}) from "
@@ -297,9 +297,9 @@ def cmd_compile(args) -> int:
 
     sc = scenario.load(args.scenario, args.overrides)
     # The scheme names as a run resolves them (a mistake is one line, before anything runs).
-    settings = list(dict.fromkeys(system.spec(sc, None, s).setting for s in args.settings or [None]))
+    names = list(dict.fromkeys(system.spec(sc, None, s).scheme for s in args.schemes or [None]))
     try:
-        return precompile.main(args.scenario, args.overrides, settings, args.force)
+        return precompile.main(args.scenario, args.overrides, names, args.force)
     except RunFailure as exc:
         print(f"teleop compile: error: {exc}", file=sys.stderr)
         return 1
@@ -335,7 +335,7 @@ def cmd_launch(args) -> int:
     overrides = _with_operator(args, _with_link(args, args.overrides))
     sc = scenario.load(args.scenario, overrides)
     _check_operator(args, sc, simulate=False)
-    rs = system.spec(sc, args.case, args.setting, args.seed, args.duration)
+    rs = system.spec(sc, args.case, args.scheme, args.seed, args.duration)
     _check_memory(rs)
     _check_viewer(args.rerun)
     if args.insecure:
@@ -345,7 +345,7 @@ def cmd_launch(args) -> int:
     m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
                secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure,
                level=args.record)
-    line = (f"{sc.name} {rs.case} setting {rs.setting} ({args.clock}{', direct' if args.direct else ''}): "
+    line = (f"{sc.name} {rs.case} scheme {rs.scheme} ({args.clock}{', direct' if args.direct else ''}): "
             f"{rs.duration_s:g} s in {m['wall_s']:.1f} s | RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  "
             f"e_v {m['rms_e_v']:.4f}  e_ω {m['rms_e_w']:.4f}")
     if m["timing"]:
@@ -373,7 +373,7 @@ def cmd_assemble(args) -> int:
     m, problems = assemble_dir(args.dir, args.scenario)
     for kept in keep_as_parquet(args.dir, m["direct"]):   # rows.f64 stay: the run can be assembled again
         print(f"teleop assemble: warning: {kept}", file=sys.stderr)
-    print(f"{m['scenario']} {m['case']} setting {m['setting']} ({m['clock']}): {m['duration']:g} s | "
+    print(f"{m['scenario']} {m['case']} scheme {m['scheme']} ({m['clock']}): {m['duration']:g} s | "
           f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
           f"e_ω {m['rms_e_w']:.4f} -> {args.dir}")
     for problem in problems:
@@ -415,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_rerun_args(p, default="off")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("sweep", help="Test C: every case and setting over several seeds")
+    p = sub.add_parser("sweep", help="Test C: every case and scheme over several seeds")
     _scenario_args(p)
     _out_args(p)
     p.add_argument("--seeds", type=int, help="initial conditions and V seeds per case; default [sweep] seeds")
@@ -508,20 +508,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="the stability conditions (35), β_m and the P+d certificate")
     _scenario_args(p)
     p.add_argument("--case", help="one delay case (s0, s1, ...); default: every case of the scenario")
-    p.add_argument("--setting", metavar="SCHEME",
-                   help="a scheme (`teleop schemes`); default: A, B and pd, the schemes (35) certifies")
+    add_scheme_arg(p, "a scheme (`teleop schemes`); default: A, B and pd, the schemes (35) certifies")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("compile", help="compile the kernels of this version of the sources once, ahead of the first "
                                        "command (make and the image build run it)")
     _scenario_args(p)
-    p.add_argument("--setting", dest="settings", action="append", default=[], metavar="SCHEME",
-                   help="a scheme to compile (repeatable); default: the scenario's [control] scheme")
+    add_scheme_arg(p, "a scheme to compile (repeatable); default: the scenario's [control] scheme", dest="schemes",
+                   action="append", default=[])
     p.add_argument("--force", action="store_true", help="run the compiling commands even if this command has "
                                                         "compiled these schemes for this version before")
     p.set_defaults(func=cmd_compile)
 
-    p = sub.add_parser("schemes", help="the control schemes --setting can select, a line each")
+    p = sub.add_parser("schemes", help="the control schemes --scheme can select, a line each")
     p.set_defaults(func=cmd_schemes)
 
     p = sub.add_parser("operators", help="the operator sources --operator can select, a line each")

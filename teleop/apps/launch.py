@@ -218,7 +218,7 @@ def _child_args(rs: system.RunSpec, scenario_path: Path, overrides: list[str], c
                 certdir: Path | None, rt_priority: int | None) -> list[str]:
     """The arguments every child process takes (same flags, same meaning in each program);
     certdir None: plain tcp (--insecure). Their Rerun sink and record level: _plan."""
-    common = ["--scenario", str(scenario_path), "--case", rs.case, "--setting", rs.setting, "--seed", str(rs.seed),
+    common = ["--scenario", str(scenario_path), "--case", rs.case, "--scheme", rs.scheme, "--seed", str(rs.seed),
               "--duration", repr(rs.duration_s), "--run-id", run_id, "--clock", clock]
     for item in overrides:
         common += ["--set", item]
@@ -292,7 +292,7 @@ class _Supervisor:
         raises LaunchFailure when a child fails for good."""
         rs = self.rs
         rows_path = self.stage / "follower" / "rows.f64"
-        row_bytes = trajectory.width(rs.scheme, "follower") * 8
+        row_bytes = trajectory.width(rs.laws, "follower") * 8
         console_url, console_told = self.stage / "leader" / "console.url", False
         while True:
             for c in self.children:

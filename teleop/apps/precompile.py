@@ -84,27 +84,27 @@ def _note_compiled(schemes: list[str]) -> None:
         write_text_atomic(done, "".join(f"{ln}\n" for ln in sorted(keep | {f"{s} {mine}" for s in schemes})))
 
 
-def commands(scenario: Path, overrides: list[str], settings: list[str], out: Path) -> list[list[str]]:
+def commands(scenario: Path, overrides: list[str], schemes: list[str], out: Path) -> list[list[str]]:
     """The commands that compile the kernels, in the order they are started: an in-process run per
-    setting, then a lockstep launch of the first setting."""
+    scheme, then a lockstep launch of the first scheme."""
     sets = [a for o in overrides for a in ("--set", o)]
     cli = [sys.executable, "-m", "teleop.apps.cli"]
     runs = []
-    for k, setting in enumerate(settings):
-        runs.append([*cli, "simulate", str(scenario), *sets, "--setting", setting, "--duration", str(WARM_DURATION_S),
+    for k, scheme in enumerate(schemes):
+        runs.append([*cli, "simulate", str(scenario), *sets, "--scheme", scheme, "--duration", str(WARM_DURATION_S),
                      "--out", str(out / f"simulate-{k}")])
-    runs.append([*cli, "launch", str(scenario), *sets, "--setting", settings[0], "--clock", "lockstep", "--duration",
+    runs.append([*cli, "launch", str(scenario), *sets, "--scheme", schemes[0], "--clock", "lockstep", "--duration",
                  str(WARM_DURATION_S), "--rerun", "off", "--out", str(out / "launch")])
     return runs
 
 
-def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], jobs: int = 2) -> float:
+def compile_kernels(scenario: Path, overrides: list[str], schemes: list[str], jobs: int = 2) -> float:
     """Run `commands` at most `jobs` at a time; returns the wall time [s]. The first that fails
     raises RunFailure with its last lines of error, and the others are stopped (nothing else is
     kept: the runs are scratch)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="teleop-compile-", ignore_cleanup_errors=True) as tmp:
-        pending = list(enumerate(commands(scenario, overrides, settings, Path(tmp))))
+        pending = list(enumerate(commands(scenario, overrides, schemes, Path(tmp))))
         running: list[tuple[list[str], subprocess.Popen, Path]] = []
         try:
             while pending or running:
@@ -133,8 +133,8 @@ def compile_kernels(scenario: Path, overrides: list[str], settings: list[str], j
     return time.perf_counter() - t0
 
 
-def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> str:
-    """teleop.apps.ahead's build of `settings`, in a process of its own (it imports Numba and its
+def compile_ahead(scenario: Path, overrides: list[str], schemes: list[str]) -> str:
+    """teleop.apps.ahead's build of `schemes`, in a process of its own (it imports Numba and its
     ahead-of-time compiler; TELEOP_AOT=off: it loads no module of before) and under the cache's
     lock (one build at a time); returns its line, or raises RunFailure with its last lines of
     error (at once where there is no C compiler)."""
@@ -145,7 +145,7 @@ def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> 
         raise RunFailure(f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH")
     sets = [a for o in overrides for a in ("--set", o)]
     cmd = [sys.executable, "-m", "teleop.apps.ahead", str(scenario), *sets,
-           *(a for s in settings for a in ("--setting", s))]
+           *(a for s in schemes for a in ("--scheme", s))]
     with _locked():
         out = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, aot.ENV: "off"})
     if out.returncode != 0:
@@ -154,23 +154,23 @@ def compile_ahead(scenario: Path, overrides: list[str], settings: list[str]) -> 
     return out.stdout.strip()
 
 
-def main(scenario: Path, overrides: list[str], settings: list[str], force: bool = False) -> int:
-    """Compile the kernels of `settings` (scheme names) unless this command has done it before into
+def main(scenario: Path, overrides: list[str], schemes: list[str], force: bool = False) -> int:
+    """Compile the kernels of `schemes` (scheme names) unless this command has done it before into
     this version's cache (force: again, whatever the cache says), then the module of the kernels a
     run calls from Python, for every scheme noted, unless it holds them all already."""
     from teleop.kernels import aot
 
     where = jit.cache_location()
-    if not force and set(settings) <= compiled_schemes():
-        print(f"teleop compile: the kernels of {', '.join(settings)} are compiled for this version of the sources "
+    if not force and set(schemes) <= compiled_schemes():
+        print(f"teleop compile: the kernels of {', '.join(schemes)} are compiled for this version of the sources "
               f"({where}); --force compiles again")
     else:
-        print(f"teleop compile: compiling the kernels of {', '.join(settings)} for this version of the sources into "
+        print(f"teleop compile: compiling the kernels of {', '.join(schemes)} for this version of the sources into "
               f"{where} (in-process and lockstep runs side by side), once...", file=sys.stderr, flush=True)
-        wall = compile_kernels(scenario, overrides, settings)
-        _note_compiled(settings)
+        wall = compile_kernels(scenario, overrides, schemes)
+        _note_compiled(schemes)
         print(f"teleop compile: done in {wall:.1f} s; every command of this version loads them from {where}")
-    ahead = sorted(compiled_schemes() | set(settings))
+    ahead = sorted(compiled_schemes() | set(schemes))
     if "NUMBA_CACHE_DIR" in os.environ or (not force and set(ahead) <= aot.built_schemes()):
         return 0
     t0 = time.perf_counter()

@@ -158,7 +158,7 @@ class SweepConfig:
     q_spread: float      # rad  Test C: q_m(0) += U(−q_spread, q_spread)
     v_spread: float      # m/s, rad/s  v_s(0) = z_s(0) = k_g q_m(0) + U(−v_spread, v_spread)
     cases: tuple[str, ...]
-    settings: tuple[str, ...]
+    schemes: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -222,6 +222,8 @@ _TABLES = {
     "link": LinkConfig, "supervision": SupervisionConfig, "operator": OperatorConfig, "environment": InputsConfig, "initial": InitialConfig,
     "sweep": SweepConfig, "certificate": CertificateConfig,
 }
+# Keys of earlier versions, refused with where they went (a scenario file is never silently misread).
+_MOVED = {("run", "setting"): "moved to [control] scheme", ("sweep", "settings"): "renamed [sweep] schemes"}
 
 
 def _field_types(cls) -> dict[str, Any]:
@@ -337,8 +339,9 @@ def load(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> Scena
         types = _field_types(cls)
         unknown = set(values) - set(types)
         if unknown:
-            moved = " (moved to [control] scheme)" if (table, sorted(unknown)[0]) == ("run", "setting") else ""
-            raise ScenarioError(f"{source}: unknown key [{table}] {sorted(unknown)[0]}{moved}")
+            key = sorted(unknown)[0]
+            moved = f" ({_MOVED[table, key]})" if (table, key) in _MOVED else ""
+            raise ScenarioError(f"{source}: unknown key [{table}] {key}{moved}")
         missing = [k for k in types if k not in values]
         if missing:
             raise ScenarioError(f"{source}: missing key [{table}] {missing[0]}")

@@ -6,7 +6,7 @@ From the Lyapunov–Krasovskii analysis (25)-(35), L̇ ≤ 0 when
     λmin(δ_m) > η_m W_mM²/4 + ε_mM + τ̄_h      λmin(δ_s) > η_s W_sM²/4 + ε_sM + f̄_e
 and for the P+d baseline (SPEC §8, Nuño et al.)
     4 B_m (B_s + λmin M_s) > k_g (T1 + T2)² (K_m Λ_m)(K_s Λ_s),   B = K α + Λ⁻¹.
-The damping settings: A fixed (Table 5); B = max(α_A, margin × bound); pd = B's damping with the
+The schemes' damping: A fixed (Table 5); B = max(α_A, margin × bound); pd = B's damping with the
 networks and δ off.
 """
 
@@ -40,10 +40,10 @@ def alpha_bounds(sc: Scenario, T1: float, T2: float) -> tuple[float, float]:
     return lam_m * (T2 + T1 / 4.0), sc.coupling.k_g * lam_s * (T1 + T2 / 4.0)
 
 
-def damping(sc: Scenario, setting: str, T1: float, T2: float) -> tuple[float, float]:
-    """(α_m, α_s) of a setting at delay bounds (T1, T2)."""
+def damping(sc: Scenario, scheme: str, T1: float, T2: float) -> tuple[float, float]:
+    """(α_m, α_s) [s] of a scheme (A, B or pd) at delay bounds (T1, T2)."""
     d = sc.damping
-    if setting == "A":
+    if scheme == "A":
         return d.alpha_m_A, d.alpha_s_A
     bm, bs = alpha_bounds(sc, T1, T2)
     return max(d.alpha_m_A, d.margin_B * bm), max(d.alpha_s_A, d.margin_B * bs)
@@ -69,10 +69,10 @@ def tau_h_bound(sc: Scenario) -> tuple[float, str]:
     return sc.operator.tau_max_Nm, "the arm model's clamp, [operator] tau_max_Nm"
 
 
-def conditions(sc: Scenario, setting: str, T1: float, T2: float) -> list[Condition]:
+def conditions(sc: Scenario, scheme: str, T1: float, T2: float) -> list[Condition]:
     """Every condition of (35), the β_m condition and the P+d certificate at (T1, T2)."""
     lc, fc = sc.leader_control, sc.follower_control
-    alpha_m, alpha_s = damping(sc, setting, T1, T2)
+    alpha_m, alpha_s = damping(sc, scheme, T1, T2)
     bm, bs = alpha_bounds(sc, T1, T2)
     tau_h_bar = tau_h_bound(sc)[0]
     f_e_bar = float(np.max(np.linalg.norm(sc.windows("environment")[:, 2:], axis=1), initial=0.0))
@@ -95,15 +95,15 @@ def conditions(sc: Scenario, setting: str, T1: float, T2: float) -> list[Conditi
     ]
 
 
-def format_table(sc: Scenario, cases: list[str], settings: list[str]) -> str:
-    """The `teleop check` table: one row per case, setting and condition."""
-    lines = [f"{'case':<11}{'set':<4}{'T1':>6}{'T2':>6}{'a_m':>8}{'a_s':>8}  {'condition':<58}{'lhs':>10}{'rhs':>10}{'margin':>11}  ok"]
+def format_table(sc: Scenario, cases: list[str], schemes: list[str]) -> str:
+    """The `teleop check` table: one row per case, scheme and condition."""
+    lines = [f"{'case':<11}{'scheme':<7}{'T1':>6}{'T2':>6}{'a_m':>8}{'a_s':>8}  {'condition':<58}{'lhs':>10}{'rhs':>10}{'margin':>11}  ok"]
     for case in cases:
         T1, T2 = sc.bounds(case)
-        for setting in settings:
-            a_m, a_s = damping(sc, setting, T1, T2)
-            for c in conditions(sc, setting, T1, T2):
-                lines.append(f"{case:<11}{setting:<4}{T1:>6.3g}{T2:>6.3g}{a_m:>8.4g}{a_s:>8.4g}  {c.name:<58}"
+        for scheme in schemes:
+            a_m, a_s = damping(sc, scheme, T1, T2)
+            for c in conditions(sc, scheme, T1, T2):
+                lines.append(f"{case:<11}{scheme:<7}{T1:>6.3g}{T2:>6.3g}{a_m:>8.4g}{a_s:>8.4g}  {c.name:<58}"
                              f"{c.lhs:>10.4g}{c.rhs:>10.4g}{c.margin:>+11.4g}  {'yes' if c.holds else 'NO'}")
     bound, where = tau_h_bound(sc)
     lines.append(f"tau_h_bar = {bound:.4g} N m: operator source '{sc.operator.source}', {where}; every source but "

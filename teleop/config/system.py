@@ -26,23 +26,24 @@ from teleop.operator import stream
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What a run is: scenario, delay case, control scheme (by name: `setting`), seed, duration."""
+    """What a run is: scenario, delay case, control scheme (by name), seed, duration."""
 
     scenario: Scenario
     case: str
-    setting: str          # the scheme's name (teleop/schemes): A, B, pd, wave, tdpa or a plug-in's
+    scheme: str           # the scheme's name (teleop/schemes): A, B, pd, wave, tdpa or a plug-in's
     seed: int
     duration_s: float
     perturb_initial: bool = False  # Test C: draw the initial conditions from the seed
 
     @property
-    def scheme(self) -> schemes.Scheme:
-        return schemes.get(self.setting)
+    def laws(self) -> schemes.Scheme:
+        """The scheme called `scheme`: its two laws, their parameters and set-up (teleop.schemes)."""
+        return schemes.get(self.scheme)
 
     @cached_property
     def control(self) -> schemes.SchemeSetup:
         """The scheme's law parameters and initial controller states for this run."""
-        return self.scheme.setup(self)
+        return self.laws.setup(self)
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -57,16 +58,16 @@ class RunSpec:
         return int(round(1e9 / self.scenario.run.exchange_hz))
 
 
-def spec(sc: Scenario, case: str | None = None, setting: str | None = None, seed: int | None = None,
+def spec(sc: Scenario, case: str | None = None, scheme: str | None = None, seed: int | None = None,
          duration_s: float | None = None, perturb_initial: bool = False) -> RunSpec:
     """A RunSpec with the scenario's defaults for whatever is not given, validated."""
     case = sc.run.case if case is None else case
-    setting = sc.control.scheme if setting is None else setting
+    scheme = sc.control.scheme if scheme is None else scheme
     sc.bounds(case)
     duration = sc.run.duration_s if duration_s is None else float(duration_s)
     if not duration > 0:
         raise ScenarioError(f"duration must be positive, got {duration}")
-    rs = RunSpec(sc, case, setting, sc.run.seed if seed is None else int(seed), duration, perturb_initial)
+    rs = RunSpec(sc, case, scheme, sc.run.seed if seed is None else int(seed), duration, perturb_initial)
     rs.control  # the scheme exists and its parameters are complete (ScenarioError naming what is not)
     return rs
 

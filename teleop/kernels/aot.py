@@ -3,7 +3,7 @@ of the sources and host, so that a program which runs only them (`teleop simulat
 never imports Numba: its import and its first load of cached kernels are ~0.5 s of a command's
 start-up, more than the 100 s run itself.
 
-- **Built** by `teleop compile` (`python -m teleop.apps.ahead SCENARIO --setting S ...`), once its
+- **Built** by `teleop compile` (`python -m teleop.apps.ahead SCENARIO --scheme S ...`), once its
   JIT compilations are in the cache: a short in-process run of each scheme records every kernel
   it calls from Python with the types of its arguments (teleop.kernels.jit records them), and
   Numba's ahead-of-time compiler (numba.pycc) compiles each of those into an export of the module

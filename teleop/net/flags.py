@@ -9,6 +9,12 @@ from teleop.net import security
 CLOCKS = ("realtime", "lockstep")
 
 
+def add_scheme_arg(p, help: str, **kwargs) -> None:
+    """Add --scheme NAME to the argparse parser p, with --setting, its old name, as an alias
+    (the same dest); kwargs as add_argument's (a repeatable flag's dest and action)."""
+    p.add_argument("--scheme", "--setting", metavar="NAME", help=f"{help} (--setting: its old name)", **kwargs)
+
+
 def add_run_args(p, whose: str) -> None:
     """Add the run's flags to the argparse parser p; `whose` names the process's certificate in
     the help of --secure ("this site's", "the netem")."""
@@ -16,7 +22,7 @@ def add_run_args(p, whose: str) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
                    help="override one scenario value (repeatable)")
     p.add_argument("--case", help="the scenario's case to run; default: the scenario's")
-    p.add_argument("--setting", metavar="SCHEME", help="control scheme (teleop schemes); default: the scenario's")
+    add_scheme_arg(p, "control scheme (teleop schemes); default: the scenario's")
     p.add_argument("--seed", type=int, help="the run's seed; default: the scenario's")
     p.add_argument("--duration", type=float, metavar="S", help="run time [s]; default: the scenario's")
     p.add_argument("--run-id", required=True, help="the run's name: every process of one run takes the same")

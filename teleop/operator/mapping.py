@@ -103,7 +103,7 @@ class Mapping:
 
 
 def mapping(axes, invert, deadzone, expo, scale, enable_button, v_max, k_g, where: str) -> Mapping:
-    """A checked Mapping from pairs [drive, turn] of each setting (the [operator] keys)."""
+    """A checked Mapping from a pair [drive, turn] per [operator] key (axes, invert, deadzone, ...)."""
     shapes = [AxisShape(int(axes[i]), bool(invert[i]), float(deadzone[i]), float(expo[i]), float(scale[i]))
               for i in range(2)]
     m = Mapping(shapes[0], shapes[1], int(enable_button), (float(v_max[0]), float(v_max[1])), float(k_g))

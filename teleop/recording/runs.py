@@ -21,7 +21,7 @@ def record_run(rec: Recording, rs, traj: dict[str, np.ndarray], events=(), block
     networked sites, in blocks of block_rows) and its link events."""
     geo = Geometry.of(rs)
     for site in ("leader", "follower"):
-        spec = trajectory.columns(rs.scheme, site)
+        spec = trajectory.columns(rs.laws, site)
         log = SiteLog(rec, site, spec, geo, rs.period_ns)
         n = len(traj["t"])
         for first in range(0, n, block_rows):
@@ -43,7 +43,7 @@ def record_simulation(sink: RerunSink, rs, traj: dict[str, np.ndarray], events, 
     """`teleop simulate --rerun ...`: the finished run into its own recording (run id made here),
     with the link's imposed and achieved delays when given (record_link)."""
     run_id = f"simulate-{os.getpid()}-{time.time_ns() % 10**9}"
-    rec = open_recording(sink, run_id, out_dir, "simulate", blueprint=rs.scheme)
+    rec = open_recording(sink, run_id, out_dir, "simulate", blueprint=rs.laws)
     if rec is not None:
         record_run(rec, rs, traj, events)
         if link:

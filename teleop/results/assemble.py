@@ -108,7 +108,7 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
                                   for line in (stage / site / "events.jsonl").read_text().splitlines()])
     link, series = link_metrics(stage, direct, rs, clock)
     period_s = rs.period_ns * 1e-9
-    with rowfiles.RowFiles(stage, rs.scheme, rs.period_ns, chunk_rows) as rows:
+    with rowfiles.RowFiles(stage, rs.laws, rs.period_ns, chunk_rows) as rows:
         metrics = {**run_metadata(rs), **figure8(rows, rs.scenario.coupling.k_g),
                    **channel_metrics(rows, rs.scenario.coupling.k_g, period_s),
                    "events": [{k: e[k] for k in ("t", "site", "from", "to", "reason")} for e in events],
@@ -125,7 +125,7 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
         # figures render (zlib releases the GIL).
         from teleop.results import figures
 
-        title = f"{rs.scenario.name} {rs.case} setting {rs.setting} ({clock})"
+        title = f"{rs.scenario.name} {rs.case} scheme {rs.scheme} ({clock})"
         names = record.signals(level, rows.names)
         with ThreadPoolExecutor(max_workers=1) as pool:
             written = pool.submit(rowfiles.write_npz, stage / "trajectory.npz", rows, names,
@@ -186,7 +186,7 @@ def assemble_dir(run_dir: Path, scenario_path: Path | None = None) -> tuple[dict
         raise AssembleError(f"{run_dir}: no rows.f64 in {' and '.join(missing)}{done}")
     spec, clock = metas["leader"]["spec"], metas["leader"]["clock"]
     sc = scenario.load(scenario_path or Path(spec["scenario"]), spec["overrides"])
-    rs = system.spec(sc, spec["case"], spec["setting"], spec["seed"], spec["duration_s"])
+    rs = system.spec(sc, spec["case"], spec["scheme"], spec["seed"], spec["duration_s"])
     names = ("leader", "follower") if spec["direct"] else ("netem", "leader", "follower")
     processes = {name: {"exit": None, "cpu_s": None, "max_rss_mb": None,
                         "outcome": metas[name]["outcome"] if name in metas else None} for name in names}

@@ -84,26 +84,26 @@ def _weights(traj: dict[str, np.ndarray], out_dir: Path, title: str) -> Path:
 # their labels change little (cases on x, a metric's numbers on y), and tight_layout draws the
 # whole figure once more to measure them, ~40 % of each figure's time (0.9 of Test C's
 # 1.4 s of figures, measured).
-def _spread_by_case(ax, rows: list[dict], key: str, cases: list[str], settings: list[str], label: str) -> None:
-    """One line per setting on ax: the mean of key per case, bars from its min to its max, the
-    settings side by side (label: the legend's text, with {setting})."""
+def _spread_by_case(ax, rows: list[dict], key: str, cases: list[str], schemes: list[str], label: str) -> None:
+    """One line per scheme on ax: the mean of key per case, bars from its min to its max, the
+    schemes side by side (label: the legend's text, with {scheme})."""
     x = np.arange(len(cases))
-    for k, setting in enumerate(settings):
-        vals = [[r[key] for r in rows if r["case"] == c and r["setting"] == setting] for c in cases]
+    for k, scheme in enumerate(schemes):
+        vals = [[r[key] for r in rows if r["case"] == c and r["scheme"] == scheme] for c in cases]
         mean = np.array([np.mean(v) for v in vals])
         lo, hi = np.array([np.min(v) for v in vals]), np.array([np.max(v) for v in vals])
-        ax.errorbar(x + (k - (len(settings) - 1) / 2) * 0.08, mean, yerr=[mean - lo, hi - mean], marker="o",
-                    capsize=3, label=label.format(setting=setting))
+        ax.errorbar(x + (k - (len(schemes) - 1) / 2) * 0.08, mean, yerr=[mean - lo, hi - mean], marker="o",
+                    capsize=3, label=label.format(scheme=scheme))
     ax.set_xticks(x, cases)
 
 
-def figure8(rows: list[dict], cases: list[str], settings: list[str], out_path: Path) -> None:
-    """Figure 8 A-D: mean ± spread of each RMS metric per case, one line per setting."""
+def figure8(rows: list[dict], cases: list[str], schemes: list[str], out_path: Path) -> None:
+    """Figure 8 A-D: mean ± spread of each RMS metric per case, one line per scheme."""
     labels = {"rms_qdot_m": "(A) RMS ‖q̇_m‖", "rms_zdot_s": "(B) RMS ‖ż_s‖",
               "rms_e_v": "(C) RMS e_v", "rms_e_w": "(D) RMS e_ω"}
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     for ax, key in zip(axes.flat, FIGURE8_KEYS):
-        _spread_by_case(ax, rows, key, cases, settings, "Setting {setting}")
+        _spread_by_case(ax, rows, key, cases, schemes, "Setting {scheme}")
         ax.set_title(labels[key])
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -138,14 +138,14 @@ def link_figure(series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], pa
     return path
 
 
-def comparison(rows: list[dict], cases: list[str], settings: list[str], out_path: Path) -> None:
+def comparison(rows: list[dict], cases: list[str], schemes: list[str], out_path: Path) -> None:
     """Every COMPARISON_KEYS metric per case, one line per scheme (mean, bars min-max)."""
     labels = {"rms_qdot_m": "RMS ‖q̇_m‖", "rms_zdot_s": "RMS ‖ż_s‖", "rms_e_v": "RMS e_v", "rms_e_w": "RMS e_ω",
               "path_length_m": "path length [m]", "task_time_s": "task time [s] (95 % of the path)",
               "channel_energy_min_J": "least channel energy [J] (< 0: active)"}
     fig, axes = plt.subplots(2, 4, figsize=(18, 8))
     for ax, key in zip(axes.flat, COMPARISON_KEYS):
-        _spread_by_case(ax, rows, key, cases, settings, "{setting}")
+        _spread_by_case(ax, rows, key, cases, schemes, "{scheme}")
         if key == "channel_energy_min_J":
             ax.axhline(0.0, color="k", lw=0.6)
             ax.set_yscale("symlog", linthresh=1e-3)

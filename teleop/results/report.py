@@ -13,8 +13,8 @@ def run_metadata(rs: RunSpec) -> dict:
 
     T1, T2 = rs.bounds
     # α_m, α_s are the paper's scheme's damping (A, B, pd); other schemes have none.
-    alpha_m, alpha_s = stability.damping(rs.scenario, rs.setting, T1, T2) if rs.setting in ("A", "B", "pd") else (None, None)
-    return {"scenario": rs.scenario.name, "case": rs.case, "setting": rs.setting, "T1": T1, "T2": T2,
+    alpha_m, alpha_s = stability.damping(rs.scenario, rs.scheme, T1, T2) if rs.scheme in ("A", "B", "pd") else (None, None)
+    return {"scenario": rs.scenario.name, "case": rs.case, "scheme": rs.scheme, "T1": T1, "T2": T2,
             "alpha_m": alpha_m, "alpha_s": alpha_s, "seed": rs.seed, "duration": rs.duration_s}
 
 
@@ -28,7 +28,7 @@ def write_run(out: Path, rs: RunSpec, traj: dict[str, np.ndarray], metrics: dict
         if figures:
             from teleop.results.figures import run_figures
 
-            run_figures(traj, stage, f"{rs.scenario.name} {rs.case} setting {rs.setting}",
+            run_figures(traj, stage, f"{rs.scenario.name} {rs.case} scheme {rs.scheme}",
                         rs.scenario.coupling.k_g)
         if also is not None:
             also(stage)

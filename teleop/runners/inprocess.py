@@ -333,8 +333,8 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
     s_f, c_f, cursor_f, reordered_f, n_events_f = apart(F.s0, F.c0, cursor, count, count)
     # At least two rows, so that they are a column-major record whatever n (numpy calls a record of
     # one row C-contiguous too, and Numba would compile another run for it); n of them are used.
-    rec_m = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "leader"))
-    rec_f = trajectory.records(max(n, 2), trajectory.width(rs.scheme, "follower"))
+    rec_m = trajectory.records(max(n, 2), trajectory.width(rs.laws, "leader"))
+    rec_f = trajectory.records(max(n, 2), trajectory.width(rs.laws, "follower"))
     net = networks.network(rs, link, run_id, threads)
     imposed, order = net.imposed, net.order
     events_m, events_f = np.zeros((MAX_EVENTS, 5)), np.zeros((MAX_EVENTS, 5))
@@ -354,16 +354,16 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
     earliest = (net.earliest["d1"], net.earliest["d2"])
     progress = apart(np.zeros(max(PROGRESS) + 1, np.int64))[0]
     if threads >= 2 and min(leads(earliest, rs.period_ns, n)) >= MIN_LEAD:
-        _run_in_threads(n, thread_kernels(rs.scheme), (leader, follower), earliest, progress)
+        _run_in_threads(n, thread_kernels(rs.laws), (leader, follower), earliest, progress)
     else:
-        run_kernel(rs.scheme)(n, rs.period_ns, leader, follower, *earliest, progress)
+        run_kernel(rs.laws)(n, rs.period_ns, leader, follower, *earliest, progress)
     changes = int(n_events_m[0] + n_events_f[0])
     if changes > MAX_EVENTS:
         raise RuntimeError(f"the link changed state {changes} times, more than the {MAX_EVENTS} recorded")
 
     def run_metrics() -> tuple[dict, dict]:
         t = np.arange(n) * (rs.period_ns * 1e-9)
-        traj = trajectory.assemble(rs.scheme, t, rec_m[:n], rec_f[:n])
+        traj = trajectory.assemble(rs.laws, t, rec_m[:n], rec_f[:n])
         # An events row is [t, site, from, to, reason]: its tail reads as sv.event's [_, from, to,
         # reason]; a site has one event a tick at most, so (t, site) orders them as the ticks made them.
         rows = np.concatenate([events_m[:n_events_m[0]], events_f[:n_events_f[0]]])

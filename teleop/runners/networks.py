@@ -66,7 +66,7 @@ def impose(rs: system.RunSpec, link: system.LinkSetup, direction: str, run_id: s
     return Imposed(out[:, 0], out[:, 1], out[:, 2], out[:, 3] != 0, out[:, 4], by_model)
 
 
-# A study's runs that share a network (Test C: the three settings of each case and seed) find its
+# A study's runs that share a network (Test C: the three schemes of each case and seed) find its
 # decisions made: this process keeps the networks it decided last, NETWORKS_BYTES of them at most
 # (a network of 100 s at 1 kHz is ~15 MB); one larger than that is used and not kept.
 NETWORKS_BYTES = 128 * 2**20

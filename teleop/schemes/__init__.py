@@ -14,7 +14,7 @@ declare an entry point in the group `teleop.schemes` naming a `Scheme` object:
     [project.entry-points."teleop.schemes"]
     p = "p_scheme:SCHEME"
 
-`--setting NAME` (or `[control] scheme = "NAME"` in a scenario) selects one. The runner, the
+`--scheme NAME` (or `[control] scheme = "NAME"` in a scenario) selects one. The runner, the
 networked sites and lockstep call a scheme's laws exactly as they call the paper's: compiled into
 the site's tick (teleop.kernels.jit.specialize), with no per-tick Python.
 """

@@ -23,12 +23,12 @@ LEADER = SiteLaw(lctl.paper_law, lctl.SIGNALS)
 FOLLOWER = SiteLaw(fctl.paper_law, fctl.SIGNALS)
 
 
-def control_params(rs, setting: str) -> tuple[LeaderControlParams, FollowerControlParams]:
-    """Both laws' parameters of a setting (A, B or pd) at the run's delay bounds and seed."""
+def control_params(rs, scheme: str) -> tuple[LeaderControlParams, FollowerControlParams]:
+    """Both laws' parameters of a scheme (A, B or pd) at the run's delay bounds and seed."""
     sc, lc, fc = rs.scenario, rs.scenario.leader_control, rs.scenario.follower_control
     T1, T2 = rs.bounds
-    alpha_m, alpha_s = stability.damping(sc, setting, T1, T2)
-    nn = setting != "pd"
+    alpha_m, alpha_s = stability.damping(sc, scheme, T1, T2)
+    nn = scheme != "pd"
     seed_m, seed_s = flnn.site_seeds(rs.seed)
     leader = LeaderControlParams(
         K_m=np.array(lc.K_m), Lambda_m=np.array(lc.Lambda_m),
@@ -45,9 +45,9 @@ def control_params(rs, setting: str) -> tuple[LeaderControlParams, FollowerContr
     return leader, follower
 
 
-def _builder(setting: str):
+def _builder(scheme: str):
     def build(rs, _params) -> SchemeSetup:
-        leader, follower = control_params(rs, setting)
+        leader, follower = control_params(rs, scheme)
         # Ŵ_m(0) = Ŵ_s(0) = 0 (SPEC §5); σ is scratch.
         return SchemeSetup(leader, follower, np.zeros(lctl.state_size(leader)), np.zeros(fctl.state_size(follower)))
     return build

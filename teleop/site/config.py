@@ -18,7 +18,7 @@ class SiteConfig:
     scenario: Path
     overrides: tuple[str, ...]
     case: str | None
-    setting: str | None
+    scheme: str | None
     seed: int | None
     duration_s: float | None
     run_id: str

@@ -120,7 +120,7 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
 
 def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     sc = scenario.load(cfg.scenario, cfg.overrides)
-    rs = system.spec(sc, cfg.case, cfg.setting, cfg.seed, cfg.duration_s)
+    rs = system.spec(sc, cfg.case, cfg.scheme, cfg.seed, cfg.duration_s)
     link_setup = system.link(rs)
     site = Leader(rs) if cfg.site == "leader" else Follower(rs)
     if cfg.site == "leader":
@@ -180,7 +180,7 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
     add_site_args(p)
     a = p.parse_args(argv)
     try:
-        cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.setting, a.seed, a.duration,
+        cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.scheme, a.seed, a.duration,
                          a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
                          tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out, a.secure,
                          a.rerun, a.rt_priority, record.level(a.record))

@@ -89,7 +89,7 @@ class Outputs:
     def __init__(self, cfg: SiteConfig, rs, site: Site):
         cfg.out.mkdir(parents=True, exist_ok=True)
         self.rec = (recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site,
-                                             blueprint=rs.scheme if cfg.site == "leader" else None)
+                                             blueprint=rs.laws if cfg.site == "leader" else None)
                     if cfg.record != "summary" else None)
         self.sitelog = sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs),
                                                     rs.period_ns, record.stride(cfg.record, rs.period_ns))
@@ -121,7 +121,7 @@ class Outputs:
                 "record": cfg.record, **meta,
                 # What the run was, so that `teleop assemble DIR` can rebuild it from the outputs alone.
                 "spec": {"scenario": str(cfg.scenario), "overrides": list(cfg.overrides), "case": rs.case,
-                         "setting": rs.setting, "seed": rs.seed, "duration_s": rs.duration_s, "direct": cfg.direct}}
+                         "scheme": rs.scheme, "seed": rs.seed, "duration_s": rs.duration_s, "direct": cfg.direct}}
         (cfg.out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
 
 

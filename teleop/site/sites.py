@@ -27,8 +27,8 @@ class Site:
         self.supervision = system.supervision(rs, self.name)
         self.sup, self.kf = sv.new_state(self.supervision)
         self.chan = np.zeros(exchange.CHAN_WIDTH)
-        self.columns = trajectory.columns(rs.scheme, self.name)
-        self.width = trajectory.width(rs.scheme, self.name)
+        self.columns = trajectory.columns(rs.laws, self.name)
+        self.width = trajectory.width(rs.laws, self.name)
         self._exchange = exchange_fn
         self._static = (*static, self.supervision)   # the exchange arguments fixed over a run
 
@@ -43,7 +43,7 @@ class Leader(Site):
 
     def __init__(self, rs):
         S = system.leader(rs)
-        super().__init__(rs, S, S.x0.copy(), exchange.exchanges(rs.scheme)[0],
+        super().__init__(rs, S, S.x0.copy(), exchange.exchanges(rs.laws)[0],
                          (S.plant, S.site, S.control, S.operator_rows))
 
     def outgoing(self, out):
@@ -59,7 +59,7 @@ class Follower(Site):
 
     def __init__(self, rs):
         S = system.follower(rs)
-        super().__init__(rs, S, S.s0.copy(), exchange.exchanges(rs.scheme)[1],
+        super().__init__(rs, S, S.s0.copy(), exchange.exchanges(rs.laws)[1],
                          (S.plant, S.site, S.control, S.f_e_windows))
 
     def outgoing(self, out):

@@ -17,7 +17,7 @@ A worker then holds the highest its heap has reached, until the worker process e
 below a live allocation is never given back; `malloc_trim(0)` gives it back: docs/studies.md).
 
 Who sets it: a local cluster's forkserver calls `hold` first of all (teleop.studies.forkwarm), and
-every worker it forks inherits the setting; the Compose profile's workers have it in their
+every worker it forks inherits it; the Compose profile's workers have it in their
 environment (docker-compose.yml), which glibc reads as the worker's interpreter starts. This module
 imports nothing but ctypes, so that a forkserver sets the heap before it imports anything else.
 """

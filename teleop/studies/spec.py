@@ -16,15 +16,16 @@
     seed = {from = 1, to = 4, step = 1}
 
 Axis keys: any scenario key `table.key` (applied as `--set table.key=value`), and the special
-axes `case`, `setting`, `seed`, `delay_bound` (T [s]: a case with T1 = T2 = T) and `dropout_s`
-(the length [s] of one dropout at [study] dropout's direction and start, added to the scenario's).
+axes `case`, `scheme` (a control scheme's name; `setting`, its old name, is read as `scheme`), `seed`,
+`delay_bound` (T [s]: a case with T1 = T2 = T) and `dropout_s` (the length [s] of one dropout at
+[study] dropout's direction and start, added to the scenario's).
 Axis values: a list; a range `{from, to, num}` (inclusive, evenly spaced; `log = true` for
 geometric spacing) or `{from, to, step}` (inclusive); a seeded random sample
 `{random = "uniform" | "loguniform" | "integers", low, high, n, seed}` (integers: low..high inclusive).
 
 Every run is resolved (its scenario loaded with its overrides, its RunSpec and link built) before
 any starts: a mistake raises StudyError naming the file, the axis and the value. A run's id is a
-hash of its resolved scenario, case, setting, seed, duration and initial-condition mode.
+hash of its resolved scenario, case, scheme, seed, duration and initial-condition mode.
 """
 
 import dataclasses
@@ -46,7 +47,8 @@ from teleop.errors import UserError
 from teleop.link.supervision import STATES
 from teleop.results.metrics import FIGURE8_KEYS, STOPPING_KEYS
 
-SPECIAL_AXES = ("case", "setting", "seed", "delay_bound", "dropout_s")
+SPECIAL_AXES = ("case", "scheme", "seed", "delay_bound", "dropout_s")
+AXIS_ALIASES = {"setting": "scheme"}   # old axis names, read as the new: the table's column is the new
 SITES = ("leader", "follower")
 _SUPERVISION_KEYS = ("safe_stops", "longest_bridge_s", "bridge_rmse", "hold_rmse", "bridge_rmse_rate",
                      "hold_rmse_rate")
@@ -239,9 +241,12 @@ def load(path: str | Path) -> Study:
     if not isinstance(sets, dict):
         raise StudyError(f"{src}: [study.set] must be a table of \"table.key\" = value")
     overrides = tuple(f"{k}={toml_value(v)}" for k, v in sets.items())
+    for old, new in AXIS_ALIASES.items():
+        if old in axes and new in axes:
+            raise StudyError(f"{src}: axes '{old}' and '{new}' are one axis ('{old}' is its old name): keep '{new}'")
     study = Study(name=head.get("name", path.stem), source=src, scenario=base, overrides=overrides,
                   duration_s=None if duration is None else float(duration), metrics=tuple(metrics),
-                  axes=tuple(_axis(k, v, f"{src}: axis '{k}'") for k, v in axes.items()),
+                  axes=tuple(_axis(AXIS_ALIASES.get(k, k), v, f"{src}: axis '{k}'") for k, v in axes.items()),
                   perturb_initial=perturb, dropout=dropout)
     check(study)
     return study
@@ -273,10 +278,10 @@ def toml_value(v) -> str:
 
 
 def run_id(rs: system.RunSpec) -> str:
-    """Hash of the resolved run: every scenario value (not the file it came from), case, setting,
+    """Hash of the resolved run: every scenario value (not the file it came from), case, scheme,
     seed, duration and initial-condition mode."""
     sc = {k: v for k, v in dataclasses.asdict(rs.scenario).items() if k != "source"}
-    what = {"scenario": sc, "case": rs.case, "setting": rs.setting, "seed": rs.seed,
+    what = {"scenario": sc, "case": rs.case, "scheme": rs.scheme, "seed": rs.seed,
             "duration_s": rs.duration_s, "perturb_initial": rs.perturb_initial}
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:20]
 
@@ -323,12 +328,12 @@ class _Resolver:
         seed = point.get("seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise ScenarioError(f"a seed must be an integer, got {seed!r}")
-        setting = point.get("setting")
-        if setting is not None:
-            schemes.get(setting)   # a setting names a control scheme
+        scheme = point.get("scheme")
+        if scheme is not None:
+            schemes.get(scheme)   # the name of a control scheme
         if case is not None and not isinstance(case, str):
             raise ScenarioError(f"a case is named by a string, got {case!r}")
-        rs = system.spec(sc, case, setting, seed, st.duration_s, perturb_initial=st.perturb_initial)
+        rs = system.spec(sc, case, scheme, seed, st.duration_s, perturb_initial=st.perturb_initial)
         return rs, system.link(rs)  # the delay profiles against the bounds, the loss models
 
 

@@ -11,7 +11,7 @@ reads nothing back: Test C's compactions read ~100 parts each (and the first imp
 pyarrow.dataset), ~0.3 s of the process that schedules the runs while the workers ran them.
 
 Columns: run (the position in the study's product), run_id (hash of the resolved scenario), one
-per axis (named as the axis key), the run's metadata (scenario, case, setting, T1, T2, alpha_m,
+per axis (named as the axis key), the run's metadata (scenario, case, scheme, T1, T2, alpha_m,
 alpha_s, seed, duration), one per metric (float64, null where it failed or has no value),
 wall_s, worker, error (null for a run that succeeded).
 """
@@ -28,7 +28,7 @@ from teleop.results.outputs import OutputError
 RESULTS = "results.parquet"
 PARTS = "parts"
 DESCRIPTION = "study.json"
-METADATA = (("scenario", pa.string()), ("case", pa.string()), ("setting", pa.string()), ("T1", pa.float64()),
+METADATA = (("scenario", pa.string()), ("case", pa.string()), ("scheme", pa.string()), ("T1", pa.float64()),
             ("T2", pa.float64()), ("alpha_m", pa.float64()), ("alpha_s", pa.float64()), ("seed", pa.int64()),
             ("duration", pa.float64()))
 

@@ -267,7 +267,7 @@ def warm_workers(client, rs: RunSpec) -> int:
 # bench's `ms per empty task`: 7 on a quiet 2-core host), as much as a run of a few simulated
 # seconds. The runs come in units: a run alone, or the runs that share a network (the link's
 # decisions, which a worker keeps: spec.Run.network), so that one worker decides it once (Test C's
-# three settings of a case and seed, five runs apart in the study's order, were decided on both
+# three schemes of a case and seed, five runs apart in the study's order, were decided on both
 # workers: 62 decisions of 35 networks, ~0.06 s each). A task holds consecutive units, in the
 # order of their first runs, until they simulate TASK_SIMULATED_S together (a unit that would take
 # it past that starts a task of its own, so a unit that long is a task alone), and at most `most`

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.e2e
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = "scenarios/test_b.toml"
-CASE, SETTING = "s2", "B"            # the compose file's defaults: Test B s2, real time
+CASE, SCHEME = "s2", "B"            # the compose file's defaults: Test B s2, real time
 DURATION_S = 10.0
 RT_TOLERANCE = 0.10                  # relative: tests/teleop/site/test_networked.py's real-time tolerance
 FIGURE8 = ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w")
@@ -61,7 +61,7 @@ def test_compose_run_agrees_with_in_process(compose_run, new_deployment, tmp_pat
             run_dir = d.run_dir
         assert up.returncode == 0, f"up exited {up.returncode}:\n{up.stderr[-3000:]}\n{logs}"
         m = json.loads((run_dir / "metrics.json").read_text())
-        assert (m["case"], m["setting"], m["clock"], m["duration"]) == (CASE, SETTING, "realtime", DURATION_S)
+        assert (m["case"], m["scheme"], m["clock"], m["duration"]) == (CASE, SCHEME, "realtime", DURATION_S)
         traj = np.load(run_dir / "trajectory.npz")
         assert traj["t"].shape == (int(DURATION_S * 1000),)
         for site in ("leader", "follower"):
@@ -76,7 +76,7 @@ def test_compose_run_agrees_with_in_process(compose_run, new_deployment, tmp_pat
         for key in FIGURE8:
             assert m[key] == pytest.approx(ref[key], rel=RT_TOLERANCE), f"{key}; (tick lateness p99 [ms], safe stops): {load}"
 
-    rs = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, DURATION_S)
+    rs = system.spec(scenario.load(ROOT / SCENARIO), CASE, SCHEME, None, DURATION_S)
     ref = runner.simulate(rs).metrics
     host.retried(attempt)
 
@@ -90,7 +90,7 @@ def test_every_container_exits_cleanly_and_down_leaves_nothing(compose_run):
 
 
 def test_runtime_profile_change_reaches_the_follower(started):
-    _, T2 = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, None).bounds
+    _, T2 = system.spec(scenario.load(ROOT / SCENARIO), CASE, SCHEME, None, None).bounds
 
     def attempt(k):
         d = started(duration=PROFILE_RUN_S)
@@ -177,7 +177,7 @@ def test_follower_cut_off_the_network_stops_safely_and_recovers(started):
             d.docker("network", "connect", net, follower)
             codes, m = _finish(d)
             assert codes == {"netem": 0, "leader": 0, "follower": 0}, codes
-            sv = system.spec(scenario.load(ROOT / SCENARIO), CASE, SETTING, None, None).scenario.supervision
+            sv = system.spec(scenario.load(ROOT / SCENARIO), CASE, SCHEME, None, None).scenario.supervision
             events = {site: _transitions(m, site) for site in ("leader", "follower")}
             for site, ev in events.items():
                 stops = [e for e in ev if e["to"] == "safe_stop"]

@@ -26,7 +26,7 @@ duration_s = 2
 metrics = ["rms_e_w", "rms_qdot_m"]
 
 [axes]
-setting = ["A", "B"]
+scheme = ["A", "B"]
 seed = [1, 2, 3]
 """
 
@@ -88,7 +88,7 @@ def test_study_profile_runs_a_study_submitted_from_the_host(deploy, tmp_path, ti
         assert len(containers) == 2 and workers <= containers, (workers, containers)   # hostname = container id
         sc = scenario.load(ROOT / "scenarios" / "test_b.toml")
         for r in rows:
-            m = runner.simulate(system.spec(sc, None, r["setting"], r["seed"], 2.0)).metrics
+            m = runner.simulate(system.spec(sc, None, r["scheme"], r["seed"], 2.0)).metrics
             assert (r["rms_e_w"], r["rms_qdot_m"]) == (m["rms_e_w"], m["rms_qdot_m"]), r
     finally:
         d.compose("--profile", "study", "down", "-v", "--remove-orphans", "--timeout", "10", check=False)

@@ -68,7 +68,7 @@ def bench_startup(repeat: int) -> None:
     from teleop.kernels.jit import PACKAGES, ROOT
 
     with tempfile.TemporaryDirectory() as tmp:
-        args = ["simulate", str(TEST_B), "--case", "s2", "--setting", "B", "--out", f"{tmp}/s", "--force"]
+        args = ["simulate", str(TEST_B), "--case", "s2", "--scheme", "B", "--out", f"{tmp}/s", "--force"]
         _command_s(args)   # the cache of this version of the sources
         wall = statistics.median(_command_s(args) for _ in range(repeat))
         clone = Path(tmp) / "clone"

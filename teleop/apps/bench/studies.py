@@ -122,7 +122,7 @@ def _dask_pass(jobs: int, duration_s: float | None, seeds: int = 5, one_per_task
 
 
 def bench_short_runs(jobs: int, duration_s: float = 0.5, seeds: int = 10) -> None:
-    """A study of many short runs (Test C's cases and settings, `seeds` seeds, duration_s each):
+    """A study of many short runs (Test C's cases and schemes, `seeds` seeds, duration_s each):
     every run its own Dask task against runs sharing tasks (teleop.studies.tasks.batches), each
     pass from nothing (the kernels loaded: an untimed pass first), in the order batched, one per
     task, one per task, batched."""

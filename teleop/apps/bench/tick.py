@@ -45,7 +45,7 @@ def kernel_per_tick(repeat: int) -> float:
     """µs per exchange tick of the compiled in-process run (both sites), median of repeat."""
     rs = system.spec(scenario.load(TEST_B), "s2", "B")
     runner.simulate(system.spec(scenario.load(TEST_B), "s2", "B", duration_s=0.1))
-    kernel = runner.run_kernel(rs.scheme)
+    kernel = runner.run_kernel(rs.laws)
     times = []
 
     def timed(*args):
@@ -123,7 +123,7 @@ def _threads(pid: int) -> dict[str, tuple[str, int, int]]:
 
 def _recorded_s(rs, stages) -> float:
     """Run time both sites have recorded so far in their rows.f64 (in the launch's stage)."""
-    return max((min(outputs.recorded_s(stage / site / "rows.f64", trajectory.width(rs.scheme, site), rs.period_ns * 1e-9)
+    return max((min(outputs.recorded_s(stage / site / "rows.f64", trajectory.width(rs.laws, site), rs.period_ns * 1e-9)
                     for site in ("leader", "follower")) for stage in stages), default=0.0)
 
 

@@ -17,13 +17,13 @@ TEST_B = str(SCENARIOS / "test_b.toml")
 
 def test_simulate_writes_metrics_trajectory_and_figures(tmp_path):
     out = tmp_path / "run"
-    assert main(["simulate", TEST_B, "--case", "s1", "--setting", "A", "--duration", "2", "--seed", "3", "--out", str(out),
+    assert main(["simulate", TEST_B, "--case", "s1", "--scheme", "A", "--duration", "2", "--seed", "3", "--out", str(out),
                  "--figures"]) == 0
     m = json.loads((out / "metrics.json").read_text())
-    for key in ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w", "case", "setting", "T1", "T2",
+    for key in ("rms_qdot_m", "rms_zdot_s", "rms_e_v", "rms_e_w", "case", "scheme", "T1", "T2",
                 "alpha_m", "alpha_s", "seed", "duration"):
         assert key in m
-    assert (m["case"], m["setting"], m["T1"], m["T2"], m["seed"], m["duration"]) == ("s1", "A", 0.1, 0.8, 3, 2.0)
+    assert (m["case"], m["scheme"], m["T1"], m["T2"], m["seed"], m["duration"]) == ("s1", "A", 0.1, 0.8, 3, 2.0)
     traj = np.load(out / "trajectory.npz")
     for key in ("t", "q_m", "qdot_m", "z_s", "zdot_s", "v_s", "v_y", "pose", "tau_m", "u_s", "e_m", "e_s",
                 "r_m", "r_s", "d1", "d2", "W_m_norm", "W_s_norm"):
@@ -59,7 +59,7 @@ def test_sweep_writes_table_rows_and_figure(tmp_path):
     (["simulate", TEST_B, "--set", "delay.strict=true", "--set", "delay.d1=sine:mean=0.5,amp=0.2,period=0.5"], "d1: delay rate"),
     (["simulate", TEST_B, "--set", "delay.d1=wobble:3"], "unknown kind 'wobble'"),
     (["check", TEST_B, "--case", "s7"], "unknown case 's7'"),
-    (["check", TEST_B, "--setting", "nosuch"], "unknown scheme 'nosuch' (known: A, B, pd, wave, tdpa"),
+    (["check", TEST_B, "--scheme", "nosuch"], "unknown scheme 'nosuch' (known: A, B, pd, wave, tdpa"),
 ])
 def test_user_errors_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, argv, message):
     out = tmp_path / "out"
@@ -105,13 +105,30 @@ def test_check_prints_every_condition(capsys):
 
 
 def test_check_takes_every_scheme_and_says_what_certifies_it(capsys):
-    assert main(["check", TEST_B, "--case", "s2", "--setting", "B"]) == 0
+    assert main(["check", TEST_B, "--case", "s2", "--scheme", "B"]) == 0
     out = capsys.readouterr().out
     assert out.count("s2 ") == 6 and "scheme B" not in out
-    assert main(["check", TEST_B, "--case", "s2", "--setting", "wave"]) == 0
+    assert main(["check", TEST_B, "--case", "s2", "--scheme", "wave"]) == 0
     out = capsys.readouterr().out
     assert "s2 " not in out   # no table of (35) for it
     assert "scheme wave: the conditions (35)" in out and "do not certify it" in out and "Niemeyer" in out
+
+
+def test_setting_is_the_old_name_of_scheme_in_every_program():
+    """--setting sets what --scheme sets: in teleop's commands and in the sites' and the proxy's
+    flags (teleop/net/flags.py)."""
+    from teleop.apps.cli import build_parser
+    from teleop.site.loop import add_site_args
+
+    parser = build_parser()
+    for argv in (["simulate", TEST_B, "--out", "x"], ["launch", TEST_B, "--out", "x"], ["check", TEST_B]):
+        assert parser.parse_args([*argv, "--setting", "pd"]).scheme == "pd", argv
+        assert parser.parse_args([*argv, "--scheme", "pd"]).scheme == "pd", argv
+    assert parser.parse_args(["compile", TEST_B, "--scheme", "A", "--setting", "pd"]).schemes == ["A", "pd"]
+    site = argparse.ArgumentParser()
+    add_site_args(site)
+    assert site.parse_args(["--scenario", TEST_B, "--run-id", "r", "--out", "x", "--insecure", "--setting", "B"]).scheme == "B"
+    assert "(--setting: its old name)" in site.format_help()
 
 
 def test_every_option_of_every_command_says_what_it_does():

@@ -59,7 +59,7 @@ def test_the_commands_are_the_users_own(tmp_path):
     assert [c[3] for c in cmds] == ["simulate", "simulate", "launch"]
     assert all(c[:3] == [sys.executable, "-m", "teleop.apps.cli"] for c in cmds)
     assert all(["--set", "run.seed=3"] == c[5:7] for c in cmds)
-    assert cmds[1][cmds[1].index("--setting") + 1] == "pd"
+    assert cmds[1][cmds[1].index("--scheme") + 1] == "pd"
     assert cmds[2][cmds[2].index("--clock") + 1] == "lockstep"
     assert len({c[c.index("--out") + 1] for c in cmds}) == 3
 
@@ -74,7 +74,7 @@ def test_a_compiling_command_that_fails_is_an_error_with_its_last_words(monkeypa
     assert precompile.compiled_schemes() == set()   # nothing noted as compiled
 
 
-@pytest.mark.parametrize("args,words", [(["--setting", "nope"], ["unknown scheme 'nope'"]),
+@pytest.mark.parametrize("args,words", [(["--scheme", "nope"], ["unknown scheme 'nope'"]),
                                         (["--set", "run.nope=1"], ["run.nope=1", "unknown key"])])
 def test_a_mistake_is_one_line_before_anything_runs(args, words, monkeypatch, capsys):
     monkeypatch.setattr(precompile, "compile_kernels", lambda *a: pytest.fail("ran"))
@@ -86,11 +86,11 @@ def test_a_mistake_is_one_line_before_anything_runs(args, words, monkeypatch, ca
 def test_schemes_noted_are_not_compiled_again(monkeypatch, tmp_path, capsys):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
     ran = []
-    monkeypatch.setattr(precompile, "compile_kernels", lambda sc, ov, settings: ran.append(settings) or 0.0)
-    assert main(["compile", str(TEST_B), "--setting", "A"]) == 0
-    assert main(["compile", str(TEST_B), "--setting", "A"]) == 0
-    assert main(["compile", str(TEST_B), "--setting", "A", "--setting", "pd"]) == 0
-    assert main(["compile", str(TEST_B), "--setting", "pd", "--force"]) == 0
+    monkeypatch.setattr(precompile, "compile_kernels", lambda sc, ov, schemes: ran.append(schemes) or 0.0)
+    assert main(["compile", str(TEST_B), "--scheme", "A"]) == 0
+    assert main(["compile", str(TEST_B), "--scheme", "A"]) == 0
+    assert main(["compile", str(TEST_B), "--scheme", "A", "--scheme", "pd"]) == 0
+    assert main(["compile", str(TEST_B), "--scheme", "pd", "--force"]) == 0
     assert ran == [["A"], ["A", "pd"], ["pd"]]
     assert precompile.compiled_schemes() == {"A", "pd"}
     assert (jit.cache_location() / precompile.DONE_FILE).is_file()

@@ -32,11 +32,11 @@ from teleop.kernels import aot, jit
 from teleop.runners import inprocess
 sc = scenario.load(sys.argv[1], [])
 arrays, metrics = {}, {}
-for setting in ("B", "wave"):
+for scheme in ("B", "wave"):
     for threads in (1, 2):   # the run in one thread, and the sites in a thread each
-        result = inprocess.simulate(system.spec(sc, "s2", setting, duration_s=2.0), threads=threads)
-        arrays.update({f"{setting}{threads}_{k}": v for k, v in result.trajectory.items()})
-        metrics[f"{setting}{threads}"] = {k: v for k, v in result.metrics.items() if k != "events"}
+        result = inprocess.simulate(system.spec(sc, "s2", scheme, duration_s=2.0), threads=threads)
+        arrays.update({f"{scheme}{threads}_{k}": v for k, v in result.trajectory.items()})
+        metrics[f"{scheme}{threads}"] = {k: v for k, v in result.metrics.items() if k != "events"}
 np.savez(sys.argv[2], **arrays)
 with open(sys.argv[2] + ".json", "w") as fh:
     json.dump(metrics, fh, sort_keys=True)
@@ -63,7 +63,7 @@ def _seeded_cache(tmp_path: Path) -> Path:
 
 def test_a_run_compiled_ahead_imports_no_numba_and_gives_numbas_bits(tmp_path):
     cache = _seeded_cache(tmp_path)
-    build = subprocess.run([sys.executable, "-m", "teleop.apps.ahead", str(TEST_B), "--setting", "B", "--setting",
+    build = subprocess.run([sys.executable, "-m", "teleop.apps.ahead", str(TEST_B), "--scheme", "B", "--scheme",
                             "wave"], cwd=ROOT, env=_env(cache), capture_output=True, text=True, timeout=900, check=False)
     assert build.returncode == 0, build.stderr
     assert "kernels of B, wave compiled ahead" in build.stdout
@@ -78,9 +78,9 @@ def test_a_run_compiled_ahead_imports_no_numba_and_gives_numbas_bits(tmp_path):
     ahead, jitted = np.load(tmp_path / "ahead.npz"), np.load(tmp_path / "numba.npz")
     assert sorted(ahead.files) == sorted(jitted.files) and len(ahead.files) > 2 * 45
     assert [k for k in ahead.files if ahead[k].tobytes() != jitted[k].tobytes()] == []
-    for setting in ("B", "wave"):   # two threads, one
-        one = [k for k in ahead.files if k.startswith(f"{setting}1_")]
-        two = {k: f"{setting}2_{k.split('_', 1)[1]}" for k in one}
+    for scheme in ("B", "wave"):   # two threads, one
+        one = [k for k in ahead.files if k.startswith(f"{scheme}1_")]
+        two = {k: f"{scheme}2_{k.split('_', 1)[1]}" for k in one}
         assert one and [k for k in one if ahead[k].tobytes() != ahead[two[k]].tobytes()] == []
     # the metrics (the link reports' KS distance among them, an export too), to the last digit
     assert (tmp_path / "ahead.npz.json").read_text() == (tmp_path / "numba.npz.json").read_text()

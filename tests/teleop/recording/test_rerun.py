@@ -26,7 +26,7 @@ from teleop.schemes.paper import B as PAPER  # the layout of the paper's scheme 
 
 ROOT = Path(__file__).resolve().parents[3]
 SCENARIO = ROOT / "scenarios" / "test_b.toml"
-RUN = [str(SCENARIO), "--case", "s2", "--setting", "B", "--duration", "2"]   # the `launched` fixture's run
+RUN = [str(SCENARIO), "--case", "s2", "--scheme", "B", "--duration", "2"]   # the `launched` fixture's run
 
 
 def _parse(*argv: str) -> recording.RerunSink:
@@ -141,7 +141,7 @@ def _rows(path: Path, width: int) -> int:
 
 def test_sigterm_leaves_complete_recordings_and_sigkill_readable_ones(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    common = ["--scenario", str(SCENARIO), "--case", "s2", "--setting", "B", "--duration", "60",
+    common = ["--scenario", str(SCENARIO), "--case", "s2", "--scheme", "B", "--duration", "60",
               "--run-id", "rec-b", "--clock", "lockstep", "--rerun", "save", "--insecure"]
     procs = {"netem": _start("netem", ["-m", "netem", "--listen", endpoint], tmp_path / "netem", common)}
     for site in ("leader", "follower"):

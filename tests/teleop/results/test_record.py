@@ -65,7 +65,7 @@ def test_control_keeps_the_control_signals_at_100_hz(tmp_path, ref):
     for site in ("leader", "follower"):
         t_ns, values = series[entities.path(site)]
         np.testing.assert_array_equal(t_ns, np.arange(0, n, every) * ref.spec.period_ns)
-        q = trajectory.columns(ref.spec.scheme, site)[0]   # the state: the row's first columns
+        q = trajectory.columns(ref.spec.laws, site)[0]   # the state: the row's first columns
         np.testing.assert_array_equal(values[:, :q[1]], ref.trajectory[q[0]][::every].reshape(-1, q[1]))
     assert not any(p.startswith("/netem/") for p in rrd_read.entity_paths(out / recording.FILE_NAME))
 

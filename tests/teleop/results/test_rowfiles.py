@@ -27,7 +27,7 @@ def test_rows_are_assembled_in_chunks_within_a_bound_and_equal_the_in_process_ru
     monkeypatch.setattr(metrics, "CHUNK_ROWS", CHUNK)   # the metrics' chunks, in memory and on disk
     k_g, period_s = rs.scenario.coupling.k_g, rs.period_ns * 1e-9
     tracemalloc.start()
-    with rowfiles.RowFiles(out, rs.scheme, rs.period_ns, chunk_rows=CHUNK) as rows:
+    with rowfiles.RowFiles(out, rs.laws, rs.period_ns, chunk_rows=CHUNK) as rows:
         got = {**metrics.figure8(rows, k_g), **metrics.channel_metrics(rows, k_g, period_s),
                "supervision": metrics.supervision_metrics(rows, period_s, truth_known=True)}
         rowfiles.write_npz(tmp_path / "trajectory.npz", rows, rows.names)

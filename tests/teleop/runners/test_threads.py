@@ -39,10 +39,10 @@ def _same(a, b) -> None:
         assert all(x.tobytes() == y.tobytes() for x, y in zip(a.link_series[d], b.link_series[d]))
 
 
-@pytest.mark.parametrize("setting", ["B", "wave"])
+@pytest.mark.parametrize("scheme", ["B", "wave"])
 @pytest.mark.parametrize("link", list(LINKS))
-def test_two_threads_give_the_bits_of_one(setting, link, monkeypatch):
-    rs = system.spec(scenario.load(TEST_B, LINKS[link]), "s2", setting, seed=3, duration_s=12.0, perturb_initial=True)
+def test_two_threads_give_the_bits_of_one(scheme, link, monkeypatch):
+    rs = system.spec(scenario.load(TEST_B, LINKS[link]), "s2", scheme, seed=3, duration_s=12.0, perturb_initial=True)
     one = runner.simulate(rs, threads=1)
     threaded = []
     real = runner._run_in_threads
@@ -88,7 +88,7 @@ def test_a_site_runs_exactly_the_ticks_whose_messages_are_sent(case):
 
 def test_a_site_thread_that_fails_stops_the_run_with_its_error(monkeypatch):
     rs = system.spec(scenario.load(TEST_B), "s2", "B", duration_s=2.0)
-    leader, _ = runner.thread_kernels(rs.scheme)
+    leader, _ = runner.thread_kernels(rs.laws)
 
     def broken(*args):
         raise RuntimeError("the follower's thread failed")

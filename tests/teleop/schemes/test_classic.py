@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[3]
 TEST_C = ROOT / "scenarios" / "test_c.toml"
 
 
-def run(setting: str, overrides=(), case: str = "s4", seconds: float = 10.0, seed: int = 2):
+def run(scheme: str, overrides=(), case: str = "s4", seconds: float = 10.0, seed: int = 2):
     sc = scenario.load(TEST_C, list(overrides))
-    return runner.simulate(system.spec(sc, case, setting, seed, seconds, perturb_initial=True))
+    return runner.simulate(system.spec(sc, case, scheme, seed, seconds, perturb_initial=True))
 
 
 @pytest.mark.parametrize("b", [0.5, 30.0, 2000.0])
@@ -62,10 +62,10 @@ def test_paper_scheme_and_pd_reproduce_the_test_c_table() -> None:
     """The s2 rows of docs/test_c.md (made before the interface existed), to the printed digit."""
     sc = scenario.load(TEST_C)
     rows = []
-    for setting in ("A", "B", "pd"):
+    for scheme in ("A", "B", "pd"):
         for i in range(sc.sweep.seeds):
-            rs = system.spec(sc, "s2", setting, sc.run.seed + i, perturb_initial=True)
-            rows.append({"case": "s2", "setting": setting, "seed": rs.seed, "T1": 0.5, "T2": 0.3,
+            rs = system.spec(sc, "s2", scheme, sc.run.seed + i, perturb_initial=True)
+            rows.append({"case": "s2", "scheme": scheme, "seed": rs.seed, "T1": 0.5, "T2": 0.3,
                          **runner.simulate(rs).metrics})
     got = [line for line in summarize(rows, ["s2"], ["A", "B", "pd"]).splitlines() if line.startswith("| s2 | 0.5")]
     table = (ROOT / "docs" / "test_c.md").read_text()

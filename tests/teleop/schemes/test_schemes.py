@@ -1,4 +1,4 @@
-"""Control schemes: found by name (built-in and installed), selected by --setting, their tables
+"""Control schemes: found by name (built-in and installed), selected by --scheme, their tables
 checked; the paper's scheme and P+d through the interface are the paper's laws."""
 
 import json
@@ -52,7 +52,7 @@ def test_builtin_schemes_are_listed_a_line_each() -> None:
 
 
 def test_unknown_scheme_is_exit_2_listing_the_known_ones(tmp_path: Path) -> None:
-    res = teleop("simulate", TEST_B, "--setting", "nope", "--duration", "0.1", "--out", tmp_path / "run")
+    res = teleop("simulate", TEST_B, "--scheme", "nope", "--duration", "0.1", "--out", tmp_path / "run")
     assert res.returncode == 2
     assert _error_lines(res) == 1 and "unknown scheme 'nope'" in res.stderr
     for name in schemes.builtin():
@@ -65,38 +65,42 @@ def test_the_external_example_is_discovered_and_runs(p_scheme: dict, tmp_path: P
     assert res.returncode == 0, res.stderr
     assert any(line.split()[0] == "p" and "[schemes.p]" in line for line in res.stdout.splitlines())
     out = tmp_path / "run"
-    res = teleop("simulate", TEST_B, "--setting", "p", "--set", "schemes.p.K_m=1.8", "--set", "schemes.p.K_s=30.0",
+    res = teleop("simulate", TEST_B, "--scheme", "p", "--set", "schemes.p.K_m=1.8", "--set", "schemes.p.K_s=30.0",
                  "--duration", "2", "--out", out, env=p_scheme)
     assert res.returncode == 0, res.stderr
     m = json.loads((out / "metrics.json").read_text())
-    assert m["setting"] == "p" and np.isfinite(m["rms_e_v"])
+    assert m["scheme"] == "p" and np.isfinite(m["rms_e_v"])
     traj = np.load(out / "trajectory.npz")
     # The scheme's own signal: its leader law's e_m is (8) of what the leader used.
     np.testing.assert_allclose(traj["e_m"], traj["used1"][:, :2] - traj["q_m"], atol=1e-12)
     # Without the package on the path the name is unknown again.
-    res = teleop("simulate", TEST_B, "--setting", "p", "--duration", "0.1", "--out", tmp_path / "again")
+    res = teleop("simulate", TEST_B, "--scheme", "p", "--duration", "0.1", "--out", tmp_path / "again")
     assert res.returncode == 2 and "unknown scheme 'p'" in res.stderr
 
 
 def test_a_scheme_whose_table_misses_a_parameter_names_it(p_scheme: dict, tmp_path: Path) -> None:
-    res = teleop("simulate", TEST_B, "--setting", "p", "--set", "schemes.p.K_m=1.8", "--duration", "0.1",
+    res = teleop("simulate", TEST_B, "--scheme", "p", "--set", "schemes.p.K_m=1.8", "--duration", "0.1",
                  "--out", tmp_path / "run", env=p_scheme)
     assert res.returncode == 2
     assert "[schemes.p]" in res.stderr and "missing key K_s" in res.stderr and _error_lines(res) == 1
-    res = teleop("simulate", TEST_B, "--setting", "p", "--duration", "0.1", "--out", tmp_path / "run", env=p_scheme)
+    res = teleop("simulate", TEST_B, "--scheme", "p", "--duration", "0.1", "--out", tmp_path / "run", env=p_scheme)
     assert res.returncode == 2 and "[schemes.p]: missing table" in res.stderr
 
 
-def test_scheme_selected_in_the_scenario(tmp_path: Path) -> None:
+def test_scheme_selected_in_the_scenario_and_the_old_keys_refused(tmp_path: Path) -> None:
     sc = scenario.load(TEST_B, ["control.scheme=pd"])
-    assert system.spec(sc).setting == "pd"
-    with pytest.raises(ScenarioError, match="moved to \\[control\\] scheme"):
-        scenario.load(TEST_B, []) and scenario.load(_with_run_setting(tmp_path))
+    assert system.spec(sc).scheme == "pd"
+    with pytest.raises(ScenarioError, match="unknown key \\[run\\] setting \\(moved to \\[control\\] scheme\\)"):
+        scenario.load(_extending(tmp_path, '[run]\nsetting = "B"\n'))
+    with pytest.raises(ScenarioError, match="unknown key \\[sweep\\] settings \\(renamed \\[sweep\\] schemes\\)"):
+        scenario.load(_extending(tmp_path, '[sweep]\nsettings = ["A", "B"]\n'))
+    assert scenario.load(_extending(tmp_path, '[sweep]\nschemes = ["A", "wave"]\n')).sweep.schemes == ("A", "wave")
 
 
-def _with_run_setting(tmp_path: Path) -> Path:
+def _extending(tmp_path: Path, text: str) -> Path:
+    """A scenario file: Test B's with `text` added."""
     path = tmp_path / "old.toml"
-    path.write_text(f'extends = "{TEST_B}"\n[run]\nsetting = "B"\n')
+    path.write_text(f'extends = "{TEST_B}"\n{text}')
     return path
 
 

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.slow
 
 
 def _start(out: Path, duration: float) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "teleop.apps.cli", "launch", str(TEST_B), "--case", "s2", "--setting", "B",
+    cmd = [sys.executable, "-m", "teleop.apps.cli", "launch", str(TEST_B), "--case", "s2", "--scheme", "B",
            "--clock", "realtime", "--duration", str(duration), "--out", str(out)]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -23,10 +23,10 @@ from teleop.schemes.paper import B as PAPER  # the layout of the paper's scheme 
 SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
 
 
-@pytest.mark.parametrize("case, setting", [("s0", "A"), ("s0", "B"), ("s2", "A"), ("s2", "B")])
-def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting, same_trajectory):
+@pytest.mark.parametrize("case, scheme", [("s0", "A"), ("s0", "B"), ("s2", "A"), ("s2", "B")])
+def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, scheme, same_trajectory):
     path = SCENARIOS / "test_b.toml"
-    rs = system.spec(scenario.load(path), case, setting, 1, 20.0)
+    rs = system.spec(scenario.load(path), case, scheme, 1, 20.0)
     m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
     ref = runner.simulate(rs)
     same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), ref.trajectory)
@@ -42,10 +42,10 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, case, setting, same_tr
     assert refused["netem"]["inbound_overflows"] == 0 and refused["follower"]["overflows"]["inbound"] == 0, refused
 
 
-@pytest.mark.parametrize("setting", ["pd", "wave", "tdpa"])
-def test_every_scheme_in_lockstep_equals_in_process_bit_for_bit(tmp_path, setting, same_trajectory):
+@pytest.mark.parametrize("scheme", ["pd", "wave", "tdpa"])
+def test_every_scheme_in_lockstep_equals_in_process_bit_for_bit(tmp_path, scheme, same_trajectory):
     path = SCENARIOS / "test_b.toml"
-    rs = system.spec(scenario.load(path), "s2", setting, 3, 5.0)
+    rs = system.spec(scenario.load(path), "s2", scheme, 3, 5.0)
     m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
     ref = runner.simulate(rs)
     same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), ref.trajectory)

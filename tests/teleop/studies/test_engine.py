@@ -29,7 +29,7 @@ metrics = ["rms_e_w", "rms_qdot_m", "rms_e_v", "path_length_m"]
 
 [axes]
 case = ["s0", "s1", "s2"]
-setting = ["A", "B"]
+scheme = ["A", "B"]
 seed = [1, 2]
 """
 # The issue's smallest study file, as written (its scenario path is relative to the repository).
@@ -40,7 +40,7 @@ metrics = ["rms_e_w", "rms_qdot_m", "path_length_m"]
 
 [axes]                       # the full product of the axes is run
 case = ["s1", "s2"]
-setting = ["A", "B"]
+scheme = ["A", "B"]
 "link.loss_d2" = ["none", "bernoulli:p=0.05"]
 seed = [1, 2]
 """
@@ -57,7 +57,7 @@ def _comparable(rows: list[dict]) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """The small study (3 cases × 2 settings × 2 seeds, 5 s runs) on a LocalCluster of 2 workers."""
+    """The small study (3 cases × 2 schemes × 2 seeds, 5 s runs) on a LocalCluster of 2 workers."""
     tmp = tmp_path_factory.mktemp("study")
     path = tmp / "small.toml"
     path.write_text(SMALL)
@@ -76,7 +76,7 @@ def test_local_cluster_table_equals_teleop_simulate_bit_for_bit(small, tmp_path)
     for r in rows:
         assert r["error"] is None and r["wall_s"] > 0
         run = tmp_path / f"run{r['run']}"
-        assert main(["simulate", str(TEST_B), "--case", r["case"], "--setting", r["setting"], "--seed", str(r["seed"]),
+        assert main(["simulate", str(TEST_B), "--case", r["case"], "--scheme", r["scheme"], "--seed", str(r["seed"]),
                      "--duration", "5", "--out", str(run)]) == 0
         m = json.loads((run / "metrics.json").read_text())
         for key in ("rms_e_w", "rms_qdot_m", "rms_e_v", "path_length_m", "T1", "T2", "alpha_m", "alpha_s", "seed",
@@ -163,7 +163,7 @@ def test_the_smallest_study_file_works_as_written(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = table.read(out / table.RESULTS)
     assert len(rows) == 16
-    assert {k for k in ("case", "setting", "link.loss_d2", "seed", "rms_e_w", "rms_qdot_m", "path_length_m", "wall_s")} <= set(rows[0])
+    assert {k for k in ("case", "scheme", "link.loss_d2", "seed", "rms_e_w", "rms_qdot_m", "path_length_m", "wall_s")} <= set(rows[0])
     assert {r["link.loss_d2"] for r in rows} == {"none", "bernoulli:p=0.05"}
     assert all(r["error"] is None for r in rows)
     assert "runs/s" in proc.stderr and "ETA" in proc.stderr   # the progress bar

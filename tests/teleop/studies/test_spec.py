@@ -36,18 +36,26 @@ def test_ranges_and_samples(tmp_path):
 
 
 def test_runs_resolve_in_product_order_with_their_overrides(tmp_path):
-    st = spec.load(_study(tmp_path, 'delay_bound = [0.0, 0.5]\nsetting = ["A", "pd"]\n"link.loss_d2" = ["none", "bernoulli:p=0.1"]\n'
+    st = spec.load(_study(tmp_path, 'delay_bound = [0.0, 0.5]\nscheme = ["A", "pd"]\n"link.loss_d2" = ["none", "bernoulli:p=0.1"]\n'
                                     'dropout_s = [0.3]', 'dropout = {direction = "both", start_s = 0.5}'))
     runs = spec.resolve(st)
     assert [r.index for r in runs] == list(range(8))
     last = runs[-1]
-    assert dict(last.point) == {"delay_bound": 0.5, "setting": "pd", "link.loss_d2": "bernoulli:p=0.1", "dropout_s": 0.3}
+    assert dict(last.point) == {"delay_bound": 0.5, "scheme": "pd", "link.loss_d2": "bernoulli:p=0.1", "dropout_s": 0.3}
     rs = last.spec
-    assert rs.bounds == (0.5, 0.5) and rs.setting == "pd" and rs.duration_s == 1.0
+    assert rs.bounds == (0.5, 0.5) and rs.scheme == "pd" and rs.duration_s == 1.0
     assert rs.scenario.link.loss_d2 == "bernoulli:p=0.1"
     assert rs.scenario.link.dropouts[-1] == ("both", 0.5, 0.3)
     assert len({r.run_id for r in runs}) == 8
     assert spec.resolve(st)[3].run_id == runs[3].run_id   # the id is the resolved run's, stable
+
+
+def test_the_old_axis_name_setting_is_the_scheme_axis(tmp_path):
+    old = spec.load(_study(tmp_path, 'setting = ["A", "pd"]'))
+    new = spec.load(_study(tmp_path, 'scheme = ["A", "pd"]'))
+    assert old.axes == new.axes == (spec.Axis("scheme", ("A", "pd")),)
+    assert old.describe() == new.describe()
+    assert [r.run_id for r in spec.resolve(old)] == [r.run_id for r in spec.resolve(new)]
 
 
 def test_sweep_is_the_shipped_test_c_study():
@@ -70,7 +78,8 @@ def test_shipped_studies_resolve():
     ("case = []", "", "axis 'case': the axis is empty"),
     ("seed = {from = 3, to = 1, step = 1}", "", "axis 'seed': a stepped range needs step > 0, to ≥ from"),
     ('case = ["s1", "s9"]', "", "axis 'case' = 's9': "),
-    ('setting = ["A", "C"]', "", "axis 'setting' = 'C': unknown scheme 'C'"),
+    ('scheme = ["A", "C"]', "", "axis 'scheme' = 'C': unknown scheme 'C'"),
+    ('setting = ["A"]\nscheme = ["B"]', "", "axes 'setting' and 'scheme' are one axis ('setting' is its old name)"),
     ('"follower.m" = [31.0, "heavy"]', "", "axis 'follower.m' = 'heavy': "),
     ('"delay.d2" = ["constant:0.2", "constant:-0.5"]', "", "axis 'delay.d2' = 'constant:-0.5': "),
     ('"link.loss_d1" = ["bernoulli:p=2"]', "", "axis 'link.loss_d1' = 'bernoulli:p=2': "),

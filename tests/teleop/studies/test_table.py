@@ -22,7 +22,7 @@ def test_a_resumed_table_reads_the_compacted_rows_and_the_parts_after_them(tmp_p
     again = _table(tmp_path / "s", resume=True)
     assert again.read().to_pylist() == t.read().to_pylist() == [{**_row(i), "T1": None, "T2": None, "alpha_m": None,
                                                                  "alpha_s": None, "case": None, "duration": None,
-                                                                 "scenario": None, "setting": None} for i in range(3)]
+                                                                 "scenario": None, "scheme": None} for i in range(3)]
     assert again.finished() == {"id0", "id1", "id2"}
 
 

@@ -58,10 +58,10 @@ def _keyed(durations: list[float], keys: list) -> list:
 
 
 def test_runs_that_share_a_network_are_one_task_whatever_their_length():
-    """Test C's order: case × setting × seed; a network is a case and a seed, its three settings
+    """Test C's order: case × scheme × seed; a network is a case and a seed, its three schemes
     five runs apart. Each network's runs become one task, in the order of its first run, but the
     last network of each worker's, whose runs are tasks of their own."""
-    keys = [(case, seed) for case in range(7) for setting in range(3) for seed in range(5)]
+    keys = [(case, seed) for case in range(7) for scheme in range(3) for seed in range(5)]
     runs = _keyed([100.0] * 105, keys)
     got = tasks.batches(runs, 2, key=lambda run: run.net)
     assert [len(task) for task in got] == [3] * 33 + [1] * 6
@@ -101,7 +101,7 @@ def test_a_unit_of_more_runs_than_a_task_holds_is_cut_into_even_parts():
 
 
 def test_the_network_of_a_test_c_run_is_its_case_and_seed():
-    """spec.Run.network, which the tasks group by: the settings of a case and seed share one;
+    """spec.Run.network, which the tasks group by: the schemes of a case and seed share one;
     another seed or case does not."""
     from pathlib import Path
 
@@ -240,7 +240,7 @@ def test_a_run_computes_the_reports_and_stops_only_for_metrics_of_theirs(monkeyp
     from teleop.runners import inprocess as runner
 
     rs = system.spec(scenario.load(Path(__file__).resolve().parents[3] / "scenarios" / "test_b.toml"),
-                     case="s2", setting="B", duration_s=1.0)
+                     case="s2", scheme="B", duration_s=1.0)
     full = runner.simulate(rs)
     tasks.warm_up(rs)   # its run is not one of the rows'
     asked = []
