@@ -26,21 +26,18 @@ FOLLOWER = SiteLaw(fctl.paper_law, fctl.SIGNALS)
 def control_params(rs, scheme: str) -> tuple[LeaderControlParams, FollowerControlParams]:
     """Both laws' parameters of a scheme (A, B or pd) at the run's delay bounds and seed."""
     sc, lc, fc = rs.scenario, rs.scenario.leader_control, rs.scenario.follower_control
-    T1, T2 = rs.bounds
-    alpha_m, alpha_s = stability.damping(sc, scheme, T1, T2)
-    nn = scheme != "pd"
+    g = stability.gains(sc, scheme, *rs.bounds)
+    nn_on = 1.0 if g.networks else 0.0
     seed_m, seed_s = flnn.site_seeds(rs.seed)
     leader = LeaderControlParams(
-        K_m=np.array(lc.K_m), Lambda_m=np.array(lc.Lambda_m),
-        delta_m=np.array(lc.delta_m) if nn else np.zeros(2),
-        Gamma_m=lc.Gamma_m, eta_m=lc.eta_m, alpha_m=alpha_m, beta_m=lc.beta_m if nn else 0.0,
-        k_g=sc.coupling.k_g, eps_sgn=lc.eps_sgn, nn_on=1.0 if nn else 0.0,
+        K_m=np.array(lc.K_m), Lambda_m=np.array(lc.Lambda_m), delta_m=np.array(g.delta_m),
+        Gamma_m=lc.Gamma_m, eta_m=lc.eta_m, alpha_m=g.alpha_m, beta_m=g.beta_m,
+        k_g=sc.coupling.k_g, eps_sgn=lc.eps_sgn, nn_on=nn_on,
         V_m=flnn.input_weights(seed_m, flnn.LEADER_INPUTS, lc.hidden))
     follower = FollowerControlParams(
-        gamma_s=fc.gamma_s, K_s=np.array(fc.K_s), Lambda_s=np.array(fc.Lambda_s),
-        delta_s=np.array(fc.delta_s) if nn else np.zeros(2),
-        Gamma_s=fc.Gamma_s, eta_s=fc.eta_s, alpha_s=alpha_s, k_g=sc.coupling.k_g,
-        eps_sgn=fc.eps_sgn, nn_on=1.0 if nn else 0.0,
+        gamma_s=fc.gamma_s, K_s=np.array(fc.K_s), Lambda_s=np.array(fc.Lambda_s), delta_s=np.array(g.delta_s),
+        Gamma_s=fc.Gamma_s, eta_s=fc.eta_s, alpha_s=g.alpha_s, k_g=sc.coupling.k_g,
+        eps_sgn=fc.eps_sgn, nn_on=nn_on,
         V_s=flnn.input_weights(seed_s, flnn.FOLLOWER_INPUTS, fc.hidden))
     return leader, follower
 

@@ -59,3 +59,22 @@ def test_a_live_source_s_clamp_is_the_tau_h_bound_check_states(test_b):
     assert live_rhs[delta_m] - rhs[delta_m] == pytest.approx(2.5 - script)
     assert "tau_h_bar = 2.5 N m: operator source 'device:auto', the arm model's clamp" in \
         stability.format_table(live, ["s2"], ["B"])
+
+
+@pytest.mark.parametrize("scheme", ["A", "B", "pd"])
+def test_the_conditions_state_the_gains_the_scheme_runs_with(test_c, scheme):
+    """The check's α, β_m and δ are the laws' own (teleop/schemes/paper.py): pd's β_m and δ are 0."""
+    from teleop.config import system
+
+    rs = system.spec(test_c, "s6", scheme)
+    leader, follower = rs.control.leader_params, rs.control.follower_params
+    lhs = {c.name.split(" >")[0]: c.lhs for c in stability.conditions(test_c, scheme, *rs.bounds)}
+    assert (lhs["alpha_m"], lhs["alpha_s"]) == (leader.alpha_m, follower.alpha_s)
+    assert lhs["beta_m"] == leader.beta_m
+    assert (lhs["lmin(delta_m)"], lhs["lmin(delta_s)"]) == (min(leader.delta_m), min(follower.delta_s))
+    if scheme == "pd":
+        assert lhs["beta_m"] == lhs["lmin(delta_m)"] == lhs["lmin(delta_s)"] == 0.0 and leader.nn_on == 0.0
+        assert "pd runs with β_m = 0, δ_m = δ_s = 0 and no networks" in stability.format_table(test_c, ["s6"], ["pd"])
+    else:
+        assert lhs["beta_m"] == test_c.leader_control.beta_m > 0 and leader.nn_on == 1.0
+        assert "pd runs with" not in stability.format_table(test_c, ["s6"], [scheme])
