@@ -116,12 +116,19 @@ class Table:
 
     def _held(self) -> dict[str, dict]:
         """Every row so far by run id: the directory's (results.parquet, then the parts over it),
-        read the first time, and every row appended since."""
+        read the first time, and every row appended since. A file with other columns than the
+        table's (one a version with other column names wrote) is refused: its rows would be read
+        with those columns empty."""
         if self._rows is None:
             main = self.out / RESULTS
             rows: dict[str, dict] = {}
             for path in ([main] if main.is_file() else []) + sorted(self.parts.glob("*.parquet")):
-                for r in pq.ParquetFile(path).read().to_pylist():
+                held = pq.ParquetFile(path)
+                have, want = set(held.schema_arrow.names), set(self.schema.names)
+                if have != want:
+                    raise OutputError(f"--out {self.out}: {path.name} has columns {sorted(have - want)} where this "
+                                      f"study has {sorted(want - have)}: use a new --out")
+                for r in held.read().to_pylist():
                     rows[r["run_id"]] = r
             self._rows = rows
         return self._rows

@@ -1,5 +1,9 @@
 """A study's results table: parts written as runs finish, compacted into results.parquet."""
 
+import pyarrow.parquet as pq
+import pytest
+
+from teleop.results.outputs import OutputError
 from teleop.studies import table
 
 
@@ -58,3 +62,16 @@ def test_a_resumed_table_compacts_the_rows_of_before_with_its_own(tmp_path):
     again.close()
     assert [r["run_id"] for r in table.read(tmp_path / "s" / table.RESULTS)] == ["id0", "id1", "id2", "id3"]
     assert not (tmp_path / "s" / table.PARTS).exists()
+
+
+def test_a_resumed_table_refuses_a_file_with_other_columns(tmp_path):
+    """A study directory whose files another version wrote with other column names (here the
+    scheme's column under its old name, setting) is refused, not read with that column empty."""
+    t = _table(tmp_path / "s").open()
+    t.append(_row(0))
+    t.close()
+    results = pq.read_table(tmp_path / "s" / table.RESULTS)
+    old = results.rename_columns(["setting" if name == "scheme" else name for name in results.column_names])
+    pq.write_table(old, tmp_path / "s" / table.RESULTS)
+    with pytest.raises(OutputError, match=r"results.parquet has columns \['setting'\] where this study has \['scheme'\]"):
+        _table(tmp_path / "s", resume=True).finished()
