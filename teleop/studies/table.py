@@ -11,7 +11,7 @@ reads nothing back: Test C's compactions read ~100 parts each (and the first imp
 pyarrow.dataset), ~0.3 s of the process that schedules the runs while the workers ran them.
 
 Columns: run (the position in the study's product), run_id (hash of the resolved scenario), one
-per axis (named as the axis key), the run's metadata (scenario, case, setting, T1, T2, alpha_m,
+per axis (named as the axis key), the run's metadata (scenario, case, scheme, T1, T2, alpha_m,
 alpha_s, seed, duration), one per metric (float64, null where it failed or has no value),
 wall_s, worker, error (null for a run that succeeded).
 """
@@ -28,7 +28,7 @@ from teleop.results.outputs import OutputError
 RESULTS = "results.parquet"
 PARTS = "parts"
 DESCRIPTION = "study.json"
-METADATA = (("scenario", pa.string()), ("case", pa.string()), ("setting", pa.string()), ("T1", pa.float64()),
+METADATA = (("scenario", pa.string()), ("case", pa.string()), ("scheme", pa.string()), ("T1", pa.float64()),
             ("T2", pa.float64()), ("alpha_m", pa.float64()), ("alpha_s", pa.float64()), ("seed", pa.int64()),
             ("duration", pa.float64()))
 
@@ -116,12 +116,19 @@ class Table:
 
     def _held(self) -> dict[str, dict]:
         """Every row so far by run id: the directory's (results.parquet, then the parts over it),
-        read the first time, and every row appended since."""
+        read the first time, and every row appended since. A file with other columns than the
+        table's (one a version with other column names wrote) is refused: its rows would be read
+        with those columns empty."""
         if self._rows is None:
             main = self.out / RESULTS
             rows: dict[str, dict] = {}
             for path in ([main] if main.is_file() else []) + sorted(self.parts.glob("*.parquet")):
-                for r in pq.ParquetFile(path).read().to_pylist():
+                held = pq.ParquetFile(path)
+                have, want = set(held.schema_arrow.names), set(self.schema.names)
+                if have != want:
+                    raise OutputError(f"--out {self.out}: {path.name} has columns {sorted(have - want)} where this "
+                                      f"study has {sorted(want - have)}: use a new --out")
+                for r in held.read().to_pylist():
                     rows[r["run_id"]] = r
             self._rows = rows
         return self._rows
