@@ -310,7 +310,7 @@ class _Resolver:
             system.link(rs)   # the profiles against the case's bounds, the loss models
         except UserError as exc:
             raise refused("profile", exc) from None
-        return Condition(name, profile, links, rs.setting, factors["course"], course_file.resolve(), overrides, rs)
+        return Condition(name, profile, links, rs.scheme, factors["course"], course_file.resolve(), overrides, rs)
 
     def check_unused(self, profiles: set[str], courses: set[str]) -> None:
         """The entries no condition uses are refused as they would be when one does (what they

@@ -37,7 +37,7 @@ def test_conditions_are_the_product_then_the_list(tmp_path):
     split, lossy = trial.conditions[2], trial.conditions[4]
     assert split.links == (("d1", "constant:0.1"), ("d2", "constant:0.2"))
     assert dict(lossy.links)["d1"] == "sine:mean=0.3,amp=0.1,period=4;loss=ge:p=0.01,r=0.3;dropout=40.0:0.6;dropout=70.0:0.1"
-    assert split.spec.scenario.delay.d2 == "constant:0.2" and split.spec.setting == "A" and split.spec.case == "s2"
+    assert split.spec.scenario.delay.d2 == "constant:0.2" and split.spec.scheme == "A" and split.spec.case == "s2"
     assert split.spec.duration_s == 1.0 and split.spec.scenario.operator.source == "script"
     assert split.course_file == (tmp_path / "test_b.toml").resolve()
 
