@@ -20,7 +20,7 @@ messages.k.csv (the proxy's k-th restart). `forward_wall_ns` is null for a messa
 The wall-clock columns are on run clocks (teleop/net/clock.py: the wall clock at the start, then
 monotonic): `send_wall_ns` the sender's, the others the proxy's, and `release_wall_ns` is the
 run's start + `release_ns`. In real time, `recv_wall_ns` is when the proxy took the message (at
-its next wake-up, at most a period after it arrived: netem/proxy.py). In lockstep, where states travel in batches
+its next wake-up, at most a period after it arrived: netem/serve.py). In lockstep, where states travel in batches
 (teleop/net/wire.py), the wall clocks are the batch's: `recv_wall_ns` when the batch arrived,
 `forward_wall_ns` when the message was added to the batch going on (a runtime `teleop netem set`
 applies from the first batch that arrives after it). In virtual time nothing reads them: the

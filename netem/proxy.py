@@ -26,125 +26,37 @@ DIR/epochs.jsonl and announced on the proxy's status key, with the bound its mes
 released by, before the first of them goes on (the sites judge a sample by its epoch's bound).
 """
 
-import argparse
 import dataclasses
 import heapq
 import json
 import sys
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from netem import impair, messagelog
+from netem.direction import Direction
 from netem.impair import Impairments
-from netem.draws import uniform
-from netem.loss import STREAMS, LossModel, is_lost, parse_link
+from netem.loss import parse_link
 from netem.profiles import DelayProfile, ProfileError
 from teleop import recording
-from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
-from teleop.net import flags, pacing, process, security, transport, wire
+from teleop.config import system
+from teleop.net import transport, wire
 from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
-from teleop.net.security import CLOCK_SKEW_NS, INBOUND_BURST, RATE_PER_PERIOD
+from teleop.net.security import CLOCK_SKEW_NS
 
 
 # Raw key of the sender -> (direction, receiving site).
 ROUTES = {"leader": ("d2", "follower"), "follower": ("d1", "leader")}
 ACK_GRACE_S = 2.0   # lockstep: how long after a site's done its missing messages are waited for
-LOCKSTEP_INBOX_LEN = 65536   # lockstep: the messages (batches) taken and not yet scheduled, at most
-
-
-class ProxyFailure(RunFailure):
-    """The proxy cannot serve the run on (a lockstep message lost to a full queue); the message says why."""
-
-
-@dataclass
-class Direction:
-    name: str
-    profile: DelayProfile
-    loss: LossModel
-    seed: int
-    bound_s: float
-    impair: Impairments = Impairments()
-    longest_ns: int = 0   # the longest delay the link imposes (system.longest_delay_s) [ns]
-    epoch: int = 0
-
-    def __post_init__(self):
-        self.chain = np.zeros(1, np.int64)   # the Gilbert–Elliott state: continuous across changes
-        self.ist, self.fst = impair.new_state()   # FIFO, rate link, slots, jitter: likewise
-        self.out = np.empty(5, np.int64)
-        # (in force from [run clock ns], epoch, delay, loss, impairment kernels, longest delay [ns], profile spec)
-        self._versions: deque = deque()
-        self._scheduled_epoch = -1
-        self.opened: dict | None = None   # set by schedule when its message opened an epoch (Proxy._opened)
-        self.set(self.profile, self.loss, self.impair, self.longest_ns, since_ns=0)
-
-    @property
-    def prev_release_ns(self) -> int:
-        return int(self.ist[impair.S_PREV])
-
-    def set(self, profile: DelayProfile, loss: LossModel, impairments: Impairments, longest_ns: int,
-            since_ns: int) -> None:
-        """Apply profile, loss and impairments (under which no message is held longer than
-        longest_ns) to the messages that arrive from since_ns on (the proxy's run clock); the first
-        set is epoch 0, each later one the next epoch."""
-        if self._versions:
-            self.epoch += 1
-        self.profile, self.loss, self.impair, self.longest_ns = profile, loss, impairments, longest_ns
-        self._versions.append((since_ns, self.epoch, profile.compiled(), loss.compiled(), impairments.compiled(),
-                               longest_ns, profile.spec))
-
-    def describe(self) -> str:
-        """The link string in force (profile;loss;impairments)."""
-        return ";".join(filter(None, (self.profile.spec, f"loss={self.loss.describe()}", self.impair.describe())))
-
-    def warm_up(self) -> None:
-        """Load (or compile) the kernels before the sites can reach us: a first message must not
-        wait for a compiler (a compilation holds real-time messages far past their release)."""
-        _, _, (code, params, kt, kd), (lcode, lparams, windows), ip, _, _ = self._versions[-1]
-        is_lost(lcode, lparams, self.seed, STREAMS[self.name], 0, 0.0, windows, np.zeros(1, np.int64))
-        ist, fst = impair.new_state()
-        impair.schedule(0, 0, 100, False, self.seed, STREAMS[self.name], code, params, kt, kd, ip, ist, fst,
-                        np.empty(5, np.int64))
-        uniform(self.seed, STREAMS[self.name], 0, impair.DRAW_BIT)
-
-    def schedule(self, seq: int, send_ns: int, size: int, arrived_ns: int) -> tuple[int, int, int, bool, int, int]:
-        """(release time, fate, copy's release or -1, corrupt, copy's fate, epoch) of message seq sent
-        at send_ns, size bytes on the wire, under the link in force when it arrived (in real time:
-        when the proxy took it, at most a period later); called in arrival order (which the proxy
-        may process later, in batches). The first message of an epoch sets `opened`: the epoch,
-        the message's time, and the release its messages may be held until whatever their own
-        delay, carry_ns (FIFO and the rate link: the previous epoch's last release, or the link busy).
-        Every message of the epoch is released by max(its time, carry_ns) + longest_ns."""
-        versions = self._versions
-        while len(versions) > 1 and versions[1][0] <= arrived_ns:
-            versions.popleft()   # arrivals come in order: no later one needs it
-        _, epoch, (code, params, kt, kd), (lcode, lparams, windows), ip, longest_ns, spec = versions[0]
-        if epoch != self._scheduled_epoch:
-            self._scheduled_epoch = epoch
-            self.opened = {"kind": "epoch", "direction": self.name, "epoch": epoch, "from_t_ns": send_ns,
-                           "carry_ns": int(max(self.ist[impair.S_PREV], self.ist[impair.S_BUSY])),
-                           "longest_ns": longest_ns, "profile": spec}
-        stream = STREAMS[self.name]
-        lost = bool(is_lost(lcode, lparams, self.seed, stream, seq, send_ns * 1e-9, windows, self.chain))
-        out = self.out
-        impair.schedule(seq, send_ns, size, lost, self.seed, stream, code, params, kt, kd, ip, self.ist, self.fst, out)
-        return int(out[0]), int(out[1]), int(out[2]), bool(out[3]), int(out[4]), epoch
-
-    def corrupted(self, seq: int, payload: bytes) -> bytes:
-        """payload with one bit flipped, chosen by the message's own draw."""
-        bit = int(uniform(self.seed, STREAMS[self.name], seq, impair.DRAW_BIT) * 8 * len(payload))
-        flipped = bytearray(payload)
-        flipped[bit // 8] ^= 1 << (bit % 8)
-        return bytes(flipped)
 
 
 class Proxy:
+    """The hub's logic, one message at a time: schedule it on its direction (netem/direction.py),
+    log it, hold it until its release (real time) or forward it at once (lockstep), answer the
+    control plane, announce each epoch and acknowledge the sites' counts; its loop is netem/serve.py."""
+
     def __init__(self, rs: system.RunSpec, run_id: str, clock: str, out: Path, run_clock: RunClock | None = None):
         self.link = link = system.link(rs)
         self.run_clock = run_clock or RunClock()   # every time the proxy judges or logs (real time: releases too)
@@ -452,151 +364,3 @@ class Proxy:
         # A proxy restarted into the same directory writes meta.1.json beside its messages.1.csv, ...
         meta = {"process": "netem", "run_id": self.run_id, "clock": self.clock, "outcome": outcome, **self.refused()}
         (out / f"{self.log_path.stem.replace('messages', 'meta', 1)}.json").write_text(json.dumps(meta, indent=2) + "\n")
-
-
-IDLE_WAIT_NS = 50_000_000   # real time, no site there: how long the loop sleeps between looks
-REANNOUNCE_S = 1.0          # the newest epochs are announced again this often
-
-
-def _wait_s(proxy: Proxy, outlets, most_ns: int) -> float:
-    """Real time: release what is due, then how long the loop may sleep before it takes what
-    arrived [s]: until the next release, at most most_ns (a period while a site is there).
-    Arrivals do not wake it (they wait in their rings: transport.Polled), so an arrival is taken at
-    most a period after it came. Under FIFO, with a message of its direction held, it is released
-    after that one anyway; otherwise a delay shorter than the wait is served late by the rest."""
-    nxt = proxy.release_due(outlets)
-    now = proxy.run_clock.now_ns()
-    return max(0, most_ns if nxt is None else min(most_ns, nxt - now)) * 1e-9
-
-
-def _take_arrivals(proxy: Proxy, inbox, sender_of: dict[str, str], outlets, wait_s: float) -> None:
-    """Everything that arrived, each scheduled in arrival order: in real time after sleeping
-    wait_s, in lockstep waiting up to wait_s for the first."""
-    if isinstance(inbox, transport.Polled):
-        if wait_s > 0:
-            time.sleep(wait_s)
-        items = inbox.drain()
-    else:
-        first = inbox.get(timeout_s=wait_s)
-        items = [] if first is None else [first, *inbox.drain()]
-    for item in items:
-        proxy.on_message(sender_of[item.key], item, outlets)
-        for outlet in outlets.values():
-            outlet.flush()
-
-
-def _lossless(inbox: transport.Inbox) -> None:
-    """Lockstep: ProxyFailure once the inbox has dropped a batch of the sites' (a full queue): a
-    message lost without its drop notice, the run could no longer equal its in-process twin."""
-    if inbox.overflows:
-        raise ProxyFailure(f"inbound queue overflowed ({inbox.overflows} of the sites' batches lost)")
-
-
-def _serve(proxy: Proxy, link: transport.Link, keys: Keys, clock: str) -> int:
-    """The proxy's loop on an open link, until both sites have come and gone and nothing is held."""
-    # Real time: per sender (one raw key each), a flood costs bounded CPU.
-    rate_hz = RATE_PER_PERIOD * 1e9 / proxy.rs.period_ns if clock == "realtime" else None
-    # Real time: polled at each wake-up (no callback takes the GIL per message).
-    inbox = transport.Polled(INBOUND_BURST) if clock == "realtime" else transport.Inbox(LOCKSTEP_INBOX_LEN)
-    proxy.inbox = inbox
-    for sender in ROUTES:
-        link.subscribe(keys.raw(sender), inbox=inbox, rate_hz=rate_hz, burst=INBOUND_BURST)
-    proxy.statuses = link.subscribe(keys.status("leader"), maxlen=256)
-    link.subscribe(keys.status("follower"), inbox=proxy.statuses)
-    acks = link.publisher(keys.status("netem"), block=clock == "lockstep")
-    # Real time: a site cut off must not stall the proxy (and so the other site): drop.
-    block = clock == "lockstep"
-    outlets = {"d2": link.publisher(keys.delivered("follower"), block),
-               "d1": link.publisher(keys.delivered("leader"), block)}
-    if clock == "lockstep":   # what one batch brings goes on batched (teleop/net/wire.py)
-        outlets = {d: transport.Batched(o, wire.pack_batch, wire.MAX_BATCH) for d, o in outlets.items()}
-    proxy.announce_out = acks
-    link.serve(keys.control, proxy.control)
-    presence = link.watch_alive(keys.alive_any)
-    link.declare_alive(keys.alive("netem"))
-    sender_of = {keys.raw("leader"): "leader", keys.raw("follower"): "follower"}
-    seen: set[str] = set()
-    announced_at = time.monotonic()
-    while True:
-        if clock == "realtime":
-            there = presence.names() & ROUTES.keys()
-            wait_s = _wait_s(proxy, outlets, proxy.period_ns if there else IDLE_WAIT_NS)
-        else:
-            wait_s = 0.05
-        _take_arrivals(proxy, inbox, sender_of, outlets, wait_s)
-        if clock == "lockstep":
-            _lossless(inbox)
-        proxy.acknowledge(inbox, keys, acks)
-        proxy.watch_clock()
-        if time.monotonic() - announced_at > REANNOUNCE_S:
-            proxy.reannounce()
-            announced_at = time.monotonic()
-        names = presence.names()
-        seen |= names & {"leader", "follower"}
-        if seen == {"leader", "follower"} and not (names & seen) and not any(proxy.queues.values()):
-            if clock == "realtime":   # what came between the last take and the sites' leaving
-                _take_arrivals(proxy, inbox, sender_of, outlets, 0.0)
-                if not any(proxy.queues.values()):
-                    return 0
-            elif len(inbox) == 0:
-                return 0   # (else the sites' last messages are still to schedule, log and forward)
-
-
-def run(rs: system.RunSpec, run_id: str, clock: str, listen: tuple[str, ...], out: Path,
-        secure: Path | None = None, rerun: recording.RerunSink = recording.RerunSink()) -> int:
-    proxy = Proxy(rs, run_id, clock, out)
-    rec = recording.open_recording(rerun, run_id, out, "netem")
-    proxy.rerun = recording.NetemLog(rec, clock == "realtime") if rec else None
-    keys = Keys(run_id)
-    tls = security.secured(secure, "netem")  # the router: TLS, and the run's access rules
-    conf = transport.make_config("router", (), listen, tls=tls, access=security.access_control(keys) if tls else None)
-    outcome = "failed"   # each way out below says how it ended (meta.json's outcome)
-    try:
-        with transport.Link(conf) as link:
-            started()   # it serves on with the collector (teleop.errors.started)
-            status = _serve(proxy, link, keys, clock)
-        outcome = "completed"
-        return status
-    except (SystemExit, KeyboardInterrupt):   # SIGTERM (process.install_sigterm_handler), Ctrl-C
-        outcome = "terminated"
-        raise
-    except RunFailure as exc:
-        outcome = f"failed: {exc}"
-        raise
-    except BaseException as exc:
-        outcome = f"failed: internal error: {describe(exc)}"
-        raise
-    finally:
-        proxy.close(outcome)
-        if proxy.rerun is not None:
-            proxy.rerun.close()
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m netem", description="The netem proxy between the two sites.")
-    flags.add_run_args(p, "the netem")
-    recording.add_rerun_args(p, default="off")
-    a = p.parse_args(argv)
-    try:
-        Keys(a.run_id)
-        sc = scenario.load(a.scenario, a.overrides)
-        rs = system.spec(sc, a.case, a.scheme, a.seed, a.duration)
-        security.secured(a.secure, "netem")
-        transport.check_listen(tuple(a.listen) or (transport.DEFAULT_ENDPOINT,))
-        pacing.use_priority(a.rt_priority)  # before Zenoh starts its threads: they inherit it
-    except USER_ERRORS as exc:
-        print(f"netem: error: {exc}", file=sys.stderr)
-        return 2
-    security.warn_if_insecure("netem", a.insecure)
-    if a.secure is not None:
-        transport.log_to_stderr()  # TLS handshakes and access-control denials
-    process.install_sigterm_handler()
-    pacing.tighten_timer_slack()  # likewise
-    try:
-        return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
-                   a.rerun)
-    except RunFailure as exc:   # ProxyFailure, TransportError: the run could not go on
-        print(f"netem: {exc}", file=sys.stderr)
-        return 1
-    except Exception as exc:   # a bug: its traceback beside the proxy's outputs
-        return report_bug("netem", exc, a.out)

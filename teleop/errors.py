@@ -60,6 +60,17 @@ def describe(exc: BaseException) -> str:
     return type(exc).__name__ + (f": {first[0]}" if first else "")
 
 
+def outcome_of(exc: BaseException) -> str:
+    """How a process that exc ended says it ended (meta.json's outcome): "terminated" by SIGTERM
+    (teleop.net.process.install_sigterm_handler) or Ctrl-C; "failed: REASON" for a run that could
+    not go on or a user's mistake; "failed: internal error: ..." for anything else (a bug)."""
+    if isinstance(exc, (SystemExit, KeyboardInterrupt)):
+        return "terminated"
+    if isinstance(exc, (RunFailure, *USER_ERRORS)):
+        return f"failed: {exc}"
+    return f"failed: internal error: {describe(exc)}"
+
+
 def started() -> None:
     """A program's start-up is over: what it made is frozen out of the cyclic garbage collector
     (gc.freeze), and the collector, which the program turned off before its imports

@@ -27,8 +27,9 @@ LEVELS = (
     ("teleop.config.system",),                         # RunSpec assembly (the run's scheme among the rest)
     ("teleop.net", "teleop.results"),                  # wire, transport, certs, pacing; trajectory, metrics
     ("teleop.recording",),                             # Rerun
-    ("teleop.site", "teleop.runners", "netem.proxy",   # the site process loop; in-process runs; the proxy
-     "netem.control"),                                 # and its control plane's client (teleop netem)
+    ("netem.proxy",),                                  # the proxy: what it does with each message
+    ("teleop.site", "teleop.runners", "netem.serve",   # the site process loop; in-process runs; the proxy's
+     "netem.control"),                                 # loop, and its control plane's client (teleop netem)
     ("teleop.studies",),                               # parameter studies over the runners
     ("teleop.trials",),                                # trials with people: conditions, their order, the table
     ("leader_site.__main__", "follower_site.__main__", "netem.__main__"),
@@ -104,7 +105,7 @@ def test_the_table_keeps_the_one_way_rules():
     assert LEVELS[0] == ("teleop.errors",) and LEVELS[1] == ("teleop.kernels",)
     # The site packages and netem never import the applications, the site loop or the runners;
     # only their `__main__` entry points run a process (`python -m leader_site` runs teleop.site).
-    for layer in ("leader_site", "follower_site", "netem", "netem.proxy", "netem.control"):
+    for layer in ("leader_site", "follower_site", "netem", "netem.proxy", "netem.serve", "netem.control"):
         assert not below[layer] & {"teleop.apps", "teleop.site", "teleop.runners"}, layer
     for entry in ("leader_site.__main__", "follower_site.__main__", "netem.__main__"):
         assert "teleop.apps" not in below[entry], entry

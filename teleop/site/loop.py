@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from teleop.config import scenario, system
-from teleop.errors import USER_ERRORS, RunFailure, describe, report_bug, started
+from teleop.errors import USER_ERRORS, RunFailure, outcome_of, report_bug, started
 from teleop.kernels.body import BODY_WIDTH, REMOTE_WIDTH
 from teleop.link import exchange
 from teleop.link import supervision as sv
@@ -149,14 +149,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
                 meta["overflows"] = overflows(ports)
             say_done(cfg, site, ports, counters.sent)
         outcome = "completed"
-    except (SystemExit, KeyboardInterrupt):   # SIGTERM (process.install_sigterm_handler), Ctrl-C
-        outcome = "terminated"
-        raise
-    except (RunFailure, *USER_ERRORS) as exc:
-        outcome = f"failed: {exc}"
-        raise
     except BaseException as exc:
-        outcome = f"failed: internal error: {describe(exc)}"
+        outcome = outcome_of(exc)
         raise
     finally:
         if site.hands is not None:

@@ -58,7 +58,7 @@ class Receiver:
         longest = {d: system.longest_delay_s(rs, link_setup, d, wire.MAX_PAYLOAD_BYTES) for d in ("d1", "d2")}
         self.lookahead_ns = int(max(longest.values()) * 1e9) + 2 * rs.period_ns   # lockstep: how far the remote may lead
         # Per epoch of the inbound link, (carry, longest) [ns]: the proxy releases a message of it by
-        # max(its time, carry) + longest (netem/proxy.py Direction.schedule). Epoch 0 is the starting
+        # max(its time, carry) + longest (netem/direction.py Direction.schedule). Epoch 0 is the starting
         # link; the proxy announces each later one (and the lookahead then in force) before any of
         # its messages, on its status key (learn).
         self.epochs = {0: (0, int(longest[site.inbound] * 1e9))}

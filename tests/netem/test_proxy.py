@@ -177,7 +177,7 @@ def test_runtime_loss_and_dropout_change(tmp_path):
 
 
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):
-    from netem.proxy import main
+    from netem.serve import main
 
     out = tmp_path / "netem"
     assert main(["--scenario", str(tmp_path / "missing.toml"), "--run-id", "r1", "--insecure", "--out", str(out)]) == 2
@@ -247,7 +247,7 @@ def test_real_time_acknowledges_a_done_at_once_and_lockstep_gives_up_after_the_g
 
 
 def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_path):
-    from netem.proxy import _take_arrivals
+    from netem.serve import _take_arrivals
 
     proxy = _proxy(tmp_path, overrides=['link.loss_d2="bernoulli:p=0.3"'])
 
@@ -279,7 +279,7 @@ def test_lockstep_takes_a_batch_message_by_message_and_forwards_it_as_one(tmp_pa
 
 def test_a_lockstep_inbox_that_overflowed_fails_the_run_and_meta_json_counts_it(tmp_path):
     """A batch the full inbox dropped is lost without a drop notice: the run fails, and the count is kept."""
-    from netem.proxy import ProxyFailure, _lossless
+    from netem.serve import ProxyFailure, _lossless
 
     proxy = _proxy(tmp_path)
     proxy.inbox = transport.Inbox(2)

@@ -4,7 +4,7 @@ user's mistakes (teleop.errors.report_bug, USER_ERRORS)."""
 import gc
 import tempfile
 
-from teleop.errors import TRACEBACK_FILE, USER_ERRORS, RunFailure, report_bug, started
+from teleop.errors import TRACEBACK_FILE, USER_ERRORS, RunFailure, UserError, outcome_of, report_bug, started
 from teleop.net import transport
 from teleop.site import config as site_config
 
@@ -62,3 +62,11 @@ def test_the_input_errors_are_user_errors_and_a_plain_value_error_is_not():
     assert not isinstance(ValueError("nan metric"), USER_ERRORS)
     assert not issubclass(WireError, USER_ERRORS)   # a malformed message is the sender's, counted, not the user's
     assert issubclass(transport.TransportError, RunFailure) and issubclass(site_config.SiteFailure, RunFailure)
+
+
+def test_each_way_out_of_a_process_has_its_own_outcome():
+    """What a site or the proxy writes to meta.json as its outcome, from what ended it."""
+    assert outcome_of(SystemExit(0)) == outcome_of(KeyboardInterrupt()) == "terminated"
+    assert outcome_of(RunFailure("peer never came")) == "failed: peer never came"
+    assert outcome_of(UserError("bad --scenario")) == "failed: bad --scenario"
+    assert outcome_of(ZeroDivisionError("division by zero\nmore")) == "failed: internal error: ZeroDivisionError: division by zero"
