@@ -63,6 +63,36 @@ def csv_parts(netem_dir: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+CSV_SLICE_BYTES = 4 << 20   # a log read a slice at a time: whole lines of about this many bytes
+
+
+def csv_batches(path: Path, columns: list[str]):
+    """The record batches of one CSV part of the log, the columns named (as TYPES says), parsed a
+    slice of CSV_SLICE_BYTES of whole lines at a time: memory bounded whatever the log's length
+    (Arrow's streaming CSV reader reads ahead without bound: +330 MB for the 270 MB log of a 900 s
+    run, against +37 MB this way). ValueError naming the file for a line that is not the log's."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    convert = pcsv.ConvertOptions(column_types={name: getattr(pa, TYPES[name] if TYPES[name] != "bool" else "bool_")()
+                                                for name in columns}, include_columns=columns)
+    with open(path, "rb") as fh:
+        read = pcsv.ReadOptions(column_names=fh.readline().decode().rstrip("\n").split(","), use_threads=False)
+        rest = b""
+        while True:
+            block = fh.read(CSV_SLICE_BYTES)
+            data = rest + block
+            cut = data.rfind(b"\n") + 1 if block else len(data)
+            data, rest = data[:cut], data[cut:]
+            if data:
+                try:
+                    yield from pcsv.read_csv(pa.py_buffer(data), read_options=read, convert_options=convert).to_batches()
+                except pa.ArrowInvalid as exc:
+                    raise ValueError(f"{path}: {exc}") from None
+            if not block:
+                return
+
+
 def to_parquet(netem_dir: Path) -> str | None:
     """Convert netem_dir's CSV logs into netem_dir/messages.parquet and remove them (None), or
     leave them as they are and say why (the reason)."""

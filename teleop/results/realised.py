@@ -169,7 +169,6 @@ def _log_chunks(stage: Path):
     `teleop launch` made of them (netem/messagelog.py)."""
     import pyarrow as pa
     import pyarrow.compute as pc
-    import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
     fates = pa.array(messagelog.FATES)
@@ -177,11 +176,7 @@ def _log_chunks(stage: Path):
     for d in sorted(d for d in stage.glob("netem*") if d.is_dir()):
         parts = messagelog.csv_parts(d)
         if parts:
-            types = {name: pa.string() if name in ("direction", "fate") else pa.int64() for name in columns}
-            opts = pcsv.ConvertOptions(column_types=types, include_columns=columns)
-            batches = (b for _, path in parts
-                       for b in pcsv.open_csv(path, read_options=pcsv.ReadOptions(block_size=LOG_CHUNK * 64),
-                                              convert_options=opts))
+            batches = (b for _, path in parts for b in messagelog.csv_batches(path, columns))
         elif (d / messagelog.PARQUET).exists():
             batches = pq.ParquetFile(d / messagelog.PARQUET).iter_batches(batch_size=LOG_CHUNK, columns=columns)
         else:
