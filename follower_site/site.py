@@ -18,8 +18,10 @@ the control and friction slopes (the law returns its part). Pose and observer us
 
 from typing import NamedTuple
 
+from follower_site import contact
 from follower_site import controller as ctl
 from follower_site import skid_steer as plant
+from follower_site.contact import ContactParams
 from teleop.kernels.body import BODY_WIDTH
 from teleop.kernels.jit import kernel
 from teleop.kernels.signals import window_value
@@ -29,14 +31,18 @@ Z_S = 6   # s[Z_S], s[Z_S + 1]: the observer state z_s of (12), after the plant'
 # Signals the site logs at the start of each tick (name, width); the scheme's signals follow.
 # v_ch_s, f_ch_s: the flow (velocity command) the channel delivers at the follower's port and
 # the force the follower's law exerts through it, as the law used them; wave_s: the wave it sends.
+# f_e, f_ey: the environment's force and moment of (4) and its lateral force of (6), the scripted
+# windows plus the contact (follower_site/contact.py); f_n, n_c: the contact's normal force [N]
+# and the unit normal toward the obstacle pressing hardest (zeros without contact).
 LOG_FIELDS = (("u_s", 2), ("f_e", 2), ("zdot_s", 2), ("mu_c", 1), ("mu_v", 1), ("v_ch_s", 2), ("f_ch_s", 2),
-              ("wave_s", 2))
+              ("wave_s", 2), ("f_ey", 1), ("f_n", 1), ("n_c", 2))
 LOG_WIDTH = sum(w for _, w in LOG_FIELDS)
 
 
 class FollowerSiteParams(NamedTuple):
     gamma_s: float        # s       observer time constant γ of (12)
     k_g: float            # (m/s)/rad  leader position → follower velocity scale
+    contact: ContactParams = ContactParams()   # the course's obstacles (none: no contact force)
 
 
 def follower_tick(s, c, remote, t0, h, n_sub, pp, sp, lp, f_e_windows, adapt, brake, log):
@@ -67,18 +73,24 @@ def follower_tick(s, c, remote, t0, h, n_sub, pp, sp, lp, f_e_windows, adapt, br
         if brake > 0.0:
             u = ctl.braking_law(sp, pp.m, pp.J, brake, (remote[0], remote[1]), (remote[2], remote[3]), v_s)
             dc = ctl.braking_damping(pp.m, pp.J, brake)
-        f_e = window_value(f_e_windows, t)
+        f_w = window_value(f_e_windows, t)
+        f_c, f_n, n_c = contact.contact_force(sp.contact, s[plant.X], s[plant.Y], s[plant.PHI], s[plant.V],
+                                              s[plant.OMEGA], s[plant.V_Y])
+        f_e = (f_w[0] + f_c[0], f_w[1] + f_c[1], pp.f_ey + f_c[2])   # (+ 0.0 without obstacles: the same bits)
         mu_c, mu_v = plant.terrain(pp, t)                  # Table 4
         acc, dg = plant.body_forces(pp, s, u, f_e, mu_c, mu_v)  # (4)-(6)
         if step == 0:
             log[0], log[1] = u
-            log[2], log[3] = f_e
+            log[2], log[3] = f_e[0], f_e[1]
             log[4], log[5] = zd
             log[6] = mu_c
             log[7] = mu_v
             log[8], log[9] = v_ch
             log[10], log[11] = f_ch
             log[12], log[13] = wave
+            log[14] = f_e[2]
+            log[15] = f_n
+            log[16], log[17] = n_c
         dv = h * acc[0] / (pp.m + h * (dc[0] + dg[0]))
         dw = h * acc[1] / (pp.J + h * (dc[1] + dg[1]))
         dvy = h * acc[2] / (pp.m + h * dg[2])

@@ -14,6 +14,7 @@
 | v_y    | m/s         | body lateral (slip) velocity               |
 | u_s    | N, N m      | body force and yaw moment from the control |
 | f_e    | N, N m      | environment force and moment               |
+| f_ey   | N           | environment lateral force                  |
 
 Friction (SPEC §2, after Kozłowski & Pazderski 2004): four wheels at (±a, ±b) with equal normal
 loads N_i = m g cos θ / 4, s(x) = tanh(x/ε):
@@ -90,7 +91,8 @@ def ground_forces(p, v, omega, v_y, mu_c, mu_v):
 @kernel(inline="always")
 def body_forces(p, s, u, f_e, mu_c, mu_v):
     """(4)-(6): the generalised forces on the body [m v̇, J ω̇, m v̇_y] and the friction slopes
-    (see ground_forces), returned as the triples (acc, D)."""
+    (see ground_forces), returned as the triples (acc, D). f_e: the environment's triple
+    (f_e1, f_e2, f_ey) [N, N m, N], its force and moment of (4) and lateral force of (6)."""
     v = s[V]
     omega = s[OMEGA]
     v_y = s[V_Y]
@@ -98,7 +100,7 @@ def body_forces(p, s, u, f_e, mu_c, mu_v):
     grav = p.m * p.g * np.sin(p.slope_rad)            # g_s(θ) = [m g sin θ, 0]
     acc = (u[0] + f_e[0] + p.m * omega * v_y - F[0] - grav,   # (4)-(5), −P v_y = +m ω v_y
            u[1] + f_e[1] - F[1],
-           -F[2] + p.f_ey - p.m * v * omega)                  # (6)
+           -F[2] + f_e[2] - p.m * v * omega)                  # (6)
     return acc, D
 
 

@@ -23,7 +23,9 @@ from leader_site import manipulator as plant
 from teleop.kernels.body import BODY_WIDTH
 from teleop.kernels.jit import kernel
 from teleop.kernels.signals import held_value, window_value
+from teleop.operator import pilot
 from teleop.operator.hand import HandParams, hand_torque
+from teleop.operator.pilot import PilotParams
 
 STATE_WIDTH = 4
 # Signals the site logs at the start of each tick, in this order (name, width); the scheme's
@@ -39,6 +41,9 @@ class LeaderSiteParams(NamedTuple):
     # value, when hand_live; from the input rows (the script's windows) themselves otherwise.
     hand: HandParams = HandParams((0.0, 0.0), (0.0, 0.0), 0.0)
     hand_live: bool = False
+    # q_d from the course pilot (teleop/operator/pilot.py) instead of the input rows, when piloted.
+    piloted: bool = False
+    pilot: PilotParams = PilotParams()
 
 
 def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, operator_rows, adapt, hold_damping, log):
@@ -46,7 +51,8 @@ def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, operator_rows, adapt, ho
 
     operator_rows (n, 4) [t_start, t_end, v1, v2]: the script's τ_h windows [N m], or, when
     sp.hand_live, the intended position q_d [rad] as disjoint sorted rows (a live source rewrites
-    its one row each tick; a replay holds one per recorded tick).
+    its one row each tick; a replay holds one per recorded tick); unused when sp.piloted: the
+    course pilot makes q_d once per tick from remote (teleop/operator/pilot.py).
 
     x (4,) and the law's state c are updated in place; remote: what the law gets of the follower;
     sp: LeaderSiteParams; lp: the law's parameters; adapt: False freezes the law's learning (no
@@ -62,6 +68,9 @@ def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, operator_rows, adapt, ho
     teleop/kernels/body.py.
     """
     signals = log[LOG_WIDTH:]
+    q_d = (0.0, 0.0)
+    if sp.piloted:
+        q_d = pilot.intent(sp.pilot, remote, h * n_sub)
     # Vectors of R² are pairs (tuples) here: no array is made, viewed or copied per fine step.
     for step in range(n_sub):
         t = t0 + step * h
@@ -69,7 +78,9 @@ def leader_tick(x, c, remote, t0, h, n_sub, pp, sp, lp, operator_rows, adapt, ho
         qd = (x[2], x[3])
         tau, dc, f_ch, wave = LAW(lp, c, q, qd, remote, t, h, adapt, signals, step == 0)
         tau = (tau[0] - hold_damping * qd[0], tau[1] - hold_damping * qd[1])
-        if sp.hand_live:
+        if sp.piloted:
+            tau_h, dh = hand_torque(sp.hand, q_d, q, qd)
+        elif sp.hand_live:
             tau_h, dh = hand_torque(sp.hand, held_value(operator_rows, t), q, qd)
         else:
             tau_h, dh = window_value(operator_rows, t), (0.0, 0.0)

@@ -66,7 +66,7 @@ def _link_args(p: argparse.ArgumentParser) -> None:
 
 
 def _operator_args(p: argparse.ArgumentParser, simulate: bool) -> None:
-    kinds = "script or replay:RUN_DIR" if simulate else "script, replay:RUN_DIR or a live source"
+    kinds = "script, course or replay:RUN_DIR" if simulate else "script, course, replay:RUN_DIR or a live source"
     p.add_argument("--operator", metavar="SOURCE",
                    help=f"where tau_h comes from: {kinds} (`teleop operators`; sets [operator] source)")
 
@@ -93,7 +93,7 @@ def _check_operator(args, sc, simulate: bool) -> None:
     if kind.name == "replay":
         stream.find(arg)
     if kind.live and simulate:
-        raise ScenarioError(f"{where} {sc.operator.source}: teleop simulate takes script or replay:RUN_DIR; "
+        raise ScenarioError(f"{where} {sc.operator.source}: teleop simulate takes script, course or replay:RUN_DIR; "
                             "a person drives a real-time launch")
     if kind.live and args.clock != "realtime":
         raise ScenarioError(f"{where} {sc.operator.source}: a live source needs --clock realtime")

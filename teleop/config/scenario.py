@@ -19,6 +19,8 @@ import numpy as np
 
 from follower_site.skid_steer import SkidSteerParams
 from leader_site.manipulator import ManipulatorParams
+from teleop.config import task
+from teleop.config.task import TaskConfig
 from teleop.errors import UserError
 from teleop.operator.hand import HandParams
 from teleop.operator.mapping import Mapping, mapping, with_profile
@@ -142,6 +144,10 @@ class OperatorConfig:
     scale: tuple[float, float]
     enable_button: int   # -    device button held as the enable
     profile: str         # -    a device profile file replacing the mapping keys it sets ("" = none)
+    course_speed_mps: float     # m/s  the course source's cruise speed (teleop/operator/pilot.py)
+    course_lookahead_m: float   # m    ... its look-ahead distance,
+    course_lead_s: float        # s    the lead it predicts the seen pose by,
+    course_correction_s: float  # s    and the time constant of its speed correction
 
 
 @dataclass(frozen=True)
@@ -189,6 +195,7 @@ class Scenario:
     initial: InitialConfig
     sweep: SweepConfig
     certificate: CertificateConfig
+    task: TaskConfig                     # [task]: a course and obstacles (teleop/config/task.py)
     cases: dict[str, tuple[float, float]]
     schemes: dict[str, dict[str, Any]]   # [schemes.<table>]: each scheme's parameters, read by its Scheme
 
@@ -220,7 +227,7 @@ _TABLES = {
     "leader_control": LeaderControlConfig, "follower_control": FollowerControlConfig,
     "coupling": CouplingConfig, "damping": DampingConfig, "delay": DelayConfig,
     "link": LinkConfig, "supervision": SupervisionConfig, "operator": OperatorConfig, "environment": InputsConfig, "initial": InitialConfig,
-    "sweep": SweepConfig, "certificate": CertificateConfig,
+    "sweep": SweepConfig, "certificate": CertificateConfig, "task": TaskConfig,
 }
 # Keys of earlier versions, refused with where they went (a scenario file is never silently misread).
 _MOVED = {("run", "setting"): "moved to [control] scheme", ("sweep", "settings"): "renamed [sweep] schemes"}
@@ -394,6 +401,10 @@ def _check(sc: Scenario) -> None:
     if not (all(k > 0 for k in op.K_h) and all(b >= 0 for b in op.B_h) and op.tau_max_Nm > 0 and op.timeout_s > 0):
         raise ScenarioError(f"{sc.source}: [operator] needs K_h > 0, B_h ≥ 0, tau_max_Nm > 0 and timeout_s > 0")
     sc.operator_mapping()   # its settings and profile file checked (OperatorError naming the key)
+    if not (op.course_speed_mps > 0 and op.course_lookahead_m > 0 and op.course_lead_s >= 0 and op.course_correction_s > 0):
+        raise ScenarioError(f"{sc.source}: [operator] needs course_speed_mps > 0, course_lookahead_m > 0, "
+                            "course_lead_s ≥ 0 and course_correction_s > 0")
+    task.check(sc.task, sc.source, ScenarioError, op.source)
     for table in ("leader_control", "follower_control"):
         if getattr(sc, table).hidden < 1:
             raise ScenarioError(f"{sc.source}: [{table}] hidden must be ≥ 1")

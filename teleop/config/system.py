@@ -10,6 +10,7 @@ import numpy as np
 from functools import cached_property
 from typing import Any
 
+from follower_site.contact import ContactParams
 from follower_site.site import FollowerSiteParams
 from follower_site.skid_steer import SkidSteerParams
 from leader_site.manipulator import ManipulatorParams
@@ -22,6 +23,8 @@ from teleop import schemes
 from teleop.config.scenario import Scenario, ScenarioError
 from teleop.link.supervision import SupervisionParams
 from teleop.operator import stream
+from teleop.operator.pilot import STATE_WIDTH as PILOT_STATE_WIDTH
+from teleop.operator.pilot import PilotParams
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,8 @@ def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def operator_rows(rs: RunSpec) -> tuple[np.ndarray, bool]:
     """The leader's operator input rows and whether they are q_d for the arm model
     (leader_site/site.py): the script's τ_h windows; a replay's recorded q_d, a row per tick; or
-    a live source's one row, neutral until the site's loop rewrites it each tick."""
+    a live source's one row, neutral until the site's loop rewrites it each tick (the course
+    pilot's too, which leaves it so: its q_d is the tick's own)."""
     sc = rs.scenario
     kind, _, arg = sc.operator.source.partition(":")
     if kind == "script":
@@ -141,21 +145,43 @@ def operator_rows(rs: RunSpec) -> tuple[np.ndarray, bool]:
     return np.array([[-np.inf, np.inf, 0.0, 0.0]]), True
 
 
+def pilot(rs: RunSpec) -> PilotParams:
+    """The course source's pilot (teleop/operator/pilot.py), with a fresh state: the scenario's
+    centre line (a course: teleop/config/task.py checked it has one), [operator] course keys; it
+    stops within half the goal's radius of its centre."""
+    sc = rs.scenario
+    op = sc.operator
+    return PilotParams(path=sc.task.centre_line(), speed_mps=op.course_speed_mps, lookahead_m=op.course_lookahead_m,
+                       stop_m=0.5 * sc.task.goal[2], lead_s=op.course_lead_s, correction_s=op.course_correction_s,
+                       gamma_s=sc.follower_control.gamma_s, v_max=op.v_max,
+                       k_g=sc.coupling.k_g, state=np.zeros(PILOT_STATE_WIDTH))
+
+
 def leader(rs: RunSpec) -> LeaderSetup:
     sc, ctl = rs.scenario, rs.control
     q_m, _, _ = _initial(rs)
     x0 = np.concatenate([q_m, np.array(sc.initial.qd_m)])
     rows, live = operator_rows(rs)
     site = LeaderSiteParams(k_g=sc.coupling.k_g, hand=sc.hand(), hand_live=live)
+    if sc.operator.source == "course":
+        site = site._replace(piloted=True, pilot=pilot(rs))
     return LeaderSetup(sc.leader, site, ctl.leader_params, ctl.leader_state.copy(), x0, rows)
+
+
+def contact(sc: Scenario) -> ContactParams:
+    """The follower's contact with [task]'s obstacles (follower_site/contact.py)."""
+    t = sc.task
+    return ContactParams(t.obstacles(), t.robot_radius_m, t.contact_stiffness_N_m, t.contact_damping_N_s_m,
+                         t.contact_friction)
 
 
 def follower(rs: RunSpec) -> FollowerSetup:
     sc, ctl = rs.scenario, rs.control
     _, z_s, v_s = _initial(rs)
     s0 = np.array([0.0, 0.0, 0.0, v_s[0], v_s[1], 0.0, z_s[0], z_s[1]])
-    return FollowerSetup(sc.follower, FollowerSiteParams(gamma_s=sc.follower_control.gamma_s, k_g=sc.coupling.k_g),
-                         ctl.follower_params, ctl.follower_state.copy(), s0, sc.windows("environment"))
+    site = FollowerSiteParams(gamma_s=sc.follower_control.gamma_s, k_g=sc.coupling.k_g, contact=contact(sc))
+    return FollowerSetup(sc.follower, site, ctl.follower_params, ctl.follower_state.copy(), s0,
+                         sc.windows("environment"))
 
 
 def _inline(rs: RunSpec, direction: str):

@@ -24,11 +24,19 @@ import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from teleop.kernels.jit import kernel
 from teleop.operator import OperatorError
 
 CHANNELS = ("drive", "turn")
 # The keys a device profile may set: each a pair [drive, turn], but enable_button.
 PROFILE_KEYS = ("axes", "invert", "deadzone", "expo", "scale", "enable_button")
+
+
+@kernel(inline="always")
+def device_position(u0, u1, v_max, k_g):
+    """q_d = u v_max / k_g [rad], a pair, for the intent u ∈ [−1, 1]² (every source's last step:
+    the stick's, teleop/operator/pilot.py's)."""
+    return u0 * v_max[0] / k_g, u1 * v_max[1] / k_g
 
 
 @dataclass(frozen=True)
@@ -95,7 +103,7 @@ class Mapping:
     def q_d(self, axes) -> tuple[float, float]:
         """The intended device position [rad] for the device's axes: u v_max / k_g per channel."""
         u0, u1 = self.intent(axes)
-        return u0 * self.v_max[0] / self.k_g, u1 * self.v_max[1] / self.k_g
+        return device_position.py_func(u0, u1, self.v_max, self.k_g)   # as written: a compiled call costs more
 
     def enabled(self, buttons) -> bool:
         """Whether the enable button is held in a sequence of button states."""

@@ -2,6 +2,8 @@
 `--operator SOURCE` (`teleop operators` lists them):
 
     script           the scenario's τ_h windows (the paper's §4.2; the default)
+    course           a scripted person driving the scenario's course ([task]) by what reaches the
+                     leader (teleop/operator/pilot.py): q_d from the delivered follower state
     replay:RUN_DIR   the operator stream recorded by an earlier run (teleop/operator/stream.py):
                      the same q_d over the same ticks, through the same arm model
     console          the web console in the operator's browser (teleop/operator/console.py),
@@ -17,7 +19,7 @@ and those of installed packages, declared in the entry-point group `teleop.opera
 
 A live source is read by the leader's loop once per tick (`LiveSource.poll`) and turned into q_d
 by the safety rules and the mapping (teleop/operator/live.py); it runs on the wall clock, so a run
-with one is a real-time launch. script and replay need no person: `teleop simulate` takes them.
+with one is a real-time launch. script, course and replay need no person: `teleop simulate` takes them.
 """
 
 from __future__ import annotations
@@ -66,6 +68,8 @@ def builtin() -> dict[str, SourceKind]:
 
     return {k.name: k for k in (
         SourceKind("script", "the scenario's tau_h windows, [operator] windows (the paper's operator)", False),
+        SourceKind("course", "the scenario's course ([task]) driven by pure pursuit of its centre line, from the "
+                   "follower's state as it reaches the leader", False),
         SourceKind("replay", "replay:RUN_DIR, the operator stream an earlier run recorded, the same q_d tick by tick",
                    False),
         SourceKind("console", "console or console:PORT, the web console: keyboard, pointer stick, gamepad (a "
@@ -102,8 +106,8 @@ def kind_of(source: str, where: str) -> tuple[SourceKind, str]:
     if name not in known:
         raise OperatorError(f"{where}: unknown operator source '{source}' (known: {', '.join(known)}; "
                             "`teleop operators` lists them)")
-    if name == "script" and colon:
-        raise OperatorError(f"{where}: the source 'script' takes no argument, got '{source}'")
+    if name in ("script", "course") and colon:
+        raise OperatorError(f"{where}: the source '{name}' takes no argument, got '{source}'")
     if name == "replay" and not arg:
         raise OperatorError(f"{where}: replay needs the run directory, replay:RUN_DIR")
     if name == "device" and not arg:

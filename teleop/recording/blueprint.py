@@ -76,9 +76,9 @@ def make_blueprint(scheme, live: bool = False):
     def others(site):
         return [ts(f"{site}: other columns", of(site, *other[site]))] if other[site] else []
 
-    trail = {"/follower/top/trail": rrb.VisibleTimeRanges(
-        timeline="sim_time", range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                                                 end=rrb.TimeRangeBoundary.cursor_relative()))}
+    history = rrb.VisibleTimeRanges(timeline="sim_time", range=rrb.TimeRange(
+        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()))
+    trail = {"/follower/top/trail": history, entities.CONTACTS_PATH: history}
     leader = rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial3DView(name="leader: the arm", origin="/leader/arm",
@@ -97,7 +97,8 @@ def make_blueprint(scheme, live: bool = False):
         name="leader")
     follower = rrb.Vertical(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="follower: top view (trail, body, slip)", origin="/follower/top", overrides=trail),
+            rrb.Spatial2DView(name="follower: top view (trail, body, slip, course, contacts)", origin="/follower/top",
+                              overrides=trail),
             ts("follower: v_s, z_s, k_g q_m(t − d2)", of("follower", *COORDINATION["follower"])),
             column_shares=[1, 1.4]),
         rrb.Tabs(
@@ -105,6 +106,7 @@ def make_blueprint(scheme, live: bool = False):
             ts("e_s, r_s", of("follower", "e_s", "r_s")),
             ts("ż_s, v_y", of("follower", "zdot_s", "v_y")),
             ts("f_e", of("follower", "f_e")),
+            ts("contact: F_n, f_ey, n_c", of("follower", "f_n", "f_ey", "n_c")),
             ts("μ_c, μ_v", of("follower", "mu_c", "mu_v")),
             ts("‖Ŵ_s‖", of("follower", "W_s_norm"), legend="LeftTop"),
             *others("follower"),

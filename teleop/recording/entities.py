@@ -13,7 +13,7 @@ _AT_SITE = {n for fields in (*trajectory.LINK_FIELDS.values(), *trajectory.CHANN
 # use them); a column not here is named as it is in trajectory.npz.
 SYMBOLS = {"qdot_m": "q̇_m", "tau_m": "τ_m", "tau_K": "τ_K", "tau_nn": "τ_nn", "tau_delta": "τ_δ",
            "tau_damp": "τ_damp", "tau_h": "τ_h", "W_m_norm": "‖Ŵ_m‖", "zdot_s": "ż_s", "u_delta": "u_δ",
-           "mu_c": "μ_c", "mu_v": "μ_v", "W_s_norm": "‖Ŵ_s‖"}
+           "mu_c": "μ_c", "mu_v": "μ_v", "W_s_norm": "‖Ŵ_s‖", "f_n": "F_n"}
 
 
 def _series_names(site: str, name: str, width: int) -> list[str]:
@@ -28,6 +28,8 @@ def _series_names(site: str, name: str, width: int) -> list[str]:
         k = name[len("used"):]
         base = ("z_s", "ż_s") if site == "leader" else ("q_m", "q̇_m")
         return [f"{b}(t−d{k}) {i}" for b in base for i in (1, 2)]
+    if name == "n_c":               # the contact's normal, in the world frame
+        return ["n_c x", "n_c y"]
     if width == 2:
         return [f"{symbol} {i}" for i in ((1, 2) if site == "leader" else ("v", "ω"))]
     return [f"{symbol} {i}" for i in range(width)]
@@ -54,6 +56,7 @@ PLOTS = {
                  ("forces", ("u_s", "u_K", "u_nn", "u_delta", "u_damp", "f_e")),
                  ("errors", ("e_s", "r_s", "zdot_s", "W_s_norm")),
                  ("motion", ("pose", "v_y", "mu_c", "mu_v")),
+                 ("contact", ("f_n", "f_ey", "n_c")),
                  ("channel", ("v_ch_s", "f_ch_s", "wave_s", "E_obs2"))),
 }
 # Series appended to the site's entity (computed from the row): the paper's comparison, in the
@@ -85,6 +88,13 @@ class Series(NamedTuple):
 def path(site: str) -> str:
     """The entity of a site's row columns."""
     return f"/{site}/series"
+
+
+# The course in the follower's top view (static, from [task]; teleop/recording/sitelog.py), and
+# the contacts: a point where the robot touches an obstacle, at the drawings' rate.
+COURSE_PATHS = ("/follower/top/course/line", "/follower/top/course/gates", "/follower/top/course/goal",
+                "/follower/top/course/circles", "/follower/top/course/walls")
+CONTACTS_PATH = "/follower/top/contacts"
 
 
 def netem_path(direction: str) -> str:

@@ -9,6 +9,7 @@ import numpy as np
 
 from leader_site.kinematics import arm_points, link_lengths
 from teleop.config import system
+from teleop.config.task import TaskConfig
 from teleop.link.supervision import STATES
 from teleop.recording import entities
 from teleop.recording.stream import Recording, offsets
@@ -25,19 +26,33 @@ SAVED_CHUNK_ROWS = 1000
 
 @dataclass(frozen=True)
 class Geometry:
-    """What the drawings need, from the scenario's plant parameters."""
+    """What the drawings need, from the scenario's plant parameters and its [task]."""
 
     k_g: float
     L1_m: float      # leader link 1 (θ3 = L1 l2 m2, θ5 = l2 m2 g)
     l2_m: float      # leader link 2 to its centre of mass (θ2 = m2 l2²)
     half_length_m: float  # follower wheel offsets a, b: the body box
     half_width_m: float
+    task: TaskConfig | None = None   # the course and obstacles (None: no task)
 
     @classmethod
     def of(cls, rs) -> "Geometry":
         lp, fp = system.leader(rs).plant, system.follower(rs).plant
         L1, l2 = link_lengths(lp.theta2, lp.theta3, lp.theta5, fp.g)
-        return cls(rs.scenario.coupling.k_g, L1, l2, fp.a, fp.b)
+        task = rs.scenario.task
+        return cls(rs.scenario.coupling.k_g, L1, l2, fp.a, fp.b, task if task.active else None)
+
+
+def _screen(xy) -> np.ndarray:
+    """World (x, y) [m] → the 2D view's (x, −y): screen y points down."""
+    out = np.array(xy, dtype=np.float64).reshape(-1, 2).copy()
+    out[:, 1] *= -1.0
+    return out
+
+
+def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    return _screen(np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1))
 
 
 _DONE = object()
@@ -60,6 +75,7 @@ class SiteLog:
         self.link = next((n for n, _ in self.column_spec if n.startswith("link")), None)
         self.used = next((n for n, _ in self.column_spec if n.startswith("used")), None)
         self.prev_state = None
+        self.touching, self.peak = False, 0.0   # the follower's contact at the last row sent, its peak F_n
         self.every = max(1, round(1e9 / (VIEW_HZ * period_ns)))
         self.pending: deque = deque()   # generators, one per queued block: each next() sends one chunk
         self.held: list = []            # (first, cols, wall) of the decimated rows not yet queued
@@ -83,6 +99,30 @@ class SiteLog:
             self.rec.static("/follower/top/robot", rr.LineStrips2D.from_fields(colors=[[230, 160, 40]], radii=[-1.5]))
             self.rec.static("/follower/top/robot", rr.Arrows2D.from_fields(colors=[[80, 200, 255]], radii=[-1.5]))
             self.rec.static("/follower/top/trail", rr.Points2D.from_fields(colors=[[150, 150, 150]], radii=[-1.0]))
+            if self.geo.task is not None:
+                self._course(self.geo.task)
+
+    def _course(self, t: TaskConfig) -> None:
+        """The course, static: its centre line (thin), gates (green, numbered from 1), the goal (a
+        blue ring), circles (filled discs) and walls (their thickness); radii in metres."""
+        rr, static = self.rec.rr, self.rec.static
+        line_p, gates_p, goal_p, circles_p, walls_p = entities.COURSE_PATHS
+        static(entities.CONTACTS_PATH, rr.Points2D.from_fields(colors=[[230, 40, 40]], radii=[-4.0]))
+        if t.has_course:
+            static(line_p, rr.LineStrips2D([_screen(t.centre_line())], colors=[[120, 120, 120]], radii=[-0.5]))
+            static(goal_p, rr.LineStrips2D([_circle(*t.goal)], colors=[[60, 120, 230]], radii=[-2.0], labels=["goal"]))
+        if t.gates:
+            static(gates_p, rr.LineStrips2D([_screen([g[:2], g[2:]]) for g in t.gates], colors=[[40, 170, 60]],
+                                            radii=[-2.5], labels=[f"gate {i + 1}" for i in range(len(t.gates))]))
+        elif t.waypoints:
+            static(gates_p, rr.LineStrips2D([_circle(*w) for w in t.waypoints], colors=[[40, 170, 60]], radii=[-2.0],
+                                            labels=[f"waypoint {i + 1}" for i in range(len(t.waypoints))]))
+        if t.circles:
+            static(circles_p, rr.Points2D(_screen([c[:2] for c in t.circles]), radii=[c[2] for c in t.circles],
+                                          colors=[[90, 90, 90]]))
+        if t.walls:
+            static(walls_p, rr.LineStrips2D([_screen([w[:2], w[2:4]]) for w in t.walls],
+                                            radii=[w[4] / 2 for w in t.walls], colors=[[90, 90, 90]]))
 
     def event(self, e: dict) -> None:
         """A link-state change (Recording.link_event), queued for `step`."""
@@ -166,6 +206,39 @@ class SiteLog:
                 self._arm(sub, cols["q_m"][pick])
             else:
                 self._top(sub, cols["pose"][pick], cols["v_y"][pick])
+                touching = pick[cols["f_n"][pick] > 0.0]
+                if touching.size and self.geo.task is not None:
+                    self._contacts(j[touching], wall_ns if wall_ns is None else wall_ns[touching],
+                                   cols["pose"][touching], cols["n_c"][touching])
+        if s == "follower":
+            yield from self._contact_events(j, wall_ns, cols["f_n"])
+
+    def _contacts(self, j: np.ndarray, wall_ns, pose: np.ndarray, n_c: np.ndarray) -> None:
+        """One chunk: the point where the robot's disc touches, p + R n_c, at each drawn row in contact."""
+        times = self.rec._times(j * self.period_ns, wall_ns)
+        at = _screen(pose[:, :2] + self.geo.task.robot_radius_m * n_c)
+        self.rec.send(entities.CONTACTS_PATH, times, [(self.rec.rr.Points2D.descriptor_positions(),
+                                                       self.rec.points(at), offsets(len(j), 1))])
+
+    def _contact_events(self, j: np.ndarray, wall_ns, f_n: np.ndarray):
+        """A line in /follower/events where a contact begins (F_n rises above 0) and where it ends,
+        with its peak force; a generator, yielding after each line (a chunk each)."""
+        touching = f_n > 0.0
+        start = 0   # where the open contact's rows begin in this block
+        for i in np.flatnonzero(touching != np.concatenate([[self.touching], touching[:-1]])):
+            wall = None if wall_ns is None else int(wall_ns[i])
+            if touching[i]:
+                self.peak = 0.0
+                self.rec.event(j[i] * self.period_ns * 1e-9, wall, "follower", "contact begins", "WARN")
+            else:
+                self.peak = max(self.peak, float(np.max(f_n[start:i])))
+                self.rec.event(j[i] * self.period_ns * 1e-9, wall, "follower",
+                               f"contact ends (peak F_n {self.peak:.1f} N)")
+            start = i
+            yield
+        if touching[-1]:
+            self.peak = max(self.peak, float(np.max(f_n[start:])))
+        self.touching = bool(touching[-1])
 
     def _link_state(self, j: np.ndarray, wall_ns, code: np.ndarray) -> None:
         """Only the transitions: a StateChange where the code differs from the row before."""

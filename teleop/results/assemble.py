@@ -23,6 +23,7 @@ from teleop.errors import UserError
 from teleop.link import supervision
 from teleop.results import realised, record, rowfiles, sitefiles
 from teleop.results.metrics import CHUNK_ROWS, channel_metrics, figure8, supervision_metrics
+from teleop.results.task import task_metrics
 from teleop.results.outputs import write_json
 from teleop.results.report import run_metadata
 
@@ -119,6 +120,7 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
     with rowfiles.RowFiles(stage, rs.laws, rs.period_ns, chunk_rows) as rows:
         metrics = {**run_metadata(rs), **figure8(rows, rs.scenario.coupling.k_g),
                    **channel_metrics(rows, rs.scenario.coupling.k_g, period_s),
+                   **task_metrics(rows, rs.scenario.task, period_s),
                    "events": [{k: e[k] for k in ("t", "site", "from", "to", "reason")} for e in events],
                    "supervision": supervision_metrics(rows, period_s, truth_known=clock == "lockstep"),
                    "clock": clock,

@@ -19,10 +19,11 @@ from teleop.errors import UserError
 LEVELS = ("full", "control", "summary")
 CONTROL_HZ = 100.0
 # What drives and shows the loop: both states and the remote signals each controller used, the
-# control actions and the operator's and environment's forces, the paper's r (or e) and the
-# networks' weights, and the link (imposed delay, monitor state) in each direction.
+# control actions and the operator's and environment's forces (the contact's too), the paper's r
+# (or e) and the networks' weights, and the link (imposed delay, monitor state) in each direction.
 CONTROL_SIGNALS = ("q_m", "qdot_m", "tau_m", "tau_h", "e_m", "r_m", "W_m_norm", "d1", "link1", "used1",
-                   "pose", "v_s", "z_s", "zdot_s", "u_s", "f_e", "e_s", "r_s", "W_s_norm", "d2", "link2", "used2")
+                   "pose", "v_s", "z_s", "zdot_s", "u_s", "f_e", "f_ey", "f_n", "n_c", "e_s", "r_s", "W_s_norm",
+                   "d2", "link2", "used2")
 
 
 class RecordError(UserError):

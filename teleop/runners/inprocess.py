@@ -37,6 +37,7 @@ from teleop.link import supervision as sv
 from teleop.link.exchange import ARRIVED_WIDTH, CHAN_WIDTH, exchanges, law_tag, tick_time
 from teleop.results import trajectory
 from teleop.results.metrics import channel_metrics, figure8, supervision_metrics
+from teleop.results.task import task_metrics
 from teleop.runners import networks
 from teleop.runners.concurrency import concurrently
 
@@ -369,7 +370,8 @@ def simulate(rs: system.RunSpec, run_id: str = SIMULATE_RUN_ID, threads: int = 1
         rows = np.concatenate([events_m[:n_events_m[0]], events_f[:n_events_f[0]]])
         evs = [sv.event(e[0], sv.SITES[int(e[1])], e[1:]) for e in rows[np.lexsort((rows[:, 1], rows[:, 0]))]]
         found = {**figure8(traj, rs.scenario.coupling.k_g),
-                 **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs}
+                 **channel_metrics(traj, rs.scenario.coupling.k_g, rs.period_ns * 1e-9), "events": evs,
+                 **task_metrics(traj, rs.scenario.task, rs.period_ns * 1e-9)}
         if reports:
             found["supervision"] = supervision_metrics(traj, rs.period_ns * 1e-9, truth_known=True)
         return traj, found

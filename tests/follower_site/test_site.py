@@ -55,11 +55,12 @@ def _integrate_parts(s, W, remote, t0, n_sub, pp, pc, windows, adapt, brake):
     for step in range(n_sub):
         t = t0 + step * H
         u, r_s, zd, sigma, parts = _control(s, W, remote, pp, pc, brake)
-        f_e = window_value(windows, t)
+        f_e = (*window_value(windows, t), pp.f_ey)                                # no obstacles: no contact
         mu_c, mu_v = plant.terrain(pp, t)
         acc, dg = plant.body_forces(pp, s, u, f_e, mu_c, mu_v)                   # (4)-(6)
         if step == 0:
-            first = {**parts, "f_e": f_e, "mu_c": [mu_c], "mu_v": [mu_v]}
+            first = {**parts, "f_e": f_e[:2], "f_ey": [f_e[2]], "mu_c": [mu_c], "mu_v": [mu_v], "f_n": [0.0],
+                     "n_c": (0.0, 0.0)}
         dc = (brake * pp.m, brake * pp.J) if brake > 0.0 else ctl.damping_diagonal(pc, r_s)
         dv = [H * acc[0] / (pp.m + H * (dc[0] + dg[0])),
               H * acc[1] / (pp.J + H * (dc[1] + dg[1])),
@@ -153,7 +154,7 @@ def test_implicit_damping_diagonal_against_a_finite_difference(follower, vel):
 
     _, _, _, sigma, _ = _control(s0, W0, REMOTE, pp, pc, 0.0)
     nn = tuple(W0.T @ sigma)
-    f_e, (mu_c, mu_v) = window_value(windows, t), plant.terrain(pp, t)
+    f_e, (mu_c, mu_v) = (*window_value(windows, t), pp.f_ey), plant.terrain(pp, t)
     z, q_m = (s0[6], s0[7]), (REMOTE[0], REMOTE[1])
 
     def force(v):

@@ -6,7 +6,7 @@ from follower_site import skid_steer as ss
 
 
 def _power(p, s, mu_c, mu_v):
-    acc, _ = ss.body_forces(p, s, np.zeros(2), np.zeros(2), mu_c, mu_v)
+    acc, _ = ss.body_forces(p, s, np.zeros(2), np.zeros(3), mu_c, mu_v)
     # acc = [m v̇, J ω̇, m v̇_y]: power = v m v̇ + ω J ω̇ + v_y m v̇_y
     return s[ss.V] * acc[0] + s[ss.OMEGA] * acc[1] + s[ss.V_Y] * acc[2]
 

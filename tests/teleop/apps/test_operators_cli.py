@@ -13,13 +13,15 @@ TEST_B = str(ROOT / "scenarios" / "test_b.toml")
 def test_operators_lists_every_source(capsys):
     assert main(["operators"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [ln.split()[0] for ln in lines] == ["script", "replay", "console", "device"]
-    assert all(ln.split()[1] == "live" for ln in lines[2:]) and "simulate" in lines[0]
+    assert [ln.split()[0] for ln in lines] == ["script", "course", "replay", "console", "device"]
+    assert all(ln.split()[1] == "live" for ln in lines[3:]) and "simulate" in lines[0] and "simulate" in lines[1]
 
 
 @pytest.mark.parametrize("command, source, words", [
-    ("simulate", "console2", ["--operator: unknown operator source 'console2'", "known: script, replay, console, device"]),
-    ("simulate", "device:auto", ["teleop simulate takes script or replay:RUN_DIR"]),
+    ("simulate", "console2", ["--operator: unknown operator source 'console2'", "known: script, course, replay, console, device"]),
+    ("simulate", "device:auto", ["teleop simulate takes script, course or replay:RUN_DIR"]),
+    ("simulate", "course", ["test_b.toml: [task] goal: [operator] source = 'course' drives a course: it needs a goal"]),
+    ("simulate", "course:fast", ["the source 'course' takes no argument"]),
     ("simulate", "replay:/nonexistent/run", ["replay:/nonexistent/run: no operator stream there"]),
     ("launch", "device:auto", ["a live source needs --clock realtime"]),
     ("launch", "device", ["device needs a device, device:auto or device:/dev/input/eventN"]),

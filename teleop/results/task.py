@@ -1,0 +1,121 @@
+"""metrics.json["task"]: how the run did on the scenario's course ([task], teleop/config/task.py),
+from the recorded trajectory, in-process and networked alike (the same chunks as the other
+metrics: teleop/results/metrics.py).
+
+| key                         | meaning                                                              |
+|-----------------------------|----------------------------------------------------------------------|
+| marks                       | "gates" or "waypoints" (or null: no course)                          |
+| passed, missed              | the marks' indices passed, in the order passed, and those skipped: a mark counts when the robot's centre crosses a gate in the course's direction (reaches a waypoint) before any later mark; a later one passed first leaves it missed |
+| in_order                    | every mark passed, in order                                          |
+| started_s                   | when the first mark was passed: the timer's start (0 without marks)  |
+| goal_s                      | when the centre first entered the goal after the timer started (null: never) |
+| completion_time_s           | goal_s − started_s (null without the goal)                           |
+| path_length_m               | the centre's path until the goal (or the run's end)                  |
+| deviation_rms_m, deviation_max_m | the centre's distance to the centre line until then (null: no course) |
+| collisions                  | count (contacts begun: f_n rising above 0), impulse_N_s (∫ f_n dt), peak_force_N (max f_n), contact_s (time in contact), until then |
+
+Each is sampled at the exchange ticks (the rows): a crossing is the step between two rows' poses.
+"""
+
+import numpy as np
+
+from teleop.config.task import TaskConfig
+from teleop.kernels.geometry import polyline_distances
+from teleop.results.metrics import chunks, source
+
+
+def _crossed(p0: np.ndarray, p1: np.ndarray, gate, normal: np.ndarray) -> np.ndarray:
+    """Whether each step p0[i] → p1[i] crosses the gate's segment in the direction of its normal."""
+    a, b = np.array(gate[:2]), np.array(gate[2:])
+    d = p1 - p0
+    forward = d @ normal > 0
+    side0 = (p0 - a) @ normal
+    side1 = (p1 - a) @ normal
+    through = (side0 < 0) & (side1 >= 0)
+    # where the step meets the gate's line, its position along the gate from a (0) to b (1)
+    f = np.divide(-side0, side1 - side0, out=np.zeros_like(side0), where=side1 != side0)
+    hit = p0 + f[:, None] * d
+    along = (hit - a) @ (b - a) / ((b - a) @ (b - a))
+    return forward & through & (along >= 0) & (along <= 1)
+
+
+class _Course:
+    """The marks passed and the goal, fed chunk by chunk."""
+
+    def __init__(self, task: TaskConfig):
+        self.task = task
+        self.normals = task.gate_normals()
+        self.passed: list[int] = []
+        self.next = 0
+        self.started = None if task.marks else 0.0
+        self.goal = None
+
+    def feed(self, t: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> None:
+        """Steps p0[i] → p1[i], reaching p1[i] at t[i]."""
+        tk = self.task
+        if tk.gates:
+            hits = [_crossed(p0, p1, g, n) for g, n in zip(tk.gates, self.normals)]
+        else:
+            hits = [np.hypot(*(p1 - np.array(w[:2])).T) <= w[2] for w in tk.waypoints]
+        at_goal = np.hypot(*(p1 - np.array(tk.goal[:2])).T) <= tk.goal[2] if tk.goal else np.zeros(len(t), bool)
+        events = sorted({int(i) for h in hits for i in np.flatnonzero(h)} | {int(i) for i in np.flatnonzero(at_goal)})
+        for i in events:
+            if self.goal is not None:
+                return
+            for k in range(self.next, len(hits)):
+                if hits[k][i]:
+                    self.passed.append(k)
+                    self.next = k + 1
+                    if self.started is None:
+                        self.started = float(t[i])
+            if self.started is not None and at_goal[i]:
+                self.goal = float(t[i])
+
+    def result(self) -> dict:
+        n = len(self.task.marks)
+        goal = self.goal
+        return {"marks": "gates" if self.task.gates else "waypoints" if self.task.waypoints else None,
+                "passed": self.passed, "missed": [k for k in range(n) if k not in self.passed],
+                "in_order": self.passed == list(range(n)), "started_s": self.started, "goal_s": goal,
+                "completion_time_s": None if goal is None else goal - self.started}
+
+
+def task_metrics(traj, task: TaskConfig, period_s: float) -> dict:
+    """{"task": the table above} for a scenario with a task, {} without one (the paper's runs)."""
+    if not task.active:
+        return {}
+    src = source(traj)
+    course = _Course(task) if task.has_course else None
+    line = task.centre_line()
+    path, dev_sq, dev_max, n_rows = 0.0, 0.0, 0.0, 0
+    impulse, peak, in_contact, count = 0.0, 0.0, 0, 0
+    prev_xy, prev_fn = None, 0.0
+    for _, c in chunks(src, ("t", "pose", "f_n")):
+        t, xy, f_n = c["t"], np.ascontiguousarray(c["pose"][:, :2]), c["f_n"]
+        p0 = np.concatenate([xy[:1] if prev_xy is None else prev_xy, xy[:-1]])
+        if course is not None and course.goal is None:
+            course.feed(t, p0, xy)
+        done = course is not None and course.goal is not None
+        keep = t <= course.goal if done else np.ones(len(t), bool)   # the rows up to the goal
+        dist = np.empty(int(np.sum(keep)) if course is not None else 0)
+        if dist.size:
+            polyline_distances(line, xy[keep], dist)
+        path += float(np.sum(np.hypot(*(xy - p0)[keep].T)))
+        dev_sq += float(np.sum(np.square(dist)))
+        dev_max = max(dev_max, float(np.max(dist, initial=0.0)))
+        n_rows += dist.size
+        fk = f_n[keep]
+        before = np.concatenate([[prev_fn], fk[:-1]])
+        count += int(np.sum((fk > 0) & (before <= 0)))
+        impulse += float(np.sum(fk)) * period_s
+        peak = max(peak, float(np.max(fk, initial=0.0)))
+        in_contact += int(np.sum(fk > 0))
+        prev_xy, prev_fn = xy[-1:], float(f_n[-1])
+        if done and not keep[-1]:
+            break
+    out = course.result() if course is not None else {"marks": None}
+    out.update(path_length_m=path, deviation_rms_m=float(np.sqrt(dev_sq / n_rows)) if n_rows else None,
+               deviation_max_m=dev_max if n_rows else None,
+               collisions={"count": count, "impulse_N_s": impulse, "peak_force_N": peak,
+                           "contact_s": in_contact * period_s})
+    return {"task": out}

@@ -1,0 +1,89 @@
+"""The robot driven into a wall (Test B s2, the course pilot heading for a goal behind it): the
+contact takes energy out and puts none in, the operator's device feels it within one round trip of
+the link, and a lockstep launch computes it bit for bit as the in-process runner does."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop.apps.launch import launch
+from teleop.config import scenario, system
+from teleop.runners import inprocess
+
+ROOT = Path(__file__).resolve().parents[3]
+WALL_X, THICKNESS = 2.0, 0.1
+DURATION_S = 9.0       # the contact begins at about 6.5 s; the leader hears of it 0.8 s later
+# The scripted inputs off, so that f_e is the contact's alone; at rest on the start line.
+SCENARIO = f"""extends = "{ROOT / "scenarios" / "test_b.toml"}"
+[operator]
+source = "course"
+windows = []
+[environment]
+windows = []
+[initial]
+q_m = [0.0, 0.0]
+z_s = [0.0, 0.0]
+v_s = [0.0, 0.0]
+[task]
+goal = [4.0, 0.0, 0.5]
+walls = [[{WALL_X}, -2.0, {WALL_X}, 2.0, {THICKNESS}]]
+"""
+
+
+@pytest.fixture(scope="module")
+def wall(tmp_path_factory):
+    """(scenario path, run spec, the in-process result)."""
+    path = tmp_path_factory.mktemp("wall") / "wall.toml"
+    path.write_text(SCENARIO)
+    rs = system.spec(scenario.load(path), "s2", "B", 1, DURATION_S)
+    return path, rs, inprocess.simulate(rs)
+
+
+def _energy(traj: dict, sc) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the follower's kinetic energy, the work the environment force has done on it, the wall's
+    spring energy ½ k δ²) at each tick [J], from the recorded signals."""
+    fp, t = sc.follower, sc.task
+    v, w, vy = traj["v_s"][:, 0], traj["v_s"][:, 1], traj["v_y"]
+    kinetic = 0.5 * fp.m * (v * v + vy * vy) + 0.5 * fp.J * w * w
+    power = traj["f_e"][:, 0] * v + traj["f_e"][:, 1] * w + traj["f_ey"] * vy     # (4), (6)
+    work = np.concatenate([[0.0], np.cumsum(power[:-1]) * 1e-3])
+    depth = np.maximum(0.0, traj["pose"][:, 0] + t.robot_radius_m - (WALL_X - THICKNESS / 2))
+    return kinetic, work, 0.5 * t.contact_stiffness_N_m * depth ** 2
+
+
+def test_the_wall_takes_energy_out_and_puts_none_in(wall):
+    _, rs, result = wall
+    traj = result.trajectory
+    touching = traj["f_n"] > 0.0
+    first = int(np.argmax(touching))
+    last = first + int(np.argmax(~touching[first:]))      # the first contact's end: the robot bounced off
+    kinetic, work, spring = _energy(traj, rs.scenario)
+    assert 0.3 < traj["v_s"][first, 0] and traj["v_s"][last, 0] < 0.0           # in at speed, back out
+    assert kinetic[last] < 0.1 * kinetic[first]                                  # 3.6 J in, 0.13 J out
+    # passive: what the wall has given the robot never exceeds what is stored in its spring
+    assert np.max(work + spring) <= 1e-9 and work[last] < -0.9 * (kinetic[first] - kinetic[last])
+    c = result.metrics["task"]["collisions"]
+    assert c["count"] == 2 and c["peak_force_N"] == pytest.approx(np.max(traj["f_n"]))
+
+
+def test_a_collision_reaches_the_operator_within_one_round_trip(wall):
+    """τ_m, the torque the device renders against the hand, starts pulling back once the follower's
+    state after the impact arrives (its delay d1), well within the round trip d1 + d2."""
+    _, _, result = wall
+    traj = result.trajectory
+    t, tau = traj["t"], traj["tau_m"][:, 0]
+    k = int(np.argmax(traj["f_n"] > 0.0))
+    rate = np.diff(tau[::10]) / 0.01                     # N m/s over 10 ms
+    after = np.flatnonzero((rate < -1.0) & (t[10::10] > t[k]))
+    felt = t[10::10][after[0]]
+    d1, d2 = traj["d1"][k], traj["d2"][k]
+    assert t[k] + d1 <= felt + 0.01 <= t[k] + d1 + d2, (t[k], felt, d1, d2)
+    assert np.all(rate[(t[10::10] > t[k] - 2.0) & (t[10::10] < t[k] + d1)] > -1.0)   # not before the news
+
+
+def test_lockstep_equals_in_process_bit_for_bit(tmp_path, wall, same_trajectory):
+    path, rs, result = wall
+    m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
+    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), result.trajectory)
+    assert m["task"] == result.metrics["task"]
