@@ -45,16 +45,15 @@ from teleop.site.sites import Follower, Leader, Site
 def _warm_up(site, rs, prof) -> None:
     """Load (or compile) the kernels before joining, on copies: a cold first tick must not look
     like a dead peer to the other site."""
-    state, c = site.state.copy(), site.c.copy()
-    sup, kf, chan = site.sup.copy(), site.kf.copy(), site.chan.copy()
+    saved = [a.copy() for a in site.mutable()]
     arrived = np.zeros((1, exchange.ARRIVED_WIDTH))
     for alive, due in ((True, -1.0), (False, np.nan)):
         site.step(arrived, 1, np.zeros(BODY_WIDTH), 0.0, 1e-4, 1, alive, prof, 0.0, due, np.empty(REMOTE_WIDTH),
                   np.zeros(4), trajectory.records(FLUSH_ROWS, site.width)[0], np.empty(BODY_WIDTH))
     site.outgoing(np.empty(BODY_WIDTH))
-    site.sup[:], site.kf[:], site.chan[:] = sup, kf, chan
+    for a, was in zip(site.mutable(), saved):
+        a[:] = was
     exchange.tick_time(0, rs.period_ns)
-    site.state[:], site.c[:] = state, c
 
 
 

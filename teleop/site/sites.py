@@ -32,6 +32,10 @@ class Site:
         self._exchange = exchange_fn
         self._static = (*static, self.supervision)   # the exchange arguments fixed over a run
 
+    def mutable(self) -> tuple[np.ndarray, ...]:
+        """The arrays a step updates in place: what the warm-up (teleop/site/loop.py) puts back."""
+        return self.state, self.c, self.sup, self.kf, self.chan
+
     def step(self, arrived, n_arrived, held, t0, h, n_sub, alive, prof, age, due, used, ev, row, out):
         """One exchange tick after the receive: teleop.link.exchange, one compiled call."""
         return self._exchange(arrived, n_arrived, held, self.state, self.c, *self._static, self.sup, self.kf,
@@ -45,6 +49,9 @@ class Leader(Site):
         S = system.leader(rs)
         super().__init__(rs, S, S.x0.copy(), exchange.exchanges(rs.laws)[0],
                          (S.plant, S.site, S.control, S.operator_rows))
+
+    def mutable(self):
+        return (*super().mutable(), self.setup.site.pilot.state)   # the course pilot's estimate
 
     def outgoing(self, out):
         lsite.outgoing(self.state, self.setup.site, out)

@@ -47,7 +47,7 @@ def _energy(traj: dict, sc) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     v, w, vy = traj["v_s"][:, 0], traj["v_s"][:, 1], traj["v_y"]
     kinetic = 0.5 * fp.m * (v * v + vy * vy) + 0.5 * fp.J * w * w
     power = traj["f_e"][:, 0] * v + traj["f_e"][:, 1] * w + traj["f_ey"] * vy     # (4), (6)
-    work = np.concatenate([[0.0], np.cumsum(power[:-1]) * 1e-3])
+    work = np.concatenate([[0.0], np.cumsum(power[:-1]) * 1e-3])   # the rows are 1 ms apart
     depth = np.maximum(0.0, traj["pose"][:, 0] + t.robot_radius_m - (WALL_X - THICKNESS / 2))
     return kinetic, work, 0.5 * t.contact_stiffness_N_m * depth ** 2
 
@@ -61,8 +61,12 @@ def test_the_wall_takes_energy_out_and_puts_none_in(wall):
     kinetic, work, spring = _energy(traj, rs.scenario)
     assert 0.3 < traj["v_s"][first, 0] and traj["v_s"][last, 0] < 0.0           # in at speed, back out
     assert kinetic[last] < 0.1 * kinetic[first]                                  # 3.6 J in, 0.13 J out
-    # passive: what the wall has given the robot never exceeds what is stored in its spring
-    assert np.max(work + spring) <= 1e-9 and work[last] < -0.9 * (kinetic[first] - kinetic[last])
+    # passive: what the wall has given the robot never exceeds what is stored in its spring. The
+    # rows resolve the contact to a tick: at the row after it begins the spring holds what the robot
+    # sank since, at most ½ k (|v| h)², which the sampled work has not yet seen.
+    h = rs.period_ns * 1e-9
+    sunk = 0.5 * rs.scenario.task.contact_stiffness_N_m * (h * np.max(np.abs(traj["v_s"][:, 0]))) ** 2
+    assert np.max(work + spring) <= sunk and work[last] < -0.9 * (kinetic[first] - kinetic[last])
     c = result.metrics["task"]["collisions"]
     assert c["count"] == 2 and c["peak_force_N"] == pytest.approx(np.max(traj["f_n"]))
 
