@@ -8,7 +8,7 @@ clock and the participants (docs/trials.md).
     duration_s = 60                   # optional: each course's [run] duration_s
     case = "s0"                       # optional: each course's [run] case (the delay bounds T1, T2)
     participants = ["P01", "P02"]     # the IDs, a participant's index its position; or a count, = 8
-    metrics = ["task_time_s"]         # optional: what the summary figure draws
+    metrics = ["task_completion_time_s"]   # optional: what the summary figure draws
     [trial.set]                       # optional: overrides of every run, as --set
     "supervision.stop_after_s" = 0.5
 

@@ -79,3 +79,43 @@ def test_the_command_needs_its_three_arguments_or_the_summary_alone(tmp_path, ca
                  "--out", str(tmp_path / "o")]) == 2
     assert "--participant P09: not in [trial] participants" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+# A course of one gate between two walls and the goal 3 m on (the corridor's contact and pilot):
+# the course source passes the gate at about 6 s and reaches the goal 2 s later (scheme B).
+MINI_COURSE = f"""extends = "{ROOT / "scenarios" / "courses" / "corridor.toml"}"
+[task]
+gates = [[1.5, -0.8, 1.5, 0.8]]
+goal = [3.0, 0.0, 0.6]
+walls = [[0.8, 0.8, 3.0, 0.8, 0.1], [0.8, -0.8, 3.0, -0.8, 0.1]]
+"""
+COURSE_TRIAL = """[trial]
+operator = "course"
+clock = "lockstep"
+duration_s = 9
+participants = ["P01"]
+[profiles]
+near = "constant:0.05"
+[courses]
+mini = "mini.toml"
+[product]
+profile = ["near"]
+scheme = ["B"]
+course = ["mini"]
+"""
+
+
+def test_a_course_condition_runs_with_the_course_source_and_its_row_holds_the_task(tmp_path, capsys):
+    (tmp_path / "mini.toml").write_text(MINI_COURSE)
+    (tmp_path / "trial.toml").write_text(COURSE_TRIAL)
+    out = tmp_path / "out"
+    assert main(["trial", str(tmp_path / "trial.toml"), "--participant", "P01", "--out", str(out),
+                 "--rerun", "off", "--record", "summary"]) == 0, capsys.readouterr().err
+    (row,) = table.read(out)
+    assert row["outcome"] == "completed" and row["course"] == "mini"
+    assert row["task_marks"] == "gates" and row["task_passed"] == "[0]" and row["task_in_order"] is True
+    assert 4.0 < row["task_started_s"] < row["task_goal_s"] < 9.0
+    assert row["task_completion_time_s"] == row["task_goal_s"] - row["task_started_s"]
+    assert row["task_collisions_count"] == 0 and row["task_path_length_m"] > 2.0
+    # the summary draws the task's columns by default
+    assert "task_completion_time_s" in (out / summary.SUMMARY).read_text()
