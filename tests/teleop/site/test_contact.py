@@ -1,14 +1,20 @@
 """The robot driven into a wall (Test B s2, the course pilot heading for a goal behind it): the
-contact takes energy out and puts none in, the operator's device feels it within one round trip of
-the link, and a lockstep launch computes it bit for bit as the in-process runner does."""
+contact takes energy out and puts none in, a lockstep launch computes it bit for bit as the
+in-process runner does, the operator's device feels it within one round trip of the link (in the
+launch's recording), and the recording draws the course and logs each contact."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import rrd_read
+
+from teleop import recording
 from teleop.apps.launch import launch
 from teleop.config import scenario, system
+from teleop.recording import entities
+from teleop.results import trajectory
 from teleop.runners import inprocess
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -71,23 +77,54 @@ def test_the_wall_takes_energy_out_and_puts_none_in(wall):
     assert c["count"] == 2 and c["peak_force_N"] == pytest.approx(np.max(traj["f_n"]))
 
 
-def test_a_collision_reaches_the_operator_within_one_round_trip(wall):
+@pytest.fixture(scope="module")
+def launched(tmp_path_factory, wall):
+    """The same run as a lockstep launch with its recording saved: (its directory, metrics.json)."""
+    path, rs, _ = wall
+    out = tmp_path_factory.mktemp("wall-launch") / "run"
+    return out, launch(rs, path, [], "lockstep", out, direct=False, force=False, progress=False)
+
+
+def test_lockstep_equals_in_process_bit_for_bit(launched, wall, same_trajectory):
+    out, metrics = launched
+    result = wall[2]
+    same_trajectory(dict(np.load(out / "trajectory.npz")), result.trajectory)
+    assert metrics["task"] == result.metrics["task"]
+
+
+def _recorded(out, rs, site: str, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(sim_time [s], values) of one column of a site's series in the run's recording."""
+    entity, cols = entities.series_of(site, trajectory.columns(rs.laws, site))[name]
+    t_ns, values = rrd_read.read_scalars(out / recording.FILE_NAME)[1][entity]
+    return t_ns * 1e-9, values[:, cols]
+
+
+def test_a_collision_reaches_the_operator_within_one_round_trip(launched, wall):
     """τ_m, the torque the device renders against the hand, starts pulling back once the follower's
-    state after the impact arrives (its delay d1), well within the round trip d1 + d2."""
-    _, _, result = wall
-    traj = result.trajectory
-    t, tau = traj["t"], traj["tau_m"][:, 0]
-    k = int(np.argmax(traj["f_n"] > 0.0))
-    rate = np.diff(tau[::10]) / 0.01                     # N m/s over 10 ms
-    after = np.flatnonzero((rate < -1.0) & (t[10::10] > t[k]))
-    felt = t[10::10][after[0]]
-    d1, d2 = traj["d1"][k], traj["d2"][k]
-    assert t[k] + d1 <= felt + 0.01 <= t[k] + d1 + d2, (t[k], felt, d1, d2)
-    assert np.all(rate[(t[10::10] > t[k] - 2.0) & (t[10::10] < t[k] + d1)] > -1.0)   # not before the news
+    state after the impact arrives (its delay d1), within the round trip d1 + d2: measured in the
+    launch's recording (/follower/series F_n, /leader/series τ_m)."""
+    out, _ = launched
+    rs = wall[1]
+    t_f, f_n = _recorded(out, rs, "follower", "f_n")
+    t, tau = _recorded(out, rs, "leader", "tau_m")
+    _, d1 = _recorded(out, rs, "leader", "d1")
+    _, d2 = _recorded(out, rs, "follower", "d2")
+    k = int(np.argmax(f_n[:, 0] > 0.0))
+    hit = t_f[k]
+    rate = np.diff(tau[::10, 0]) / 0.01                 # N m/s over 10 ms
+    at = t[10::10]
+    felt = at[np.flatnonzero((rate < -1.0) & (at > hit))[0]]
+    assert hit + d1[k, 0] <= felt + 0.01 <= hit + d1[k, 0] + d2[k, 0], (hit, felt, d1[k], d2[k])
+    assert np.all(rate[(at > hit - 2.0) & (at < hit + d1[k, 0])] > -1.0)   # not before the news
 
 
-def test_lockstep_equals_in_process_bit_for_bit(tmp_path, wall, same_trajectory):
-    path, rs, result = wall
-    m = launch(rs, path, [], "lockstep", tmp_path / "run", direct=False, force=False, progress=False)
-    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), result.trajectory)
-    assert m["task"] == result.metrics["task"]
+def test_the_recording_draws_the_course_and_logs_each_contact(launched, wall):
+    out, _ = launched
+    rrd = out / recording.FILE_NAME
+    paths = rrd_read.entity_paths(rrd)
+    line, _, goal, _, walls = entities.COURSE_PATHS
+    assert {line, goal, walls, entities.CONTACTS_PATH} <= paths
+    events = [text for _, text, _ in rrd_read.texts(rrd)["/follower/events"]]
+    begins = [e for e in events if e == "contact begins"]
+    ends = [e for e in events if e.startswith("contact ends (peak F_n ")]
+    assert len(begins) == wall[2].metrics["task"]["collisions"]["count"] and len(ends) >= len(begins) - 1
