@@ -11,6 +11,9 @@ Origin is this server's own, so another site's page in the same browser cannot d
 page to connect controls; every other page is a viewer (it sees the status, its input is
 ignored) until the controlling page has gone, when the next page to connect controls.
 
+The role message, at connect, also carries the course the page draws (teleop/operator/course.py:
+gates, obstacles, goal; null without [task]); each status its contact and timer ("course").
+
 The page sends, at each of its frames and at each input event, {"axes": [x, y], "buttons": [...],
 "enable": bool, "t_ms": its clock (epoch ms)}; the server stamps it on the leader's clock on
 arrival (the safety rules' timeout counts from there) and keeps only the newest for the tick
@@ -32,10 +35,11 @@ from pathlib import Path
 from typing import Callable
 
 from teleop.operator import OperatorError
+from teleop.operator.course import geometry
 from teleop.operator.safety import Sample
 
 PAGE = Path(__file__).with_name("page")
-FILES = {"console.js": "application/javascript", "console.css": "text/css"}
+FILES = {"console.js": "application/javascript", "course.js": "application/javascript", "console.css": "text/css"}
 STATUS_HZ = 30.0
 MAX_MESSAGE = 4096        # bytes: an input message is ~100
 # A socket whose page answers no ping for half of this is closed, freeing the controlling seat
@@ -46,8 +50,11 @@ HEARTBEAT_S = 5.0
 class ConsoleSource:
     """The console as a LiveSource (teleop/operator/sources.py)."""
 
-    def __init__(self, port: int, tau_max: float, enable_button: int, out: Path | None = None):
+    def __init__(self, port: int, tau_max: float, enable_button: int, out: Path | None = None,
+                 course: dict | None = None):
+        """course: what the page draws of the scenario's [task] (teleop/operator/course.py), or None."""
         self.host, self.port, self.tau_max, self.out = "127.0.0.1", port, tau_max, out
+        self.course = course
         self.enable_button = enable_button
         self.token = secrets.token_urlsafe(24)
         self.newest: Sample | None = None
@@ -175,7 +182,7 @@ class ConsoleSource:
         if self.controller is None:
             self.controller = ws
         await ws.send_str(json.dumps({"kind": "role", "role": "control" if ws is self.controller else "viewer",
-                                      "tau_max": self.tau_max}))
+                                      "tau_max": self.tau_max, "course": self.course}))
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT and ws is self.controller:
@@ -222,6 +229,7 @@ def open_source(arg: str, sc, out_dir: Path) -> ConsoleSource:
         raise OperatorError(f"console:{arg}: the port must be a number") from None
     if not 0 <= port < 65536:
         raise OperatorError(f"console:{arg}: the port must be in 0..65535")
-    source = ConsoleSource(port, sc.operator.tau_max_Nm, sc.operator_mapping().enable_button, Path(out_dir))
+    source = ConsoleSource(port, sc.operator.tau_max_Nm, sc.operator_mapping().enable_button, Path(out_dir),
+                           geometry(sc.task))
     source.serve()
     return source

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from teleop.operator import sources, stream
+from teleop.operator.course import CourseView
 from teleop.operator.hand import hand_torque
 from teleop.operator.safety import Safety, command
 from teleop.operator.sources import LiveSource
@@ -34,6 +35,7 @@ class LiveOperator:
         self.period_s = 1.0 / sc.run.exchange_hz
         self.t_terrain_s = sc.follower.t_terrain_s
         self.pose = [0.0, 0.0, 0.0]   # the follower's pose as the leader sees it: its delivered velocity integrated
+        self.course = CourseView(sc) if sc.task.active else None   # the course's contact and timer at that pose
 
     def start(self, clock: Callable[[], float]) -> None:
         """clock(): the leader's time [s] now, the time of the tick it is in."""
@@ -59,9 +61,10 @@ class LiveOperator:
             px, py, phi = self.pose
             self.pose = [px + v * math.cos(phi) * self.period_s, py + v * math.sin(phi) * self.period_s,
                          phi + w * self.period_s]
+        course = None if self.course is None else self.course.step(t_s, self.pose)
         self.source.show({"t_s": t_s, "link": link_state, "engaged": hands.engaged, "reason": hands.reason,
                           "q_d": q_d, "tau_h": tau_h, "v": (v, w), "pose": tuple(self.pose),
-                          "terrain": "before" if t_s < self.t_terrain_s else "after"})
+                          "terrain": "before" if t_s < self.t_terrain_s else "after", "course": course})
 
     def close(self) -> None:
         try:

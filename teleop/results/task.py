@@ -24,27 +24,31 @@ from teleop.kernels.geometry import polyline_distances
 from teleop.results.metrics import chunks, source
 
 
-def _crossed(p0: np.ndarray, p1: np.ndarray, gate, normal: np.ndarray) -> np.ndarray:
-    """Whether each step p0[i] → p1[i] crosses the gate's segment in the direction of its normal."""
-    a, b = np.array(gate[:2]), np.array(gate[2:])
+def _crossed(p0: np.ndarray, p1: np.ndarray, a: np.ndarray, b: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(n, k): whether each step p0[i] → p1[i] crosses gate j's segment a[j] b[j] (k, 2) in the
+    direction of its normal (every gate at once: a handful of array operations per call)."""
     d = p1 - p0
-    forward = d @ normal > 0
-    side0 = (p0 - a) @ normal
-    side1 = (p1 - a) @ normal
-    through = (side0 < 0) & (side1 >= 0)
+    offset = np.einsum("kc,kc->k", a, normals)
+    side0 = p0 @ normals.T - offset
+    side1 = p1 @ normals.T - offset
+    through = (d @ normals.T > 0) & (side0 < 0) & (side1 >= 0)
     # where the step meets the gate's line, its position along the gate from a (0) to b (1)
     f = np.divide(-side0, side1 - side0, out=np.zeros_like(side0), where=side1 != side0)
-    hit = p0 + f[:, None] * d
-    along = (hit - a) @ (b - a) / ((b - a) @ (b - a))
-    return forward & through & (along >= 0) & (along <= 1)
+    hit = p0[:, None, :] + f[:, :, None] * d[:, None, :]
+    ab = b - a
+    along = np.einsum("nkc,kc->nk", hit - a, ab) / np.einsum("kc,kc->k", ab, ab)
+    return through & (along >= 0) & (along <= 1)
 
 
-class _Course:
-    """The marks passed and the goal, fed chunk by chunk."""
+class Course:
+    """The marks passed and the goal, fed chunk by chunk (these metrics; the console's timer:
+    teleop/operator/course.py)."""
 
     def __init__(self, task: TaskConfig):
         self.task = task
-        self.normals = task.gate_normals()
+        gates = np.array(task.gates, dtype=np.float64).reshape(-1, 4)
+        self.a, self.b, self.normals = gates[:, :2], gates[:, 2:], task.gate_normals()
+        self.waypoints = np.array(task.waypoints, dtype=np.float64).reshape(-1, 3)
         self.passed: list[int] = []
         self.next = 0
         self.started = None if task.marks else 0.0
@@ -54,16 +58,16 @@ class _Course:
         """Steps p0[i] → p1[i], reaching p1[i] at t[i]."""
         tk = self.task
         if tk.gates:
-            hits = [_crossed(p0, p1, g, n) for g, n in zip(tk.gates, self.normals)]
+            hits = _crossed(p0, p1, self.a, self.b, self.normals)
         else:
-            hits = [np.hypot(*(p1 - np.array(w[:2])).T) <= w[2] for w in tk.waypoints]
+            w = self.waypoints
+            hits = np.hypot(p1[:, None, 0] - w[:, 0], p1[:, None, 1] - w[:, 1]) <= w[:, 2]
         at_goal = np.hypot(*(p1 - np.array(tk.goal[:2])).T) <= tk.goal[2] if tk.goal else np.zeros(len(t), bool)
-        events = sorted({int(i) for h in hits for i in np.flatnonzero(h)} | {int(i) for i in np.flatnonzero(at_goal)})
-        for i in events:
+        for i in np.flatnonzero(hits.any(axis=1) | at_goal):
             if self.goal is not None:
                 return
-            for k in range(self.next, len(hits)):
-                if hits[k][i]:
+            for k in range(self.next, hits.shape[1]):
+                if hits[i, k]:
                     self.passed.append(k)
                     self.next = k + 1
                     if self.started is None:
@@ -85,7 +89,7 @@ def task_metrics(traj, task: TaskConfig, period_s: float) -> dict:
     if not task.active:
         return {}
     src = source(traj)
-    course = _Course(task) if task.has_course else None
+    course = Course(task) if task.has_course else None
     line = task.centre_line()
     path, dev_sq, dev_max, n_rows = 0.0, 0.0, 0.0, 0
     impulse, peak, in_contact, count = 0.0, 0.0, 0, 0

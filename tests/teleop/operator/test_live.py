@@ -3,6 +3,7 @@ row, the safety rules applied with the tick's clock, every tick in the operator 
 
 import numpy as np
 import pyarrow.parquet as pq
+from scripted import Scripted
 
 from teleop.config import scenario
 from teleop.operator import stream
@@ -11,26 +12,6 @@ from teleop.operator.live import LiveOperator
 from teleop.operator.safety import Sample
 
 SCENARIOS = scenario.Path(__file__).resolve().parents[3] / "scenarios"
-
-
-class Scripted:
-    """A source whose samples this test sets: what a device's thread would hand over."""
-
-    def __init__(self):
-        self.next, self.shown, self.closed = None, [], False
-
-    def start(self, clock):
-        self.clock = clock
-
-    def poll(self):
-        sample, self.next = self.next, None
-        return sample
-
-    def show(self, status):
-        self.shown.append(status)
-
-    def close(self):
-        self.closed = True
 
 
 def test_each_tick_writes_q_d_into_the_row_and_the_stream(tmp_path):
