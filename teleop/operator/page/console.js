@@ -7,6 +7,7 @@ const token = new URLSearchParams(location.search).get("token") || "";
 const $ = (id) => document.getElementById(id);
 const socket = new WebSocket(`ws://${location.host}/ws?token=${encodeURIComponent(token)}`);
 let role = "connecting", tauMax = 4, last = null, path = [], prevLink = "ok", lastRumble = 0;
+let course = null, touching = false;   // the course (course.js), and whether its contact shows
 
 // --- input -----------------------------------------------------------------
 const keys = new Set();
@@ -92,7 +93,8 @@ function banner(link) {
 socket.addEventListener("message", (ev) => {
   const m = JSON.parse(ev.data);
   if (m.kind === "role") {
-    role = m.role; tauMax = m.tau_max;
+    role = m.role; tauMax = m.tau_max; course = m.course;
+    $("course-row").hidden = $("contact-row").hidden = !course;
     $("role").textContent = role === "control" ? "You control the robot." : "Viewer: another page controls the robot.";
     return;
   }
@@ -102,6 +104,14 @@ socket.addEventListener("message", (ev) => {
     if (m.link === "safe_stop") { beep(880, 0.4); rumble(1, 1, 600); }
     if (prevLink === "safe_stop") { beep(440, 0.2); rumble(0, 0.5, 200); }
     prevLink = m.link;
+  }
+  if (m.course) {   // a contact begins: one short strong rumble, then the torque's as before
+    const on = m.course.contact_N > 0;
+    if (on && !touching && role === "control") { rumble(1, 0.3, 250); lastRumble = performance.now() + 150; }
+    touching = on;
+    $("contact").textContent = on ? "touching an obstacle" : "clear";
+    $("contact").className = on ? "on" : "";
+    $("course").textContent = courseText(m.course, m.t_s);
   }
   const torque = Math.hypot(m.tau_h[0], m.tau_h[1]);
   const now = performance.now();
@@ -134,6 +144,7 @@ function draw() {
   ctx.strokeStyle = "#355"; ctx.lineWidth = 1 / scale;
   for (let g = Math.floor(p[0] - 6); g <= p[0] + 6; g++) { ctx.beginPath(); ctx.moveTo(g, p[1] - 5); ctx.lineTo(g, p[1] + 5); ctx.stroke(); }
   for (let g = Math.floor(p[1] - 5); g <= p[1] + 5; g++) { ctx.beginPath(); ctx.moveTo(p[0] - 6, g); ctx.lineTo(p[0] + 6, g); ctx.stroke(); }
+  ctx.save(); COURSE_LAYER.draw(ctx, { course, task: last && last.course, pose: p, scale }); ctx.restore();
   ctx.strokeStyle = "#8cf"; ctx.lineWidth = 2 / scale; ctx.beginPath();
   path.forEach((q, i) => (i ? ctx.lineTo(q[0], q[1]) : ctx.moveTo(q[0], q[1]))); ctx.stroke();
   ctx.translate(p[0], p[1]); ctx.rotate(p[2]);

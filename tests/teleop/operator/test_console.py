@@ -37,10 +37,10 @@ TIMEOUT_S = SC.operator.timeout_s
 class Leader:
     """The console's operator ticked at 1 kHz: q_d lands in `rows`, as in the leader's loop."""
 
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, sc=SC):
         self.rows = np.array([[-np.inf, np.inf, 0.0, 0.0]])
-        self.source = console.open_source("", SC, tmp)
-        self.op = LiveOperator(self.source, SC, self.rows, tmp / "operator.parquet")
+        self.source = console.open_source("", sc, tmp)
+        self.op = LiveOperator(self.source, sc, self.rows, tmp / "operator.parquet")
         self.x, self.remote, self.link = np.zeros(4), np.zeros(2), "ok"
         self.running = True
         t0 = time.monotonic()
@@ -195,6 +195,32 @@ def test_a_safe_stop_shows_the_banner_and_holding_on_does_not_restart(open_page,
     waits.until(lambda: leader.reason == "released", 5.0, "W released")
     page.keyboard.down("KeyW")
     waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "W pressed anew")
+
+
+def test_a_course_is_drawn_timed_and_its_contact_lights_and_rumbles(open_page, tmp_path):
+    """A gate at 1 m, a pole on the line at 2 m, the goal at 3 m, and the follower delivered at
+    1 m/s straight on: the page's course line counts the gate and runs the timer, the contact shows
+    while the seen pose overlaps the pole (1.64 to 2.36 m) with one strong rumble, the goal stops it."""
+    sc = scenario.load(ROOT / "scenarios" / "paper.toml", ["operator.timeout_s=0.3", "task.gates=[[1.0, -1.0, 1.0, 1.0]]",
+                                                            "task.goal=[3.0, 0.0, 0.5]", "task.circles=[[2.0, 0.0, 0.05]]"])
+    lead = Leader(tmp_path, sc)
+    try:
+        page = open_page(lead.source.url, PAD)
+        page.wait_for_selector("text=You control the robot.")
+        _shows(page, "course", "0 of 1 passed; the timer starts at the first")
+        lead.remote[:] = [1.0, 0.0]
+        _shows(page, "contact", "touching an obstacle")
+        assert page.locator("#contact.on").count() == 1
+        assert ["dual-rumble", 1, 0.3] in page.evaluate("window.__rumbles")
+        _shows(page, "course", "goal in ")
+        # the leader's clock from the gate to the goal: 1.5 m at 1 m/s a tick, the test's ticks slower than 1 kHz
+        timed = lead.source.status["course"]
+        assert page.locator("#course").text_content() == (
+            f"goal in {timed['goal_s'] - timed['started_s']:.1f} s, 1 of 1 passed")
+        assert timed["goal_s"] - timed["started_s"] >= 1.5
+        _shows(page, "contact", "clear")
+    finally:
+        lead.close()
 
 
 def test_a_second_page_is_a_viewer(open_page, leader):
