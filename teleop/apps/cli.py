@@ -208,7 +208,16 @@ def cmd_simulate(args) -> int:
     print(f"{sc.name} {rs.case} scheme {rs.scheme}: {rs.duration_s:g} s simulated in {elapsed:.2f} s | "
           f"RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  e_v {m['rms_e_v']:.4f}  "
           f"e_ω {m['rms_e_w']:.4f}" + _certificate_note(m["link"]) + f" -> {args.out}")
+    _task_line(m)
     return 0
+
+
+def _task_line(m: dict) -> None:
+    """A run with a [task]: its line under the summary's (teleop/results/task.py)."""
+    if "task" in m:
+        from teleop.results.task import task_line
+
+        print(task_line(m["task"]))
 
 
 def _certificate_note(link: dict) -> str:
@@ -354,6 +363,7 @@ def cmd_launch(args) -> int:
         de = {d: m["link"][d]["delay_error_ms"]["p99"] for d in ("d1", "d2")}
         line += f" | lateness p99 {lt['leader']:.2f}/{lt['follower']:.2f} ms, delay error p99 {de['d1']:.2f}/{de['d2']:.2f} ms"
     print(line + _certificate_note(m["link"]) + f" -> {args.out}")
+    _task_line(m)
     return 0
 
 

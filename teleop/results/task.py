@@ -123,3 +123,19 @@ def task_metrics(traj, task: TaskConfig, period_s: float) -> dict:
                collisions={"count": count, "impulse_N_s": impulse, "peak_force_N": peak,
                            "contact_s": in_contact * period_s})
     return {"task": out}
+
+
+def task_line(task: dict) -> str:
+    """The run's summary line of its task (`teleop simulate` and `teleop launch` print it)."""
+    c = task["collisions"]
+    hits = f"{c['count']} collision{'' if c['count'] == 1 else 's'}"
+    if c["count"]:
+        hits += f" ({c['impulse_N_s']:.2f} N s, peak {c['peak_force_N']:.0f} N)"
+    if task["marks"] is None:
+        return f"task: {hits}, path {task['path_length_m']:.2f} m"
+    n = len(task["passed"]) + len(task["missed"])
+    goal = ("goal not reached" if task["goal_s"] is None
+            else f"goal in {task['completion_time_s']:.2f} s from the first {task['marks'][:-1]}")
+    return (f"course: {len(task['passed'])} of {n} {task['marks']} passed{' in order' if task['in_order'] else ''}, "
+            f"{goal}, {hits}, path {task['path_length_m']:.2f} m, deviation RMS {task['deviation_rms_m']:.3f} m "
+            f"(max {task['deviation_max_m']:.2f} m)")

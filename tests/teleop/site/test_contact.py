@@ -66,7 +66,7 @@ def test_the_wall_takes_energy_out_and_puts_none_in(wall):
     last = first + int(np.argmax(~touching[first:]))      # the first contact's end: the robot bounced off
     kinetic, work, spring = _energy(traj, rs.scenario)
     assert 0.3 < traj["v_s"][first, 0] and traj["v_s"][last, 0] < 0.0           # in at speed, back out
-    assert kinetic[last] < 0.1 * kinetic[first]                                  # 3.6 J in, 0.13 J out
+    assert kinetic[last] < 0.1 * kinetic[first]                                  # 3.65 J in, 0.10 J out
     # passive: what the wall has given the robot never exceeds what is stored in its spring. The
     # rows resolve the contact to a tick: at the row after it begins the spring holds what the robot
     # sank since, at most ½ k (|v| h)², which the sampled work has not yet seen.
