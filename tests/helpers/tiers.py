@@ -25,6 +25,7 @@ REALTIME = (
 SLOW = (
     "tests/teleop/apps/test_precompile.py",
     "tests/teleop/apps/test_trial.py::test_a_stopped_trial_resumes_without_a_duplicate_row_and_a_failed_run_is_a_row",
+    "tests/teleop/apps/test_trial.py::test_a_course_condition_runs_with_the_course_source_and_its_row_holds_the_task",
     "tests/teleop/kernels/test_aot.py",
     "tests/teleop/schemes/test_docs.py",
     "tests/teleop/studies/test_docs_studies.py",
