@@ -15,16 +15,16 @@ from typing import Callable
 import numpy as np
 
 from teleop.operator import sources, stream
-from teleop.operator.course import CourseView
 from teleop.operator.hand import hand_torque
 from teleop.operator.safety import Safety, command
 from teleop.operator.sources import LiveSource
 
 
 class LiveOperator:
-    def __init__(self, source: LiveSource, sc, rows: np.ndarray, out: Path):
+    def __init__(self, source: LiveSource, sc, rows: np.ndarray, out: Path, course=None):
         """sc: the run's Scenario (its [operator] mapping, arm and timeout); rows: the leader's
-        (1, 4) q_d row, rewritten in place each tick; out: the stream file."""
+        (1, 4) q_d row, rewritten in place each tick; out: the stream file; course: what the
+        status says of the course at the seen pose (teleop/site/course.py CourseView), or None."""
         if rows.shape != (1, 4):
             raise ValueError(f"a live source drives one q_d row, got rows of shape {rows.shape}")
         self.source, self.rows = source, rows
@@ -35,7 +35,7 @@ class LiveOperator:
         self.period_s = 1.0 / sc.run.exchange_hz
         self.t_terrain_s = sc.follower.t_terrain_s
         self.pose = [0.0, 0.0, 0.0]   # the follower's pose as the leader sees it: its delivered velocity integrated
-        self.course = CourseView(sc) if sc.task.active else None   # the course's contact and timer at that pose
+        self.course = course   # the course's contact and timer at that pose
 
     def start(self, clock: Callable[[], float]) -> None:
         """clock(): the leader's time [s] now, the time of the tick it is in."""
@@ -73,10 +73,10 @@ class LiveOperator:
             self.writer.close()
 
 
-def open_for(sc, rows: np.ndarray, out_dir: Path) -> LiveOperator | None:
+def open_for(sc, rows: np.ndarray, out_dir: Path, course=None) -> LiveOperator | None:
     """The run's live operator, writing out_dir/operator.parquet; None when the source is the
-    script or a replay (nothing to read while the run goes)."""
+    script or a replay (nothing to read while the run goes). course: as LiveOperator's."""
     kind, arg = sources.kind_of(sc.operator.source, f"{sc.source}: [operator] source")
     if not kind.live:
         return None
-    return LiveOperator(kind.open(arg, sc, Path(out_dir)), sc, rows, Path(out_dir) / stream.FILE_NAME)
+    return LiveOperator(kind.open(arg, sc, Path(out_dir)), sc, rows, Path(out_dir) / stream.FILE_NAME, course)

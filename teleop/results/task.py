@@ -42,7 +42,7 @@ def _crossed(p0: np.ndarray, p1: np.ndarray, a: np.ndarray, b: np.ndarray, norma
 
 class Course:
     """The marks passed and the goal, fed chunk by chunk (these metrics; the console's timer:
-    teleop/operator/course.py)."""
+    teleop/site/course.py)."""
 
     def __init__(self, task: TaskConfig):
         self.task = task

@@ -36,6 +36,7 @@ from teleop.net.keys import Keys
 from teleop.operator import live
 from teleop.recording import add_rerun_args
 from teleop.results import record, trajectory
+from teleop.site.course import CourseView
 from teleop.site.config import SiteConfig
 from teleop.site.outputs import FLUSH_ROWS, Counters, Outputs
 from teleop.site.ports import Liveness, Ports, agree_start, join, overflows, say_done, session_config
@@ -123,7 +124,8 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     link_setup = system.link(rs)
     site = Leader(rs) if cfg.site == "leader" else Follower(rs)
     if cfg.site == "leader":
-        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out)
+        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out,
+                                   CourseView(sc) if sc.task.active else None)
     prof = link_setup.delay(site.inbound).compiled()
     security.warn_if_insecure(cfg.site, cfg.secure is None)   # the input is valid: the run will start
     _warm_up(site, rs, prof)

@@ -1,4 +1,4 @@
-"""The course on the console (teleop/operator/course.py, through the live operator's status): the
+"""The course on the console (teleop/operator/course.py, teleop/site/course.py, through the live operator's status): the
 page gets the course's geometry, and, on the pose the leader sees, the contact while that pose
 overlaps an obstacle and the timer from the first gate to the goal, as the task metrics count them."""
 
@@ -11,8 +11,9 @@ from scripted import Scripted
 
 from teleop.config import scenario
 from teleop.operator import stream
-from teleop.operator.course import FEED_TICKS, geometry
+from teleop.operator.course import geometry
 from teleop.operator.live import LiveOperator
+from teleop.site.course import FEED_TICKS, CourseView
 
 SCENARIOS = scenario.Path(__file__).resolve().parents[3] / "scenarios"
 
@@ -31,7 +32,7 @@ def test_the_seen_pose_times_the_course_and_lights_the_contact(tmp_path):
     assert shape["gates"] == [[1.0, -1.0, 1.0, 1.0]] and shape["circles"] == [[2.0, 0.0, 0.05]]
     assert shape["line"] == [[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]] and json.loads(json.dumps(shape)) == shape
     rows, src, now = np.array([[-np.inf, np.inf, 0.0, 0.0]]), Scripted(), [0.0]
-    op = LiveOperator(src, sc, rows, tmp_path / stream.FILE_NAME)
+    op = LiveOperator(src, sc, rows, tmp_path / stream.FILE_NAME, CourseView(sc))
     op.start(lambda: now[0])
     forward = np.array([1.0, 0.0])          # the delivered velocity: 1 m/s straight on
     for j in range(3000):
