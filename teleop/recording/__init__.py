@@ -33,7 +33,7 @@ columns"). The proxy's and `teleop simulate`'s per-message delays are struct ent
 | /follower/top/course/{line,gates,goal,circles,walls} | the scenario's course ([task]), static: centre line, gates (or waypoints), goal, obstacles |
 | /follower/top/contacts                 | where the robot's disc touches an obstacle (p + R n_c), at the drawings' rate while F_n > 0; "contact begins"/"ends" lines in /follower/events |
 | /link/d1|d2/delay                      | `teleop simulate`: imposed and achieved delay of each message received (teleop/results/realised.py) |
-| /netem/d1|d2/messages                  | per message: imposed delay, drops so far, achieved delay (NaN unless forwarded in real time) |
+| /netem/d1|d2/messages                  | per message: imposed delay, drops so far; in real time the achieved delay (NaN if not forwarded) |
 | /netem/events                          | profile changes                                          |
 
 Per-weight values of Ŵ_m, Ŵ_s are not in the rows (only their norms W_m_norm, W_s_norm), so only

@@ -27,24 +27,36 @@ def picked(series: list[entities.Series], picks) -> list[entities.Series]:
     return [s for s in series if s.owner in picks or s.name in picks]
 
 
-def all_series(scheme) -> dict[str, list[entities.Series]]:
-    """{entity path: its series} of every series entity of a run under the scheme."""
+# The delay plot's title, by what the run records of its link (entities.RUN_KINDS).
+DELAY_TITLES = {"simulate": "delay [s]: imposed (sites, link), achieved (link)",
+                "realtime": "delay [s]: imposed (sites, proxy), achieved (proxy)",
+                "lockstep": "delay [s]: imposed (sites, proxy)",
+                "direct": "delay [s]: imposed (sites)"}
+
+
+def all_series(scheme, kind: str = "realtime") -> dict[str, list[entities.Series]]:
+    """{entity path: its series} of every series entity of a run under the scheme, of the kind
+    (entities.RUN_KINDS): the sites' always; the proxy's of a launch through it; the link's of
+    teleop simulate."""
     out = {entities.path(site): entities.series(site, trajectory.columns(scheme, site)) for site in ("leader", "follower")}
     for d in ("d1", "d2"):
-        out[entities.netem_path(d)] = entities.direction_series(d, entities.NETEM_SERIES, "proxy")
-        out[entities.link_path(d)] = entities.direction_series(d, entities.LINK_SERIES, "link")
+        if kind in ("lockstep", "realtime"):
+            out[entities.netem_path(d)] = entities.direction_series(d, entities.netem_series(kind == "realtime"), "proxy")
+        if kind == "simulate":
+            out[entities.link_path(d)] = entities.direction_series(d, entities.LINK_SERIES, "link")
     return out
 
 
-def make_blueprint(scheme, live: bool = False):
+def make_blueprint(scheme, live: bool = False, kind: str = "realtime"):
     """The run's layout: a column per site (its drawing, the coordination plot, tabs of the rest)
     and one for the link (monitor states, delays, ages, events). live: the plots follow the cursor
-    (a sliding window) instead of showing the whole run."""
+    (a sliding window) instead of showing the whole run; kind: what the run records of its link
+    (entities.RUN_KINDS), which the delay plot draws and its title names."""
     import rerun as rr
     import rerun.blueprint as rrb
     from rerun.blueprint.encodings import VisualizerComponentMapping
 
-    series = all_series(scheme)
+    series = all_series(scheme, kind)
     cols = {site: trajectory.columns(scheme, site) for site in ("leader", "follower")}
     other = {site: entities.other_columns(site, c) for site, c in cols.items()}
     window = (rrb.TimeRange(start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
@@ -114,9 +126,8 @@ def make_blueprint(scheme, live: bool = False):
         name="follower")
     link = rrb.Vertical(
         rrb.StateTimelineView(name="link monitor", contents=["/leader/link_state", "/follower/link_state"]),
-        ts("delay [s]: imposed (sites; proxy or link), achieved", of("leader", "d1"), of("follower", "d2"),
-           *((entities.netem_path(d), ["imposed", "achieved"]) for d in ("d1", "d2")),
-           *((entities.link_path(d), ["imposed", "achieved"]) for d in ("d1", "d2"))),
+        ts(DELAY_TITLES[kind], of("leader", "d1"), of("follower", "d2"),
+           *((path, ["imposed", "achieved"]) for path in series if path not in map(entities.path, ("leader", "follower")))),
         ts("age of the sample held [s]", of("leader", "age1"), of("follower", "age2")),
         ts("channel energy E_obs [J] (< 0: generated)", of("leader", "E_obs1"),
            of("follower", "E_obs2")),

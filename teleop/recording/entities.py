@@ -68,10 +68,20 @@ DERIVED = {"leader": ("k_g q_m 1", "k_g q_m 2"),
 COORDINATION_USED = tuple(_series_names("leader", "used1", 4)[:2])
 DERIVED_OWNER = "derived"
 # The proxy's per-message series, an entity per direction: the imposed delay [s], the drops so
-# far and the achieved delay [s] (teleop/recording/netemlog.py); achieved: NaN unless forwarded
-# in real time. `teleop simulate`'s link series (runs.record_link): imposed and achieved delay.
+# far and, in real time, the achieved delay [s] (NaN for a message not forwarded;
+# teleop/recording/netemlog.py). A lockstep proxy forwards at once: no achieved delay to record.
+# `teleop simulate`'s link series (runs.record_link): imposed and achieved delay.
 NETEM_SERIES = ("imposed", "dropped", "achieved")
+NETEM_LOCKSTEP_SERIES = NETEM_SERIES[:2]
 LINK_SERIES = ("imposed", "achieved")
+# What a run records of its link beside the sites' own delays: teleop simulate, a launch through
+# the proxy (lockstep or real time), a direct launch (no proxy).
+RUN_KINDS = ("simulate", "lockstep", "realtime", "direct")
+
+
+def netem_series(realtime: bool) -> tuple[str, ...]:
+    """The series of the proxy's entity of a direction, by clock."""
+    return NETEM_SERIES if realtime else NETEM_LOCKSTEP_SERIES
 # The component every series entity holds: a struct per row, one float64 field per series.
 ARCHETYPE, COMPONENT = "series", "series:values"
 

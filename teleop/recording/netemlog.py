@@ -1,5 +1,5 @@
-"""What the proxy logs: per message of each direction, the imposed delay, the drops so far and the
-achieved delay (NaN but for messages forwarded in real time), one entity per direction
+"""What the proxy logs: per message of each direction, the imposed delay, the drops so far and, in
+real time, the achieved delay (NaN for a message not forwarded), one entity per direction
 (entities.netem_path: a second entity for the achieved delay cost every message a row id and
 two timestamps more, 1.9 MB per direction in a 100 s real-time run), buffered and sent every
 NETEM_FLUSH messages, on the `sim_time` timeline only: the wall clocks of a message are the
@@ -55,9 +55,10 @@ class NetemLog:
         times = rec._times(rows[:, 0], None)
         drops = self.dropped[d] + np.cumsum(rows[:, 3])
         self.dropped[d] = int(drops[-1])
-        achieved = np.where(rows[:, 2] >= 0, rows[:, 2] * 1e-9, np.nan)
-        rec.series(entities.netem_path(d), times, np.column_stack([rows[:, 1] * 1e-9, drops, achieved]),
-                   entities.NETEM_SERIES)
+        columns = [rows[:, 1] * 1e-9, drops]
+        if self.realtime:
+            columns.append(np.where(rows[:, 2] >= 0, rows[:, 2] * 1e-9, np.nan))
+        rec.series(entities.netem_path(d), times, np.column_stack(columns), entities.netem_series(self.realtime))
 
     def event(self, text: str) -> None:
         """A line in /netem/events, at the newest message's simulation time (safe from any thread)."""

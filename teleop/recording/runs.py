@@ -43,7 +43,7 @@ def record_simulation(sink: RerunSink, rs, traj: dict[str, np.ndarray], events, 
     """`teleop simulate --rerun ...`: the finished run into its own recording (run id made here),
     with the link's imposed and achieved delays when given (record_link)."""
     run_id = f"simulate-{os.getpid()}-{time.time_ns() % 10**9}"
-    rec = open_recording(sink, run_id, out_dir, "simulate", blueprint=rs.laws)
+    rec = open_recording(sink, run_id, out_dir, "simulate", blueprint=rs.laws, kind="simulate")
     if rec is not None:
         record_run(rec, rs, traj, events)
         if link:

@@ -89,7 +89,8 @@ class Outputs:
     def __init__(self, cfg: SiteConfig, rs, site: Site):
         cfg.out.mkdir(parents=True, exist_ok=True)
         self.rec = (recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site,
-                                             blueprint=rs.laws if cfg.site == "leader" else None)
+                                             blueprint=rs.laws if cfg.site == "leader" else None,
+                                             kind="direct" if cfg.direct else cfg.clock)
                     if cfg.record != "summary" else None)
         self.sitelog = sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs),
                                                     rs.period_ns, record.stride(cfg.record, rs.period_ns))

@@ -81,11 +81,10 @@ def test_launch_merges_one_recording_whose_series_are_the_run(launched):
     for d in ("d1", "d2"):
         mine = sorted((r["send_t_ns"], r["release_ns"] - r["send_t_ns"]) for r in logged if r["direction"] == d)
         t_ns, values = series[entities.netem_path(d)]
-        assert len(mine) > 0 and values.shape[1] == len(entities.NETEM_SERIES)
+        assert len(mine) > 0 and values.shape[1] == len(entities.NETEM_LOCKSTEP_SERIES)   # achieved: real time only
         np.testing.assert_array_equal(t_ns, [m[0] for m in mine])
         np.testing.assert_allclose(values[:, 0], [m[1] * 1e-9 for m in mine], rtol=1e-12)   # imposed
         np.testing.assert_array_equal(values[:, 1], 0)   # dropped so far: this run drops nothing
-        assert np.isnan(values[:, 2]).all()   # achieved: real time only
 
 
 def test_the_coordination_plots_show_the_paper_s_comparison():

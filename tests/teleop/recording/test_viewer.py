@@ -53,7 +53,7 @@ def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
     sites' and the proxy's series (the legend lists these and nothing else)."""
     rrd = launched / recording.FILE_NAME
     plots = _plots(rrd)
-    fields = {path: {s.field: s.name for s in series} for path, series in blueprint.all_series(PAPER).items()}
+    fields = {path: {s.field: s.name for s in series} for path, series in blueprint.all_series(PAPER, "lockstep").items()}
     recorded = {chunk.entity_path: chunk.to_record_batch().column(entities.COMPONENT).type.value_type
                 for chunk in RrdReader(rrd).stream() if entities.COMPONENT in chunk.to_record_batch().schema.names}
     assert recorded.keys() == {entities.path("leader"), entities.path("follower"), entities.netem_path("d1"),
@@ -68,9 +68,9 @@ def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
             assert fields[entity][field] == series_name, (name, entity, field)
         assert len({n for *_, n in lines}) == len(lines), name   # no two series of a plot share a name
     named = {name: [n for *_, n in lines] for name, lines in plots.items()}
-    assert named["delay [s]: imposed (sites; proxy or link), achieved"] == [
-        "d1 (leader)", "d2 (follower)", "d1 imposed (proxy)", "d1 achieved (proxy)", "d2 imposed (proxy)",
-        "d2 achieved (proxy)", "d1 imposed (link)", "d1 achieved (link)", "d2 imposed (link)", "d2 achieved (link)"]
+    # A lockstep proxy forwards at once: the plot draws the delays imposed, no achieved one.
+    assert named["delay [s]: imposed (sites, proxy)"] == ["d1 (leader)", "d2 (follower)", "d1 imposed (proxy)",
+                                                          "d2 imposed (proxy)"]
     assert named["age of the sample held [s]"] == ["age1 (leader)", "age2 (follower)"]
     assert named["τ_m and its parts"] == [f"{s} {j}" for s in ("τ_m", "τ_K", "τ_nn", "τ_δ", "τ_damp") for j in (1, 2)]
 
