@@ -50,3 +50,15 @@ def cpu_ticks() -> tuple[int, int] | None:
         return None
     values = [int(v) for v in fields]
     return values[7], sum(values)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation: /proc/meminfo's MemAvailable (Linux), else
+    the free physical pages."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

@@ -13,15 +13,12 @@ if __name__ == "__main__":   # python -m teleop.apps.cli: as the `teleop` script
     gc.disable()
 
 import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
 from typing import NoReturn
 
-from teleop.apps import trial
-from teleop.config.scenario import ScenarioError
+from teleop.apps import options, trial
 from teleop.errors import USER_ERRORS, RunFailure, leave, report_bug, started
 from teleop.kernels import jit
 from teleop.net.flags import add_scheme_arg
@@ -33,156 +30,18 @@ INSECURE_WARNING = ("teleop launch: warning: --insecure: plain tcp without authe
                     "endpoint can join the run, read it and drive the robot")
 
 
-def _scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", type=Path, help="scenario TOML file, e.g. scenarios/test_b.toml")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                   help="override a scenario value (repeatable)")
-
-
-def _run_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", help="delay case (s0, s1, ...); default: the scenario's")
-    add_scheme_arg(p, "control scheme (A, B, pd, ...: `teleop schemes`); default: the scenario's [control] scheme")
-    p.add_argument("--duration", type=float, help="simulated seconds; default: the scenario's")
-    p.add_argument("--seed", type=int, help="seed of the networks' input weights V and of the link's loss draws; "
-                                            "default: the scenario's [run] seed (a sweep also draws the initial "
-                                            "conditions from its seeds)")
-
-
-def _out_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, required=True, help="output directory (created whole or not at all)")
-    p.add_argument("--force", action="store_true", help="replace a non-empty output directory")
-
-
-def _link_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dropout", action="append", default=[], metavar="d1|d2|both:START_S:DURATION_S",
-                   help="lose every message sent in [START, START + DURATION) (repeatable; adds to [link] dropouts)")
-    p.add_argument("--loss", action="append", default=[], metavar="d1|d2|both:MODEL",
-                   help="loss model of a direction: bernoulli:p=0.05 or ge:p=0.01,r=0.3 (sets [link] loss_d1/loss_d2)")
-    p.add_argument("--netem", metavar="LINK",
-                   help="link string for both directions: a delay profile and ;-separated suffixes, e.g. "
-                        "'constant:0.05;jitter=normal:sigma=0.01;duplicate=0.01' (sets delay.d1 and delay.d2)")
-    p.add_argument("--strict", action="store_true",
-                   help="refuse a profile that breaks Assumption 3 (delay.strict = true); default: run it and report")
-
-
-def _operator_args(p: argparse.ArgumentParser, simulate: bool) -> None:
-    kinds = "script, course or replay:RUN_DIR" if simulate else "script, course, replay:RUN_DIR or a live source"
-    p.add_argument("--operator", metavar="SOURCE",
-                   help=f"where tau_h comes from: {kinds} (`teleop operators`; sets [operator] source)")
-
-
-def _with_operator(args, overrides: list[str]) -> list[str]:
-    """The overrides plus --operator's source (a replay's directory made absolute: the site
-    processes resolve it too)."""
-    if not args.operator:
-        return list(overrides)
-    source = args.operator
-    kind, colon, arg = source.partition(":")
-    if kind == "replay" and arg:
-        source = f"replay:{Path(arg).resolve()}"
-    return [*overrides, f"operator.source={json.dumps(source)}"]
-
-
-def _check_operator(args, sc, simulate: bool) -> None:
-    """The run's operator source exists, with its argument (and, for a replay, its stream); a
-    live one only where a person can drive: a real-time launch."""
-    from teleop.operator import sources, stream
-
-    where = "--operator" if args.operator else f"{sc.source}: [operator] source"
-    kind, arg = sources.kind_of(sc.operator.source, where)
-    if kind.name == "replay":
-        stream.find(arg)
-    if kind.live and simulate:
-        raise ScenarioError(f"{where} {sc.operator.source}: teleop simulate takes script, course or replay:RUN_DIR; "
-                            "a person drives a real-time launch")
-    if kind.live and args.clock != "realtime":
-        raise ScenarioError(f"{where} {sc.operator.source}: a live source needs --clock realtime")
-
-
-def _with_link(args, overrides: list[str]) -> list[str]:
-    """The overrides plus what --netem, --strict, --dropout and --loss say, in the scenario's terms
-    (the site processes get the same list, so every process sees the same link)."""
-    from netem.loss import parse_dropout, parse_loss
-    from teleop.config import scenario
-
-    out = list(overrides)
-    if args.netem:
-        out += [f"delay.d1={args.netem}", f"delay.d2={args.netem}"]
-    if args.strict:
-        out.append("delay.strict=true")
-    for item in args.loss:
-        which, sep, model = item.partition(":")
-        if not sep or which not in ("d1", "d2", "both"):
-            raise ScenarioError(f"--loss {item!r}: expected d1|d2|both:MODEL, e.g. d2:bernoulli:p=0.05")
-        parse_loss(model)
-        for d in (("d1", "d2") if which == "both" else (which,)):
-            out.append(f'link.loss_{d}="{model}"')
-    if args.dropout:
-        drops = [list(d) for d in scenario.load(args.scenario, out).link.dropouts]
-        for item in args.dropout:
-            which, sep, rest = item.partition(":")
-            if not sep or which not in ("d1", "d2", "both"):
-                raise ScenarioError(f"--dropout {item!r}: expected d1|d2|both:START_S:DURATION_S, e.g. d2:5:0.6")
-            start, duration = parse_dropout(rest, f"--dropout {item}")
-            drops.append([which, start, duration])
-        out.append("link.dropouts=[" + ", ".join(f'["{w}", {s!r}, {d!r}]' for w, s, d in drops) + "]")
-    return out
-
-
-def _check_memory(rs) -> None:
-    """Refuse up front a run whose trajectory cannot fit in memory (naming what it would need)."""
-    from teleop.kernels.body import BODY_WIDTH
-    from teleop.results import trajectory
-
-    # Per tick: both sites' rows and the assembled copy, the message bodies and releases, t.
-    rows = trajectory.width(rs.laws, "leader") + trajectory.width(rs.laws, "follower")
-    need = rs.n_ticks * (2 * 8 * rows + 2 * 8 * BODY_WIDTH + 2 * 8 + 8)
-    available = _available_memory()
-    if need > available:
-        raise ScenarioError(f"--duration {rs.duration_s:g} s: {rs.n_ticks} ticks would need about {_size(need)} of "
-                            f"memory; {_size(available)} is available")
-
-
-def _available_memory() -> int:
-    """Bytes of memory available to a new allocation: /proc/meminfo's MemAvailable (Linux), else
-    the free physical pages."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError):
-        pass
-    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-
-
-def _size(n: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if n < 1024 or unit == "PiB":
-            return f"{n:.1f} {unit}"
-        n /= 1024
-
-
-def _check_viewer(rerun) -> None:
-    """--rerun connect URL with nothing listening there: refused before any work."""
-    from teleop import recording
-
-    if rerun.mode == "connect" and not recording.viewer_listening(rerun.url):
-        raise ScenarioError(f"--rerun connect {rerun.url}: no viewer listening there (start one with `rerun`, "
-                            "or record with --rerun save)")
-
-
 def cmd_simulate(args) -> int:
     from teleop.config import scenario, system
     from teleop.results.outputs import check_target
     from teleop.results.report import write_run
 
-    sc = scenario.load(args.scenario, _with_operator(args, _with_link(args, args.overrides)))
-    _check_operator(args, sc, simulate=True)
+    sc = scenario.load(args.scenario, options.with_operator(args, options.with_link(args, args.overrides)))
+    options.check_operator(args, sc, simulate=True)
     rs = system.spec(sc, args.case, args.scheme, args.seed, args.duration)
-    _check_memory(rs)
+    options.check_memory(rs)
     system.link(rs)  # validate the profiles before any work
     check_target(args.out, args.force)
-    _check_viewer(args.rerun)
+    options.check_viewer(args.rerun)
     from teleop.runners import inprocess as runner
 
     _compiling(args)
@@ -236,7 +95,7 @@ def cmd_sweep(args) -> int:
     sc = scenario.load(args.scenario, args.overrides)
     check_target(args.out, args.force)
     for case in sc.cases:   # one run at a time per worker: the longest must fit
-        _check_memory(system.spec(sc, case, None, None, args.duration))
+        options.check_memory(system.spec(sc, case, None, None, args.duration))
     _compiling(args)
     started()   # it runs on (teleop.errors.started)
     run_sweep(args.scenario, args.overrides, args.out, seeds=args.seeds, jobs=args.workers, duration_s=args.duration,
@@ -342,12 +201,12 @@ def cmd_launch(args) -> int:
     from teleop.results import record
 
     record.level(args.record)   # before any work
-    overrides = _with_operator(args, _with_link(args, args.overrides))
+    overrides = options.with_operator(args, options.with_link(args, args.overrides))
     sc = scenario.load(args.scenario, overrides)
-    _check_operator(args, sc, simulate=False)
+    options.check_operator(args, sc, simulate=False)
     rs = system.spec(sc, args.case, args.scheme, args.seed, args.duration)
-    _check_memory(rs)
-    _check_viewer(args.rerun)
+    options.check_memory(rs)
+    options.check_viewer(args.rerun)
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
     _compiling(args)
@@ -409,14 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="run one scenario in-process")
-    _scenario_args(p)
-    _run_args(p)
-    _link_args(p)
-    _operator_args(p, simulate=True)
+    options.scenario_args(p)
+    options.run_args(p)
+    options.link_args(p)
+    options.operator_args(p, simulate=True)
     p.add_argument("--run-id", default="simulate",
                    help="the run id; with rate= it sets the messages' wire size (a lockstep launch with the same id "
                         "imposes the same); default simulate")
-    _out_args(p)
+    options.out_args(p)
     p.add_argument("--threads", type=int, choices=(1, 2),
                    help="2: each site in a thread of its own, where the delays let them run apart (the same "
                         "results); default 2 where this process may use two CPUs or more and other work does not "
@@ -427,8 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("sweep", help="Test C: every case and scheme over several seeds")
-    _scenario_args(p)
-    _out_args(p)
+    options.scenario_args(p)
+    options.out_args(p)
     p.add_argument("--seeds", type=int, help="initial conditions and V seeds per case; default [sweep] seeds")
     p.add_argument("--workers", "--jobs", dest="workers", type=int, metavar="N",
                    help="local worker processes (default: one per CPU this process may use, as for `teleop study`)")
@@ -454,11 +313,11 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_parser(sub)
 
     p = sub.add_parser("launch", help="the networked co-simulation: proxy, leader and follower processes")
-    _scenario_args(p)
-    _run_args(p)
-    _link_args(p)
-    _operator_args(p, simulate=False)
-    _out_args(p)
+    options.scenario_args(p)
+    options.run_args(p)
+    options.link_args(p)
+    options.operator_args(p, simulate=False)
+    options.out_args(p)
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: every tick paced by the wall clock (default); lockstep: virtual time, each tick "
                         "when the other site's messages are in, equal to `teleop simulate` bit for bit")
@@ -519,14 +378,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_certs)
 
     p = sub.add_parser("check", help="the stability conditions (35), β_m and the P+d certificate")
-    _scenario_args(p)
+    options.scenario_args(p)
     p.add_argument("--case", help="one delay case (s0, s1, ...); default: every case of the scenario")
     add_scheme_arg(p, "a scheme (`teleop schemes`); default: A, B and pd, the schemes (35) certifies")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("compile", help="compile the kernels of this version of the sources once, ahead of the first "
                                        "command (make and the image build run it)")
-    _scenario_args(p)
+    options.scenario_args(p)
     add_scheme_arg(p, "a scheme to compile (repeatable); default: the scenario's [control] scheme", dest="schemes",
                    action="append", default=[])
     p.add_argument("--force", action="store_true", help="run the compiling commands even if this command has "
