@@ -5,6 +5,9 @@ directory) exits with status 2 and one line naming the problem; nothing is writt
 could not go on (a child process, the proxy or the link gone) exits with status 1 and one line of
 its reason; anything else is a bug: status 1 and one line naming the file that holds its traceback
 (teleop.errors).
+
+Over ~400 lines for one reason: most of it is the parser of its twelve commands, read as one
+(build_parser); the options they share are teleop/apps/options.py.
 """
 
 import gc
