@@ -48,7 +48,7 @@ def test_a_signal_stops_the_children_and_leaves_no_half_run(sig, tmp_path):
 def test_the_launcher_alerts_when_a_bridge_ends_in_a_safe_stop(tmp_path, capsys):
     """A link that times out while bridging goes bridging -> safe_stop: the launcher prints it,
     with the operator's alert, though it counts brief bridges without printing them."""
-    from teleop.apps.launch import EventTail
+    from teleop.apps.supervisor import EventTail
 
     for site in ("leader", "follower"):
         (tmp_path / site).mkdir()
