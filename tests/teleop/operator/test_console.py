@@ -25,6 +25,7 @@ import waits
 from teleop.config import scenario
 from teleop.operator import OperatorError, console, stream
 from teleop.operator.live import LiveOperator
+from teleop.site.course import CourseView
 
 ROOT = Path(__file__).resolve().parents[3]
 CHROMIUM = "/usr/bin/chromium"
@@ -40,7 +41,8 @@ class Leader:
     def __init__(self, tmp: Path, sc=SC):
         self.rows = np.array([[-np.inf, np.inf, 0.0, 0.0]])
         self.source = console.open_source("", sc, tmp)
-        self.op = LiveOperator(self.source, sc, self.rows, tmp / "operator.parquet")
+        self.op = LiveOperator(self.source, sc, self.rows, tmp / "operator.parquet",
+                               CourseView(sc) if sc.task.active else None)   # as the leader site gives it
         self.x, self.remote, self.link = np.zeros(4), np.zeros(2), "ok"
         self.running = True
         t0 = time.monotonic()
