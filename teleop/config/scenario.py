@@ -143,6 +143,7 @@ class OperatorConfig:
     expo: tuple[float, float]
     scale: tuple[float, float]
     enable_button: int   # -    device button held as the enable
+    keys: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[str, ...]]  # the console's keys: forward, back, left, right
     profile: str         # -    a device profile file replacing the mapping keys it sets ("" = none)
     course_speed_mps: float     # m/s  the course source's cruise speed (teleop/operator/pilot.py)
     course_lookahead_m: float   # m    ... its look-ahead distance,
@@ -210,7 +211,7 @@ class Scenario:
         (a relative path is the scenario file's neighbour)."""
         op = self.operator
         m = mapping(op.axes, op.invert, op.deadzone, op.expo, op.scale, op.enable_button, op.v_max,
-                    self.coupling.k_g, f"{self.source}: [operator]")
+                    self.coupling.k_g, op.keys, f"{self.source}: [operator]")
         return with_profile(m, Path(self.source).parent / op.profile) if op.profile else m
 
     def hand(self) -> HandParams:

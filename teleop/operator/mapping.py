@@ -15,11 +15,16 @@ scenario's largest velocity command [m/s, rad/s], once the device has settled at
 is odd and nondecreasing in a, so the whole map is: the robot never goes backward for a push
 forward, and the two sides of the stick are mirror images.
 
+The console's keyboard stands in for a stick (`Keys`): each of its four actions (forward, back,
+left, right) is bound to keys, named by their KeyboardEvent.code ("KeyW", "ArrowUp"), and a held
+key deflects the drive or turn channel fully, as a stick at its stop would.
+
 The settings come from the scenario's [operator] table or from a device profile file (TOML with
 the same keys, `profile = "FILE"`), which replaces the table's mapping keys it names.
 """
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -28,8 +33,40 @@ from teleop.kernels.jit import kernel
 from teleop.operator import OperatorError
 
 CHANNELS = ("drive", "turn")
-# The keys a device profile may set: each a pair [drive, turn], but enable_button.
-PROFILE_KEYS = ("axes", "invert", "deadzone", "expo", "scale", "enable_button")
+# The keys a device profile may set: each a pair [drive, turn], but enable_button and keys.
+PROFILE_KEYS = ("axes", "invert", "deadzone", "expo", "scale", "enable_button", "keys")
+ACTIONS = ("forward", "back", "left", "right")   # the order of [operator] keys
+# A KeyboardEvent.code: letters and digits ("KeyW", "ArrowUp", "Numpad8"). Tab and Escape are the
+# page's own (moving the focus, cancelling a rebinding).
+_CODE = re.compile(r"[A-Za-z][A-Za-z0-9]{0,31}")
+_RESERVED = ("Tab", "Escape")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The console's keys: for each action (ACTIONS), the KeyboardEvent.code values bound to it."""
+
+    forward: tuple[str, ...]
+    back: tuple[str, ...]
+    left: tuple[str, ...]
+    right: tuple[str, ...]
+
+    def check(self, where: str) -> None:
+        seen: dict[str, str] = {}
+        for action in ACTIONS:
+            codes = getattr(self, action)
+            if not codes:
+                raise OperatorError(f"{where}: keys: no key for {action}")
+            for code in codes:
+                if not isinstance(code, str) or not _CODE.fullmatch(code) or code in _RESERVED:
+                    raise OperatorError(f"{where}: keys: {code!r} ({action}) is not a key's KeyboardEvent.code such "
+                                        "as KeyW or ArrowUp (Tab and Escape are the page's own)")
+                if code in seen:
+                    raise OperatorError(f"{where}: keys: {code} is bound to both {seen[code]} and {action}")
+                seen[code] = action
+
+    def as_dict(self) -> dict[str, list[str]]:
+        return {action: list(getattr(self, action)) for action in ACTIONS}
 
 
 @kernel(inline="always")
@@ -82,10 +119,12 @@ class Mapping:
     enable_button: int       # -  index of the button held as the enable (dead-man)
     v_max: tuple[float, float]   # m/s, rad/s  full deflection's velocity command
     k_g: float               # (m/s)/rad  the coupling's scale, [coupling] k_g
+    keys: Keys               # -  the console's keyboard
 
     def check(self, where: str) -> None:
         self.drive.check(f"{where} drive")
         self.turn.check(f"{where} turn")
+        self.keys.check(where)
         if self.enable_button < 0:
             raise OperatorError(f"{where}: enable_button must be ≥ 0, got {self.enable_button}")
         if not all(v > 0 for v in self.v_max):
@@ -110,13 +149,22 @@ class Mapping:
         return self.enable_button < len(buttons) and bool(buttons[self.enable_button])
 
 
-def mapping(axes, invert, deadzone, expo, scale, enable_button, v_max, k_g, where: str) -> Mapping:
-    """A checked Mapping from a pair [drive, turn] per [operator] key (axes, invert, deadzone, ...)."""
+def mapping(axes, invert, deadzone, expo, scale, enable_button, v_max, k_g, keys, where: str) -> Mapping:
+    """A checked Mapping from a pair [drive, turn] per [operator] key (axes, invert, deadzone, ...)
+    and the keys of the four ACTIONS, in order."""
     shapes = [AxisShape(int(axes[i]), bool(invert[i]), float(deadzone[i]), float(expo[i]), float(scale[i]))
               for i in range(2)]
-    m = Mapping(shapes[0], shapes[1], int(enable_button), (float(v_max[0]), float(v_max[1])), float(k_g))
+    m = Mapping(shapes[0], shapes[1], int(enable_button), (float(v_max[0]), float(v_max[1])), float(k_g),
+                Keys(*(tuple(k) for k in keys)))
     m.check(where)
     return m
+
+
+def _keys(value, where: str) -> Keys:
+    """[forward, back, left, right], each a list of KeyboardEvent.code strings."""
+    if not (isinstance(value, list) and len(value) == len(ACTIONS) and all(isinstance(k, list) for k in value)):
+        raise OperatorError(f"{where}: keys must be four lists of keys [forward, back, left, right], got {value!r}")
+    return Keys(*(tuple(k) for k in value))
 
 
 def _pair(data: dict, key: str, kind: type, where: str) -> list:
@@ -160,6 +208,7 @@ def with_profile(m: Mapping, path: str | Path) -> Mapping:
     enable = data.get("enable_button", m.enable_button)
     if isinstance(enable, bool) or not isinstance(enable, int):
         raise OperatorError(f"{path}: enable_button must be an integer, got {enable!r}")
-    out = replace(m, enable_button=enable, **shapes)
+    keys = _keys(data["keys"], str(path)) if "keys" in data else m.keys
+    out = replace(m, enable_button=enable, keys=keys, **shapes)
     out.check(str(path))
     return out

@@ -60,6 +60,14 @@ def test_the_deadzone_edge_is_zero_and_the_stop_is_the_scale(s):
     assert s.shape(1.0) == pytest.approx(-s.scale if s.invert else s.scale, rel=1e-12)
 
 
+def test_the_scenario_s_keys_are_the_paper_s_and_a_bad_one_names_the_table(paper):
+    keys = paper.operator_mapping().keys
+    assert (keys.forward, keys.back, keys.left, keys.right) == (("KeyW", "ArrowUp"), ("KeyS", "ArrowDown"),
+                                                                ("KeyA", "ArrowLeft"), ("KeyD", "ArrowRight"))
+    with pytest.raises(OperatorError, match=r"\[operator\]: keys: ArrowUp is bound to both forward and left"):
+        scenario.load(SCENARIOS / "paper.toml", ['operator.keys=[["ArrowUp"], ["KeyS"], ["ArrowUp"], ["KeyD"]]'])
+
+
 def test_bad_settings_name_the_key(paper, tmp_path):
     with pytest.raises(OperatorError, match=r"\[operator\] drive: deadzone must be in \[0, 1\), got 1.0"):
         scenario.load(SCENARIOS / "paper.toml", ["operator.deadzone=[1.0, 0.1]"])
@@ -71,9 +79,11 @@ def test_bad_settings_name_the_key(paper, tmp_path):
 
 def test_a_profile_replaces_the_keys_it_names(paper, tmp_path):
     profile = tmp_path / "pad.toml"
-    profile.write_text("axes = [3, 2]\ninvert = [false, true]\nenable_button = 7\n")
+    profile.write_text('axes = [3, 2]\ninvert = [false, true]\nenable_button = 7\n'
+                       'keys = [["KeyI"], ["KeyK"], ["KeyJ", "Numpad4"], ["KeyL"]]\n')
     m = with_profile(paper.operator_mapping(), profile)
     assert (m.drive.axis, m.turn.axis, m.drive.invert, m.enable_button) == (3, 2, False, 7)
+    assert m.keys.as_dict() == {"forward": ["KeyI"], "back": ["KeyK"], "left": ["KeyJ", "Numpad4"], "right": ["KeyL"]}
     assert m.drive.deadzone == paper.operator.deadzone[0]                # not named: kept
     # Relative to the scenario file that names it.
     scenario_file = tmp_path / "mine.toml"
@@ -87,6 +97,11 @@ def test_a_profile_replaces_the_keys_it_names(paper, tmp_path):
     ("rumble = 1\n", r"pad.toml: unknown key 'rumble'"),
     ("scale = [0.0, 1.0]\n", r"pad.toml drive: scale must be in \(0, 1\], got 0.0"),
     ("axes = [", r"pad.toml: not valid TOML"),
+    ('keys = [["KeyW"], ["KeyS"], ["KeyA"]]\n', r"pad.toml: keys must be four lists of keys \[forward, back, left, right\]"),
+    ('keys = [["KeyW"], ["KeyW"], ["KeyA"], ["KeyD"]]\n', r"pad.toml: keys: KeyW is bound to both forward and back"),
+    ('keys = [["KeyW"], [], ["KeyA"], ["KeyD"]]\n', r"pad.toml: keys: no key for back"),
+    ('keys = [["KeyW"], ["Tab"], ["KeyA"], ["KeyD"]]\n', r"pad.toml: keys: 'Tab' \(back\) is not a key's KeyboardEvent.code"),
+    ('keys = [["KeyW"], ["w s"], ["KeyA"], ["KeyD"]]\n', r"pad.toml: keys: 'w s' \(back\) is not a key's"),
 ])
 def test_a_bad_profile_is_one_line_naming_the_file_and_key(paper, tmp_path, text, message):
     (tmp_path / "pad.toml").write_text(text)
