@@ -10,22 +10,31 @@ Gamepad API gives too, so one [operator] mapping serves both:
              6 BTN_TL2, 7 BTN_TR2, 8 BTN_SELECT, 9 BTN_START, 10 BTN_THUMBL, 11 BTN_THUMBR,
              12-15 the d-pad (up, down, left, right, from ABS_HAT0X/Y), 16 BTN_MODE
 
-A sample is complete at each SYN_REPORT (the kernel's end of one report). The reader thread keeps
-only the newest; an unplugged device ends the thread, so the samples stop and the input timeout
-takes the hands off. The device renders no force feedback from here.
+A sample is complete at each SYN_REPORT (the kernel's end of one report), stamped with the
+kernel's time of the report for the input latency. The reader thread keeps only the newest; an
+unplugged device ends the thread, so the samples stop and the input timeout takes the hands off.
+
+A device with force feedback (EV_FF with FF_RUMBLE) rumbles the pattern of
+teleop/operator/feedback.py: a long full rumble at a safe stop, a short weak one when the link
+comes back, else in proportion to the arm's torque. One rumble effect is uploaded, then modified
+and played again by a thread of its own every FF_PERIOD_S from the leader's newest status (the
+tick only swaps a reference: no ioctl on its path); close erases it.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from teleop.operator import OperatorError
+from teleop.operator.feedback import Rumble
 from teleop.operator.safety import Sample
 
-EV_SYN, EV_KEY, EV_ABS, SYN_REPORT = 0, 1, 3, 0
+EV_SYN, EV_KEY, EV_ABS, EV_FF, SYN_REPORT, FF_RUMBLE = 0, 1, 3, 0x15, 0, 0x50
+FF_PERIOD_S = 0.05
 ABS_X, ABS_Y, ABS_RX, ABS_RY, ABS_HAT0X, ABS_HAT0Y = 0, 1, 3, 4, 16, 17
 AXES = (ABS_X, ABS_Y, ABS_RX, ABS_RY)
 # X and Y by the codes pads emit for them (0x133 BTN_X, 0x134 BTN_Y; newer headers name them
@@ -45,8 +54,9 @@ class PadState:
     axes: list[float] = field(default_factory=lambda: [0.0] * len(AXES))
     buttons: list[bool] = field(default_factory=lambda: [False] * N_BUTTONS)
 
-    def apply(self, t_s: float, type_: int, code: int, value: int) -> Sample | None:
-        """One event; at a SYN_REPORT, the sample it completes, stamped t_s."""
+    def apply(self, t_s: float, type_: int, code: int, value: int, wall_ms: float = math.nan) -> Sample | None:
+        """One event; at a SYN_REPORT, the sample it completes, stamped t_s (wall_ms: the
+        report's time on the wall clock)."""
         if type_ == EV_ABS and code in AXES and code in self.ranges:
             lo, hi = self.ranges[code]
             self.axes[AXES.index(code)] = min(1.0, max(-1.0, 2.0 * (value - lo) / (hi - lo) - 1.0))
@@ -58,14 +68,15 @@ class PadState:
         elif type_ == EV_SYN and code == SYN_REPORT:
             buttons = tuple(self.buttons)
             return Sample(t_s, tuple(self.axes), buttons, buttons[self.enable_button]
-                          if self.enable_button < N_BUTTONS else False)
+                          if self.enable_button < N_BUTTONS else False, wall_ms)
         return None
 
 
 class EvdevSource:
-    """The device at `path` ("auto": found), read on a thread of its own."""
+    """The device at `path` ("auto": found), read on a thread of its own; rumbled on another
+    if it has FF_RUMBLE. tau_max: the arm's clamp [N m], the rumble's full scale."""
 
-    def __init__(self, path: str, enable_button: int):
+    def __init__(self, path: str, enable_button: int, tau_max: float):
         try:
             import evdev   # here: the one module that speaks evdev, loaded only for a device source
         except ImportError:
@@ -84,32 +95,70 @@ class EvdevSource:
             raise OperatorError(f"device:{path}: {self.path} ({self.device.name}) has no stick (ABS_X, ABS_Y)")
         self.pad = PadState(ranges, enable_button)
         self.newest: Sample | None = None
-        self.thread: threading.Thread | None = None
+        self.status: dict | None = None
+        self.rumbles = FF_RUMBLE in caps.get(EV_FF, [])
+        self.rumble = Rumble(tau_max)
+        self.effect_id = -1      # the uploaded rumble effect (-1: none yet)
+        self.played: list[tuple[float, float, int]] = []   # every effect played, in order
+        self.stopping = threading.Event()
+        self.threads: list[threading.Thread] = []
 
     def start(self, clock: Callable[[], float]) -> None:
         def read():
             try:
                 for ev in self.device.read_loop():
-                    sample = self.pad.apply(clock(), ev.type, ev.code, ev.value)
+                    sample = self.pad.apply(clock(), ev.type, ev.code, ev.value, ev.timestamp() * 1e3)
                     if sample is not None:
                         self.newest = sample
             except OSError:   # unplugged, or closed by close(): no more samples
                 pass
 
-        self.thread = threading.Thread(target=read, name="operator-device", daemon=True)
-        self.thread.start()
+        def feel():
+            try:
+                while not self.stopping.wait(FF_PERIOD_S):
+                    status = self.status
+                    if status is not None:
+                        effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"])
+                        if effect is not None:
+                            self._play(*effect)
+            except OSError:   # unplugged: no more rumble
+                pass
+
+        self.threads = [threading.Thread(target=read, name="operator-device", daemon=True)]
+        if self.rumbles:
+            self.threads.append(threading.Thread(target=feel, name="operator-rumble", daemon=True))
+        for t in self.threads:
+            t.start()
+
+    def _play(self, strong: float, weak: float, duration_ms: int) -> None:
+        """Upload the rumble (the one effect, modified in place after the first) and play it."""
+        ff = self._evdev.ff
+        rumble = ff.Rumble(strong_magnitude=round(strong * 0xFFFF), weak_magnitude=round(weak * 0xFFFF))
+        effect = ff.Effect(FF_RUMBLE, self.effect_id, 0, ff.Trigger(0, 0), ff.Replay(duration_ms, 0),
+                           ff.EffectType(ff_rumble_effect=rumble))
+        self.effect_id = self.device.upload_effect(effect)
+        self.device.write(EV_FF, self.effect_id, 1)
+        self.played.append((strong, weak, duration_ms))
 
     def poll(self) -> Sample | None:
         sample, self.newest = self.newest, None
         return sample
 
     def show(self, status: dict) -> None:
-        pass   # no force feedback rendered on the device (module docstring)
+        self.status = status   # the rumble thread's to read
 
     def close(self) -> None:
+        self.stopping.set()
+        for t in self.threads[1:]:
+            t.join(timeout=1.0)
+        if self.effect_id >= 0:
+            try:
+                self.device.erase_effect(self.effect_id)
+            except OSError:
+                pass   # unplugged
         self.device.close()
-        if self.thread is not None:
-            self.thread.join(timeout=1.0)
+        for t in self.threads[:1]:
+            t.join(timeout=1.0)
 
 
 def _find_pad(evdev) -> str:
@@ -125,5 +174,6 @@ def _find_pad(evdev) -> str:
 
 
 def open_source(arg: str, sc, out_dir: Path) -> EvdevSource:
-    """The source of `device:ARG` for the run's Scenario sc (its mapping's enable button)."""
-    return EvdevSource(arg, sc.operator_mapping().enable_button)
+    """The source of `device:ARG` for the run's Scenario sc (its mapping's enable button, its
+    arm's clamp)."""
+    return EvdevSource(arg, sc.operator_mapping().enable_button, sc.operator.tau_max_Nm)

@@ -25,6 +25,7 @@ Times are seconds on the leader's clock (a source stamps its samples on it); the
 any clock that does not run backward.
 """
 
+import math
 from dataclasses import dataclass
 
 from teleop.operator import OperatorError
@@ -42,6 +43,9 @@ class Sample:
     axes: tuple[float, ...]        # -  the device's axes, each in [−1, 1]
     buttons: tuple[bool, ...]      # -  the device's buttons, held or not
     enable: bool                   # -  the enable (dead-man) held
+    # ms since the epoch: when the input was read, on the wall clock of the machine that read it
+    # (the page's, the device's kernel's); NaN where unknown. Only the input latency reads it.
+    wall_ms: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,17 @@
 """evdev input events through PadState and the mapping, on event streams recorded in tests/data
-(a line per event: [time_s, type, code, value], after a first line with the device's ranges)."""
+(a line per event: [time_s, type, code, value], after a first line with the device's ranges); a
+pad's force feedback through a stand-in device that records what it is told."""
 
 import json
 import math
+import threading
 from pathlib import Path
 
 import pytest
+import waits
 
 from teleop.config import scenario
-from teleop.operator import OperatorError, sources
+from teleop.operator import OperatorError, device, sources
 from teleop.operator.device import PadState
 from teleop.operator.safety import Safety, command
 
@@ -59,3 +62,58 @@ def test_a_device_source_needs_a_device():
     kind, arg = sources.kind_of("device:/dev/input/event99", "--operator")
     with pytest.raises(OperatorError, match=r"device:/dev/input/event99: cannot open /dev/input/event99"):
         kind.open(arg, scenario.load(ROOT / "scenarios" / "paper.toml"), ROOT)
+
+
+class FakePad:
+    """An evdev InputDevice stand-in: a pad with sticks, the shoulder buttons and FF_RUMBLE, whose
+    reads block until closed, and which records what is uploaded to it and played."""
+
+    name = "fake rumble pad"
+
+    def __init__(self, path):
+        from evdev import AbsInfo
+
+        self.path, self.closed = path, threading.Event()
+        self.absinfo = AbsInfo(0, -32768, 32767, 16, 128, 0)
+        self.uploaded, self.writes, self.erased = [], [], []
+
+    def capabilities(self, absinfo=True):
+        return {device.EV_ABS: [(code, self.absinfo) for code in device.AXES], device.EV_KEY: [device.BTN_TR],
+                device.EV_FF: [device.FF_RUMBLE]}
+
+    def read_loop(self):
+        self.closed.wait()
+        raise OSError("closed")
+        yield
+
+    def upload_effect(self, effect):
+        self.uploaded.append((effect.id, effect.type, effect.u.ff_rumble_effect.strong_magnitude,
+                              effect.u.ff_rumble_effect.weak_magnitude, effect.ff_replay.length))
+        return 3   # the kernel's id for it, kept for every later upload
+
+    def write(self, type_, code, value):
+        self.writes.append((type_, code, value))
+
+    def erase_effect(self, effect_id):
+        self.erased.append(effect_id)
+
+    def close(self):
+        self.closed.set()
+
+
+def test_a_rumble_pad_is_rumbled_at_a_stop_at_the_return_and_by_the_torque(monkeypatch):
+    import evdev
+
+    monkeypatch.setattr(evdev, "InputDevice", FakePad)
+    src = device.EvdevSource("/dev/input/event7", 5, 4.0)
+    src.start(lambda: 0.0)
+    pad = src.device
+    for t, link, tau in ((0.0, "ok", (2.0, 0.0)), (0.5, "safe_stop", (4.0, 0.0)), (2.0, "ok", (0.0, 0.0))):
+        src.show({"t_s": t, "link": link, "tau_h": tau})
+        n = len(pad.uploaded)
+        waits.until(lambda: len(pad.uploaded) > n, 5.0, f"an effect for {link}")
+    src.close()
+    (first_id, kind, *half), stop, back = pad.uploaded[:3]
+    assert first_id == -1 and kind == device.FF_RUMBLE and half == [32768, 32768, 120]   # a new effect, then modified
+    assert stop == (3, device.FF_RUMBLE, 0xFFFF, 0xFFFF, 600) and back == (3, device.FF_RUMBLE, 0, 32768, 200)
+    assert pad.writes[:3] == [(device.EV_FF, 3, 1)] * 3 and pad.erased == [3] and pad.closed.is_set()
