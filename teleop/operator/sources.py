@@ -7,7 +7,7 @@
     replay:RUN_DIR   the operator stream recorded by an earlier run (teleop/operator/stream.py):
                      the same q_d over the same ticks, through the same arm model
     console          the web console in the operator's browser (teleop/operator/console.py),
-    console:PORT     on a free port or PORT of 127.0.0.1
+    console:PORT     on a free port or PORT (of 127.0.0.1, or of the launch's --console-bind)
     device:auto      a Linux joystick or gamepad through evdev (teleop/operator/device.py), the
     device:PATH      first one found or /dev/input/eventN
 
@@ -60,7 +60,8 @@ class SourceKind:
     live: bool          # a person at the controls (a real-time launch only)
     # A live kind: its source for the argument after ':', the run's Scenario (its [operator]) and
     # the leader's run directory (where it may leave what the person needs: the console's URL).
-    open: Callable[[str, Any, Path], LiveSource] | None = None
+    open: Callable[..., LiveSource] | None = None
+    serves: bool = False   # a built-in that serves a page: open takes a console.Serving as well
 
 
 def builtin() -> dict[str, SourceKind]:
@@ -73,7 +74,8 @@ def builtin() -> dict[str, SourceKind]:
         SourceKind("replay", "replay:RUN_DIR, the operator stream an earlier run recorded, the same q_d tick by tick",
                    False),
         SourceKind("console", "console or console:PORT, the web console: keyboard, pointer stick, gamepad (a "
-                   "browser on this machine)", True, console.open_source),
+                   "browser on this machine, or elsewhere with launch --console-bind)", True, console.open_source,
+                   serves=True),
         SourceKind("device", "device:auto or device:/dev/input/eventN, a Linux joystick or gamepad (evdev)", True,
                    device.open_source),
     )}

@@ -11,6 +11,7 @@
 | reason      | string        | -    | why (safety.REASONS)                                     |
 | q_d1, q_d2  | float64       | rad  | the intended device position applied over the tick       |
 | tau_h1, tau_h2 | float64    | N m  | the arm's torque at the tick's start                     |
+| latency_ms  | float64       | ms   | input latency: from the input's reading (the page's event, the device's report) to this tick, which took it; NaN at a tick that took no new input |
 
 `replay_rows` turns a stream back into the leader's q_d rows (leader_site/site.py): the same
 q_d over the same ticks, so the same hands drive a run with another scheme or link. Past the
@@ -27,21 +28,27 @@ from teleop.operator import OperatorError
 from teleop.operator.safety import Hands
 
 FILE_NAME = "operator.parquet"
+BLOCK = 1000    # ticks handed to the writer's sink at a time
 SCHEMA = pa.schema([
     ("t_s", pa.float64()), ("input_t_s", pa.float64()), ("axes", pa.list_(pa.float64())),
     ("buttons", pa.list_(pa.bool_())), ("enable", pa.bool_()), ("engaged", pa.bool_()), ("reason", pa.string()),
     ("q_d1", pa.float64()), ("q_d2", pa.float64()), ("tau_h1", pa.float64()), ("tau_h2", pa.float64()),
+    ("latency_ms", pa.float64()),
 ])
 
 
 class StreamWriter:
-    """Collects the ticks of a run in memory (10⁵ ticks: a few MB) and writes them on close."""
+    """Collects the ticks of a run in memory (10⁵ ticks: a few MB) and writes them on close.
+    sink(rows, start, stop), if set, is handed each BLOCK of ticks once added, and the rest at
+    close: the columns (lists that only grow) and the range (the run's recording, which converts
+    them later, at a tick of its own: teleop/recording/sitelog.py)."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self.rows: dict[str, list] = {name: [] for name in SCHEMA.names}
+        self.sink = None
 
-    def add(self, t_s: float, hands: Hands, q_d, tau_h) -> None:
+    def add(self, t_s: float, hands: Hands, q_d, tau_h, latency_ms: float = np.nan) -> None:
         s, r = hands.sample, self.rows
         r["t_s"].append(t_s)
         r["input_t_s"].append(np.nan if s is None else s.t_s)
@@ -54,8 +61,15 @@ class StreamWriter:
         r["q_d2"].append(q_d[1])
         r["tau_h1"].append(tau_h[0])
         r["tau_h2"].append(tau_h[1])
+        r["latency_ms"].append(latency_ms)
+        n = len(r["t_s"])
+        if self.sink is not None and n % BLOCK == 0:
+            self.sink(r, n - BLOCK, n)
 
     def close(self) -> None:
+        n = len(self.rows["t_s"])
+        if self.sink is not None and n % BLOCK:
+            self.sink(self.rows, n - n % BLOCK, n)
         pq.write_table(pa.table(self.rows, schema=SCHEMA), self.path)
 
 

@@ -31,6 +31,7 @@ class SiteConfig:
     rerun: RerunSink = RerunSink()  # where the Rerun recording goes (teleop/recording/sink.py)
     rt_priority: int | None = None  # SCHED_FIFO priority (teleop/net/pacing.py); None: the normal scheduler
     record: str = "full"           # the record level (teleop/results/record.py): what the recording holds
+    console_bind: str = "127.0.0.1"  # the leader: where the operator's console listens (teleop/operator/console.py)
 
 
 

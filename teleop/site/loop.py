@@ -33,7 +33,7 @@ from teleop.link import supervision as sv
 from teleop.net import flags, pacing, process, security, transport, wire
 from teleop.net.clock import RunClock
 from teleop.net.keys import Keys
-from teleop.operator import live
+from teleop.operator import console, live, sources
 from teleop.recording import add_rerun_args
 from teleop.results import record, trajectory
 from teleop.site.course import CourseView
@@ -42,6 +42,10 @@ from teleop.site.outputs import FLUSH_ROWS, Counters, Outputs
 from teleop.site.ports import Liveness, Ports, agree_start, join, overflows, say_done, session_config
 from teleop.site.receiver import Receiver
 from teleop.site.sites import Follower, Leader, Site
+
+# The follower's own report (Follower.truth) goes this often on its status key when the run has a
+# live operator: the console's d2 and the experimenter's ghost, at about the page's redraw rate.
+REPORT_HZ = 20.0
 
 def _warm_up(site, rs, prof) -> None:
     """Load (or compile) the kernels before joining, on copies: a cold first tick must not look
@@ -85,15 +89,19 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
     hands = site.hands
     if hands is not None:
         hands.start(lambda: (time.perf_counter_ns() - mono0) * 1e-9)
+        liveness.reports = hands.report
+    # The follower reports to the live operator's console (0: no report).
+    report_every = round(1e9 / (REPORT_HZ * period_ns)) if cfg.site == "follower" and _live(rs.scenario) else 0
     for j in range(rs.n_ticks):
         t_ns = j * period_ns
         t0 = exchange.tick_time(j, period_ns)
         if realtime:   # wait for t_j's deadline; its lateness recorded
             timing.row()[0] = pacing.pace(mono0 + t_ns)
             timing.commit()
-        if hands is not None:   # the live operator's input for t_j, told the link's state
-            state = int(sv.link_state(site.sup))
-            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used)
+        if hands is not None:   # the live operator's input for t_j, told the link's state and d1's age
+            state, held_ns = int(sv.link_state(site.sup)), receiver.held_t_ns
+            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used,
+                       (t_ns - held_ns) * 1e-9 if held_ns >= 0 else np.nan)
         # 1. send the state at t_j
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, now(), b[0], b[1], b[2], b[3], None, 0, False,
@@ -105,11 +113,14 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
         held_t_ns = receiver.held_t_ns
         # 3. supervise and integrate to t_{j+1}: the row of t_j and the next state written
         row = recorder.row()
-        site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof,
-                  (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, receiver.due, used, ev, row, body)
+        age = (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan
+        site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof, age, receiver.due,
+                  used, ev, row, body)
         if ev[0]:
             events.add(t0, ev)
         recorder.commit()
+        if report_every and j % report_every == 0:
+            status.put(wire.encode_obj(site.truth(t0, age)))
         if j % 1000 == 0:
             # The epoch too: a restarted proxy learns the run's clock from it (netem/proxy.py).
             status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "start_wall_ns": start_wall_ns}))
@@ -124,7 +135,7 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
     link_setup = system.link(rs)
     site = Leader(rs) if cfg.site == "leader" else Follower(rs)
     if cfg.site == "leader":
-        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out,
+        site.hands = live.open_for(sc, site.setup.operator_rows, cfg.out, _serving(cfg),
                                    CourseView(sc) if sc.task.active else None)
     prof = link_setup.delay(site.inbound).compiled()
     security.warn_if_insecure(cfg.site, cfg.secure is None)   # the input is valid: the run will start
@@ -161,6 +172,20 @@ def run(cfg: SiteConfig, scheduling: str = "normal") -> int:
 
 
 
+def _live(sc) -> bool:
+    """Whether the run's operator source is a live one (a person at the leader)."""
+    return sources.kind_of(sc.operator.source, f"{sc.source}: [operator] source")[0].live
+
+
+def _serving(cfg: SiteConfig) -> console.Serving:
+    """Where the leader's console listens: cfg.console_bind, over TLS with the leader's certificate
+    of the run when that is not loopback and the run is secured."""
+    if cfg.console_bind in ("127.0.0.1", "::1") or cfg.secure is None:
+        return console.Serving(cfg.console_bind)
+    files = security.TlsFiles.in_dir(cfg.secure, "leader")
+    return console.Serving(cfg.console_bind, files.cert, files.key)
+
+
 def add_site_args(p) -> None:
     """The flags every site program takes: the run's (teleop/net/flags.py), then a site's own:
     --direct, the Rerun sink and the record level."""
@@ -173,12 +198,16 @@ def add_site_args(p) -> None:
 def site_main(site: str, argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog=f"python -m {site}_site", description=f"The {site} site process.")
     add_site_args(p)
+    if site == "leader":
+        p.add_argument("--console-bind", default="127.0.0.1", metavar="ADDR",
+                       help="the operator's console listens on this address of the machine (default 127.0.0.1; "
+                            "another is served over TLS with this site's certificate)")
     a = p.parse_args(argv)
     try:
         cfg = SiteConfig(site, a.scenario, tuple(a.overrides), a.case, a.scheme, a.seed, a.duration,
                          a.run_id, tuple(a.connect) or (transport.DEFAULT_ENDPOINT,),
                          tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.clock, a.direct, a.out, a.secure,
-                         a.rerun, a.rt_priority, record.level(a.record))
+                         a.rerun, a.rt_priority, record.level(a.record), getattr(a, "console_bind", "127.0.0.1"))
         Keys(cfg.run_id)
         security.secured(cfg.secure, site)
         if cfg.direct and site == "leader":

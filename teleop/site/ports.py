@@ -77,12 +77,13 @@ class Liveness:
         self.ports, self.realtime = ports, realtime
         self.peer_done = False
         self.present_ns = 0
+        self.reports = None   # reports(obj): the peer's reports of kind "truth" (the leader's live operator)
 
     def alive(self, t_ns: int) -> bool:
         if not self.realtime:
             return True
         ports = self.ports
-        self.peer_done = self.peer_done or _said_done(ports.peer_status)
+        self.peer_done = _said_done(ports.peer_status, self.reports) or self.peer_done
         if self.peer_done or ports.needed <= ports.presence.names():
             self.present_ns = t_ns
         # Gone = absent for GONE_AFTER_NS and without a goodbye: the goodbye and the token's end
@@ -131,14 +132,20 @@ def _heard(proxy_status, site: str) -> bool:
     return False
 
 
-def _said_done(peer_status) -> bool:
+def _said_done(peer_status, reports=None) -> bool:
+    """Whether the peer's status reports, drained, hold its done; each of kind "truth" goes to
+    reports(obj) as well, if given."""
+    done = False
     for item in peer_status.drain():
         try:
-            if wire.decode_obj(item.payload).get("kind") == "done":
-                return True
+            obj = wire.decode_obj(item.payload)
         except wire.WireError:
             continue
-    return False
+        kind = obj.get("kind")
+        done = done or kind == "done"
+        if kind == "truth" and reports is not None:
+            reports(obj)
+    return done
 
 
 

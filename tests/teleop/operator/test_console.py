@@ -1,38 +1,40 @@
-"""The web console in a real browser (Debian's chromium, driven by Playwright): the keys, the
-stick and a gamepad drive; a release, a hidden page or a closed socket lets go; the token, the
-Origin and the one controlling page hold. The leader here is the console's LiveOperator ticked
-at 1 kHz by a thread of the test, on a device state and a delivered velocity the test sets."""
+"""The web console in a real browser (Debian's chromium, driven by Playwright): the keys (the
+scenario's and the page's own), the stick and a gamepad drive; a release, a hidden page or a
+closed socket lets go; an input that waited past the timeout is never applied; a safe stop shows
+its banner and rumbles; the ghost reaches only the page that asks; the token, the Origin and the
+one controlling page hold. The leader here is the console's LiveOperator ticked at 1 kHz by a
+thread of the test, on a device state, a delivered velocity and a link the test sets. A real run
+driven from the page: test_console_run.py."""
 
+import asyncio
 import base64
 import http.client
+import json
 import math
-import re
 import socket
-import subprocess
-import sys
 import threading
 import time
 import urllib.error
 import urllib.request
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
-from playwright.sync_api import expect, sync_playwright
+from pages import shows
 
 import waits
 from teleop.config import scenario
-from teleop.operator import OperatorError, console, stream
+from teleop.operator import OperatorError, console
 from teleop.operator.live import LiveOperator
 from teleop.site.course import CourseView
 
 ROOT = Path(__file__).resolve().parents[3]
-CHROMIUM = "/usr/bin/chromium"
 # The input timeout of these tests: a browser on the shared two-core test host, loaded by the
 # suite, misses its frames for longer than the product's 0.1 s now and then.
 SC = scenario.load(ROOT / "scenarios" / "paper.toml", ["operator.timeout_s=0.3"])
 TIMEOUT_S = SC.operator.timeout_s
+FORWARD, LEFT = (1.0, 0.0), (0.0, math.pi / 2)   # q_d of full forward, of a full left turn
 
 
 class Leader:
@@ -52,7 +54,7 @@ class Leader:
 
     def _run(self):
         while self.running:
-            self.op.tick(self.op.clock(), self.link == "safe_stop", self.link, self.x, self.remote)
+            self.op.tick(self.op.clock(), self.link == "safe_stop", self.link, self.x, self.remote, 0.05)
             time.sleep(0.001)
 
     @property
@@ -84,71 +86,129 @@ def leader(tmp_path):
     lead.close()
 
 
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} missing: install Debian's chromium (apt-get install chromium)")
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--autoplay-policy=no-user-gesture-required"])
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def open_page(browser):
-    """A page of its own context on the console (closed after the test: an open page keeps drawing)."""
-    contexts = []
-
-    def open_(url, init_script=None):
-        contexts.append(browser.new_context())
-        page = contexts[-1].new_page()
-        if init_script:
-            page.add_init_script(init_script)
-        page.goto(url)
-        return page
-
-    yield open_
-    for c in contexts:
-        c.close()
-
-
-def _shows(page, element_id, prefix):
-    """Wait until the element's text starts with prefix (a selector: the page's policy forbids eval)."""
-    expect(page.locator(f"#{element_id}")).to_have_text(re.compile("^" + re.escape(prefix)), timeout=10_000)
+def _controls(page):
+    page.wait_for_selector("text=You control the robot.")
+    waits.until(lambda: page.is_visible("#keys-rows"), 5.0, "the keys drawn")
 
 
 def test_hold_w_drives_forward_and_release_lets_go_at_once(open_page, leader):
     page = open_page(leader.source.url)
-    page.wait_for_selector("text=You control the robot.")
+    _controls(page)
     waits.until(lambda: leader.reason == "released", 5.0, "the page's first input (nothing held)")
     page.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "W held: full forward")
-    page.keyboard.down("KeyA")
-    waits.until(lambda: leader.q_d[1] == pytest.approx(math.pi / 2), 5.0, "A too: a full left turn")
-    page.keyboard.up("KeyA")
+    waits.until(lambda: leader.q_d == FORWARD, 5.0, "W held: full forward")
+    page.keyboard.down("ArrowLeft")
+    waits.until(lambda: leader.q_d == (1.0, pytest.approx(math.pi / 2)), 5.0, "← too: a full left turn")
+    page.keyboard.up("ArrowLeft")
     page.keyboard.up("KeyW")
     released = time.monotonic()
     waits.until(lambda: leader.q_d == (0.0, 0.0) and leader.reason == "released", 5.0, "W released")
     assert time.monotonic() - released < 0.5
-    _shows(page, "hands", "off")
+    shows(page, "hands", "off")
+    shows(page, "d1", "50 ms")   # the age of the follower's sample the leader holds (the Leader's 0.05 s)
+
+
+def test_the_stick_dragged_forward_drives_and_let_go_stops(open_page, leader):
+    page = open_page(leader.source.url)
+    _controls(page)
+    waits.until(lambda: leader.reason == "released", 5.0, "the page's first input (nothing held)")
+    box = page.locator("#stick").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx, box["y"] - 20, steps=5)   # past the top: the stick at its stop, forward
+    waits.until(lambda: leader.q_d == (1.0, pytest.approx(0.0, abs=1e-9)), 5.0, "the stick pushed forward")
+    page.mouse.up()
+    waits.until(lambda: leader.q_d == (0.0, 0.0) and leader.reason == "released", 5.0, "the stick let go")
+
+
+def test_the_scenario_s_keys_and_the_page_s_own_drive_and_the_page_s_persist(open_page, tmp_path):
+    sc = scenario.load(ROOT / "scenarios" / "paper.toml",
+                       ["operator.timeout_s=0.3", 'operator.keys=[["KeyI"], ["KeyK"], ["KeyJ"], ["KeyL"]]'])
+    lead = Leader(tmp_path, sc)
+    try:
+        page = open_page(lead.source.url)
+        _controls(page)
+        shows(page, "keys-whose", "(the scenario's)")
+        shows(page, "keys-forward", "I")
+        waits.until(lambda: lead.reason == "released", 5.0, "the page's first input")
+        n = lead.ticks()
+        page.keyboard.down("KeyW")                         # not bound here: no enable, nothing moves
+        assert not any(lead.engaged_since(n))
+        page.keyboard.up("KeyW")
+        page.keyboard.down("KeyJ")
+        waits.until(lambda: lead.q_d == LEFT, 5.0, "J: the scenario's left")
+        page.keyboard.up("KeyJ")
+        # Rebound on the page, from the keyboard: the button focused, Enter, then the new key.
+        page.focus("#rebind-forward")
+        page.keyboard.press("Enter")
+        shows(page, "keys-note", "press the key for forward")
+        page.keyboard.press("KeyU")
+        shows(page, "keys-forward", "U")
+        shows(page, "keys-whose", "(this browser's)")
+        page.reload()                                      # kept in this browser for the console's address
+        _controls(page)
+        shows(page, "keys-forward", "U")
+        waits.until(lambda: lead.reason == "released", 5.0, "the reloaded page's first input")
+        page.keyboard.down("KeyU")
+        waits.until(lambda: lead.q_d == FORWARD, 5.0, "U: the page's forward")
+        page.keyboard.up("KeyU")
+        page.click("#keys-reset")
+        shows(page, "keys-forward", "I")
+        shows(page, "keys-whose", "(the scenario's)")
+    finally:
+        lead.close()
 
 
 def test_a_hidden_page_and_a_closed_socket_take_the_hands_off(open_page, leader):
     page = open_page(leader.source.url)
     waits.until(lambda: leader.reason == "released", 10.0, "the page's first input")
     page.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "W held")
+    waits.until(lambda: leader.q_d == FORWARD, 5.0, "W held")
     page.evaluate("Object.defineProperty(document, 'hidden', {value: true, configurable: true});"
                   "document.dispatchEvent(new Event('visibilitychange'))")
     waits.until(lambda: leader.q_d == (0.0, 0.0), 5.0, "the page hidden")
     page.evaluate("Object.defineProperty(document, 'hidden', {value: false, configurable: true})")
     page.keyboard.up("KeyW")
     page.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "visible again, W pressed anew")
+    waits.until(lambda: leader.q_d == FORWARD, 5.0, "visible again, W pressed anew")
     page.close()   # W still held: the socket closes, the input stops
     closed = time.monotonic()
     waits.until(lambda: leader.reason == "timeout", 5.0, "the socket closed")
     assert leader.q_d == (0.0, 0.0) and time.monotonic() - closed < TIMEOUT_S + 1.0
+
+
+def test_an_input_that_waited_longer_than_the_timeout_is_never_applied(leader):
+    """A controlling client whose inputs are sent with their page time: fresh ones establish the
+    transit; a press that waited 0.5 s on the way (a queued burst) is older than the timeout and
+    moves nothing; a fresh press after a release drives."""
+    from aiohttp import ClientSession
+
+    async def client():
+        origin = f"http://127.0.0.1:{leader.source.port}"
+        async with ClientSession() as s, s.ws_connect(f"{origin}/ws?token={leader.source.token}",
+                                                       origin=origin) as ws:
+            assert json.loads((await ws.receive()).data)["role"] == "control"
+
+            async def send(enable, age_s=0.0, n=20):
+                for _ in range(n):
+                    await ws.send_str(json.dumps({"kind": "input", "axes": [0.0, -1.0], "enable": enable,
+                                                  "t_ms": time.time() * 1e3 - age_s * 1e3}))
+                    await asyncio.sleep(0.005)
+
+            await send(False)
+            start = leader.ticks()
+            await send(True, age_s=0.5, n=60)                # 0.3 s of a burst, each 0.5 s old
+            late = await asyncio.to_thread(leader.engaged_since, start, 300)
+            await send(False)
+            await send(True)
+            await asyncio.to_thread(waits.until, lambda: leader.q_d == FORWARD, 5.0, "a fresh press")
+            return late
+
+    with ThreadPoolExecutor(1) as pool:   # a loop of its own: Playwright's holds this thread's
+        late = pool.submit(asyncio.run, client()).result()
+    assert not any(late)
+    assert leader.reason == "engaged"
 
 
 PAD = """
@@ -157,7 +217,8 @@ const pad = { id: "scripted pad", index: 0, connected: true, mapping: "standard"
   axes: [1.0, 0.0, 0.0, 0.0],
   buttons: Array.from({length: 17}, (_, i) => ({pressed: i === 5, touched: i === 5, value: i === 5 ? 1 : 0})),
   vibrationActuator: { type: "dual-rumble",
-    playEffect: (kind, p) => { window.__rumbles.push([kind, p.strongMagnitude, p.weakMagnitude]); return Promise.resolve("complete"); } } };
+    playEffect: (kind, p) => { window.__rumbles.push([kind, p.strongMagnitude, p.weakMagnitude, p.duration]);
+                               return Promise.resolve("complete"); } } };
 navigator.getGamepads = () => [pad, null, null, null];
 window.__pad = pad;
 """
@@ -173,7 +234,7 @@ def test_a_gamepad_turns_and_its_rumble_follows_the_arm_s_torque(open_page, lead
     waits.until(lambda: leader.q_d == (0.0, pytest.approx(-math.pi / 2)), 5.0, "full right on the left stick")
     # Before: the device 1.07 rad off neutral, the clamp's 4 N m (a full rumble); driving: half.
     rumbles = page.evaluate("window.__rumbles")
-    assert rumbles and all(r == ["dual-rumble", 1, 1] for r in rumbles[:2])
+    assert rumbles and all(r == ["dual-rumble", 1, 1, 120] for r in rumbles[:2])
     last = lambda: page.evaluate("window.__rumbles[window.__rumbles.length - 1]")
     waits.until(lambda: last()[1] == pytest.approx(0.5, abs=0.01), 5.0, "the rumble at half the clamp")
     assert last()[0] == "dual-rumble" and last()[2] == last()[1]
@@ -181,14 +242,18 @@ def test_a_gamepad_turns_and_its_rumble_follows_the_arm_s_torque(open_page, lead
     waits.until(lambda: leader.q_d == (0.0, 0.0), 5.0, "the shoulder button released")
 
 
-def test_a_safe_stop_shows_the_banner_and_holding_on_does_not_restart(open_page, leader):
-    page = open_page(leader.source.url)
+def test_a_safe_stop_shows_the_banner_rumbles_and_holding_on_does_not_restart(open_page, leader):
+    page = open_page(leader.source.url, PAD.replace("i === 5", "false"))   # a pad, its enable not held
     waits.until(lambda: leader.reason == "released", 10.0, "the page's first input")
     page.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "W held")
+    waits.until(lambda: leader.q_d == FORWARD, 5.0, "W held")
     leader.link = "safe_stop"
     page.wait_for_selector("#banner.stop", timeout=10_000)
     assert leader.q_d == (0.0, 0.0)
+    waits.until(lambda: ["dual-rumble", 1, 1, 600] in page.evaluate("window.__rumbles"), 5.0, "the stop's rumble")
+    leader.link = "recovering"
+    page.wait_for_selector("#banner.recover", timeout=10_000)
+    waits.until(lambda: ["dual-rumble", 0, 0.5, 200] in page.evaluate("window.__rumbles"), 5.0, "the return's rumble")
     leader.link = "ok"
     back = leader.ticks()
     page.wait_for_selector("#banner", state="hidden", timeout=10_000)
@@ -196,7 +261,7 @@ def test_a_safe_stop_shows_the_banner_and_holding_on_does_not_restart(open_page,
     page.keyboard.up("KeyW")
     waits.until(lambda: leader.reason == "released", 5.0, "W released")
     page.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "W pressed anew")
+    waits.until(lambda: leader.q_d == FORWARD, 5.0, "W pressed anew")
 
 
 def test_a_course_is_drawn_timed_and_its_contact_lights_and_rumbles(open_page, tmp_path):
@@ -208,34 +273,60 @@ def test_a_course_is_drawn_timed_and_its_contact_lights_and_rumbles(open_page, t
     lead = Leader(tmp_path, sc)
     try:
         page = open_page(lead.source.url, PAD)
-        page.wait_for_selector("text=You control the robot.")
-        _shows(page, "course", "0 of 1 passed; the timer starts at the first")
+        _controls(page)
+        shows(page, "course", "0 of 1 passed; the timer starts at the first")
         lead.remote[:] = [1.0, 0.0]
-        _shows(page, "contact", "touching an obstacle")
+        shows(page, "contact", "touching an obstacle")
         assert page.locator("#contact.on").count() == 1
-        assert ["dual-rumble", 1, 0.3] in page.evaluate("window.__rumbles")
-        _shows(page, "course", "goal in ")
+        assert ["dual-rumble", 1, 0.3, 250] in page.evaluate("window.__rumbles")
+        shows(page, "course", "goal in ")
         # the leader's clock from the gate to the goal: 1.5 m at 1 m/s a tick, the test's ticks slower than 1 kHz
         timed = lead.source.status["course"]
         assert page.locator("#course").text_content() == (
             f"goal in {timed['goal_s'] - timed['started_s']:.1f} s, 1 of 1 passed")
         assert timed["goal_s"] - timed["started_s"] >= 1.5
-        _shows(page, "contact", "clear")
+        shows(page, "contact", "clear")
     finally:
         lead.close()
 
 
-def test_a_second_page_is_a_viewer(open_page, leader):
-    first = open_page(leader.source.url)
-    first.wait_for_selector("text=You control the robot.")
-    second = open_page(leader.source.url)
-    second.wait_for_selector("text=Viewer: another page controls the robot.")
-    waits.until(lambda: leader.reason == "released", 10.0, "the controlling page's input")
-    pressed = leader.ticks()
-    second.keyboard.down("KeyW")
-    assert not any(leader.engaged_since(pressed, 300))    # the viewer's key moves nothing
-    first.keyboard.down("KeyW")
-    waits.until(lambda: leader.q_d == (1.0, 0.0), 5.0, "the controlling page's W")
+def test_the_ghost_reaches_only_a_page_that_asks_for_it_and_d2_reaches_every_page(open_page, leader):
+    leader.op.report({"kind": "truth", "t": 1.0, "pose": [0.5, 0.25, 0.1], "v": [0.2, 0.0], "d2": 0.123, "link": "ok"})
+    frames = []
+    page = open_page(leader.source.url)
+    page.on("websocket", lambda ws: ws.on("framereceived", lambda f: frames.append(json.loads(f))))
+    page.reload()
+    _controls(page)
+    shows(page, "d2", "123 ms")
+    statuses = lambda: [f for f in frames if f["kind"] == "status"]
+    waits.until(lambda: len(statuses()) > 3, 5.0, "statuses")
+    assert all(f["truth"] is None for f in statuses())
+    page.check("#ghost")
+    waits.until(lambda: statuses()[-1]["truth"] is not None, 5.0, "the ghost asked for")
+    assert statuses()[-1]["truth"] == {"pose": [0.5, 0.25, 0.1], "v": [0.2, 0.0], "link": "ok"}
+    page.uncheck("#ghost")
+    waits.until(lambda: statuses()[-1]["truth"] is None, 5.0, "the ghost switched off")
+
+
+def test_a_second_page_is_a_viewer_and_every_page_reports_its_redraws(open_page, tmp_path):
+    lead = Leader(tmp_path)
+    try:
+        first = open_page(lead.source.url)
+        first.wait_for_selector("text=You control the robot.")
+        second = open_page(lead.source.url)
+        second.wait_for_selector("text=Viewer: another page controls the robot.")
+        waits.until(lambda: lead.reason == "released", 10.0, "the controlling page's input")
+        pressed = lead.ticks()
+        second.keyboard.down("KeyW")
+        assert not any(lead.engaged_since(pressed, 300))    # the viewer's key moves nothing
+        first.keyboard.down("KeyW")
+        waits.until(lambda: lead.q_d == FORWARD, 5.0, "the controlling page's W")
+        waits.until(lambda: {"control", "viewer"} <= {r["role"] for r in lead.source.redraws}, 10.0,
+                    "both pages' redraw reports (one a second, after the first)")
+    finally:
+        lead.close()
+    info = json.loads((tmp_path / console.CONSOLE_FILE).read_text())
+    assert info["pages"] == 2 and all(r["hz"] > 0 for r in info["redraw"])
 
 
 def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(leader):
@@ -244,6 +335,7 @@ def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(leader):
         with pytest.raises(urllib.error.HTTPError) as e:
             urllib.request.urlopen(bad, timeout=5)
         assert e.value.code == 403, bad
+
     def upgrade(origin) -> int:
         """The status of a WebSocket upgrade of /ws with this Origin (101: accepted)."""
         conn = http.client.HTTPConnection("127.0.0.1", leader.source.port, timeout=5)
@@ -255,8 +347,8 @@ def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(leader):
         return status
 
     assert upgrade("http://evil.example") == 403
+    assert upgrade(f"https://127.0.0.1:{leader.source.port}") == 403   # the page is served on http
     assert upgrade(f"http://127.0.0.1:{leader.source.port}") == 101
-
 
 
 def test_a_port_in_use_is_one_line_naming_it(tmp_path):
@@ -268,38 +360,5 @@ def test_a_port_in_use_is_one_line_naming_it(tmp_path):
             console.open_source(str(port), SC, tmp_path)
     with pytest.raises(OperatorError, match="console:x: the port must be a number"):
         console.open_source("x", SC, tmp_path)
-
-
-FIGURE = ROOT / "docs" / "figures" / "console.png"
-
-
-def test_a_real_run_driven_from_the_page(open_page, tmp_path):
-    """A real-time launch with the console: W held 3 s drives the follower past 0.4 m/s, and
-    released, the follower falls below 0.2 m/s within 3 s; the page's screenshot goes to docs/."""
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "teleop.apps.cli", "launch", str(ROOT / "scenarios" / "test_b.toml"), "--case", "s0",
-           "--duration", "12", "--operator", "console", "--set", "operator.timeout_s=0.3", "--rerun", "off",
-           "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url_file = waits.until(lambda: next(iter(tmp_path.glob(".run.partial-*/leader/console.url")), None), 120.0,
-                               "the console's URL", procs=[proc])
-        page = open_page(url_file.read_text().strip())
-        page.wait_for_selector("text=You control the robot.", timeout=30_000)
-        _shows(page, "hands", "off (released)")
-        page.keyboard.down("KeyW")
-        _shows(page, "hands", "on")
-        page.wait_for_timeout(3000)   # the hold itself is the test's input: 3 s of W
-        page.screenshot(path=str(FIGURE))
-        page.keyboard.up("KeyW")
-        _, err = proc.communicate(timeout=120)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
-    ops = pq.read_table(out / "leader" / stream.FILE_NAME).to_pydict()
-    engaged = np.array(ops["engaged"])
-    first, last = np.flatnonzero(engaged)[[0, -1]]
-    v = np.load(out / "trajectory.npz")["v_s"][:, 0]
-    assert last - first > 2500, "W held about 3 s"
-    assert v[first:last + 1].max() > 0.4
-    assert np.abs(v[last + 3000:]).max() < 0.2 if last + 3000 < len(v) else False, "no 3 s left after the release"
+    with pytest.raises(OperatorError, match="--console-bind 0.0.0.0: .* not with --insecure"):
+        console.open_source("", SC, tmp_path, console.Serving("0.0.0.0"))
