@@ -216,7 +216,7 @@ def cmd_launch(args) -> int:
     started()   # it runs on (teleop.errors.started)
     m = launch(rs, args.scenario, overrides, args.clock, args.out, args.direct, args.force, args.run_id,
                secure=args.secure, rerun=args.rerun, rt_priority=args.rt_priority, insecure=args.insecure,
-               level=args.record)
+               level=args.record, console_bind=args.console_bind)
     line = (f"{sc.name} {rs.case} scheme {rs.scheme} ({args.clock}{', direct' if args.direct else ''}): "
             f"{rs.duration_s:g} s in {m['wall_s']:.1f} s | RMS ‖q̇_m‖ {m['rms_qdot_m']:.4f}  ‖ż_s‖ {m['rms_zdot_s']:.4f}  "
             f"e_v {m['rms_e_v']:.4f}  e_ω {m['rms_e_w']:.4f}")
@@ -325,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: every tick paced by the wall clock (default); lockstep: virtual time, each tick "
                         "when the other site's messages are in, equal to `teleop simulate` bit for bit")
     p.add_argument("--direct", action="store_true", help="no proxy: the sites talk to each other")
+    p.add_argument("--console-bind", default="127.0.0.1", metavar="ADDR",
+                   help="where the operator's console listens (default 127.0.0.1, this machine only); another "
+                        "address is warned of and served over TLS with the run's certificates")
     p.add_argument("--run-id", help="run id (namespaces every key); default: generated")
     sec = p.add_mutually_exclusive_group()
     sec.add_argument("--secure", type=Path, metavar="CERTDIR",

@@ -11,6 +11,7 @@ children is teleop/apps/supervisor.py's.
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import signal
 import socket
@@ -61,13 +62,14 @@ def _signals_stop_the_run():
             signal.signal(sig, handler)
 
 
-def run_certificates(certdir: Path) -> Path:
-    """A fresh authority and a certificate per process of one run in certdir (0700, keys 0600);
-    the authority's key is deleted once they are issued: nobody can join the run later."""
+def run_certificates(certdir: Path, extra_sans: tuple[str, ...] = ()) -> Path:
+    """A fresh authority and a certificate per process of one run in certdir (0700, keys 0600),
+    each also naming extra_sans; the authority's key is deleted once they are issued: nobody can
+    join the run later."""
     from teleop.net import certs
 
     certdir.mkdir(mode=0o700)
-    certs.create(certdir, IDENTITIES)
+    certs.create(certdir, IDENTITIES, extra_sans=extra_sans)
     (certdir / security.TlsFiles.CA_KEY).unlink()
     return certdir
 
@@ -86,22 +88,24 @@ def _child_args(rs: system.RunSpec, scenario_path: Path, overrides: list[str], c
     return common
 
 
-def _plan(endpoint: str, direct: bool, rerun: recording.RerunSink, level: str) -> list[tuple[str, list[str]]]:
+def _plan(endpoint: str, direct: bool, rerun: recording.RerunSink, level: str,
+          console_bind: str = "127.0.0.1") -> list[tuple[str, list[str]]]:
     """(name, program arguments) of each child, in start order: the proxy (the router) first. Each
     records to `rerun`, the sites at the record level; the proxy's recording (one entry per
-    message) only at the full level."""
+    message) only at the full level. console_bind: where the leader's console listens."""
     proxy_rerun = rerun if level == "full" else recording.RerunSink("off")
     plan = [] if direct else [("netem", ["-m", "netem", "--listen", endpoint, *proxy_rerun.argv()])]
     site_net = (["--direct", "--listen", endpoint, "--connect", endpoint] if direct else ["--connect", endpoint]) \
         + [*rerun.argv(), "--record", level]
-    return plan + [("leader", ["-m", "leader_site"] + site_net), ("follower", ["-m", "follower_site"] + site_net)]
+    console = ["--console-bind", console_bind] if console_bind != "127.0.0.1" else []
+    return plan + [("leader", ["-m", "leader_site"] + site_net + console), ("follower", ["-m", "follower_site"] + site_net)]
 
 
 def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock: str, out: Path, direct: bool,
            force: bool, run_id: str | None = None, progress: bool = True, secure: Path | None = None,
            port: int | None = None, rerun: recording.RerunSink = recording.RerunSink("save"),
            rt_priority: int | None = None, insecure: bool = False, keep_raw: bool = False,
-           level: str = "full") -> dict:
+           level: str = "full", console_bind: str = "127.0.0.1") -> dict:
     """Secured by default: a fresh authority and one certificate per process in DIR/certs (keys
     0600, directory 0700; the authority's key deleted once they are issued), every link mutual TLS
     with the router's access rules. secure: a certificate directory (teleop certs) to use instead;
@@ -116,7 +120,10 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     copy of each thing: trajectory.npz, recording.rrd, netem/messages.parquet,
     <site>/arrivals.parquet and timing.parquet). level: the record level (teleop/results/record.py:
     full, control or summary); at summary nothing is recorded for Rerun (--rerun is off), and what
-    the level does not keep is removed once the run is assembled (keep_raw keeps it)."""
+    the level does not keep is removed once the run is assembled (keep_raw keeps it).
+    console_bind: where the leader's operator console listens (teleop/operator/console.py): an
+    address other machines can reach is warned of and served over TLS with the leader's
+    certificate, which then names it too."""
     record.level(level)
     if level == "summary":
         rerun = recording.RerunSink("off")
@@ -126,6 +133,9 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     run_id = run_id or f"run-{os.getpid()}-{time.time_ns() % 10**9}"
     if secure is not None and insecure:
         raise UserError("--secure and --insecure: choose one")
+    from teleop.operator.console import check_bind
+
+    reachable = check_bind(console_bind, rs.scenario.operator.source, secured=not insecure)
     if secure is not None:
         secure = Path(secure).resolve()
         for name in ("leader", "follower") if direct else ("netem", "leader", "follower"):
@@ -135,11 +145,17 @@ def launch(rs: system.RunSpec, scenario_path: Path, overrides: list[str], clock:
     stage = None
     try:
         with _signals_stop_the_run(), staged(out, force, keep_on=(LaunchFailure,)) as stage:
-            certdir = None if insecure else secure if secure is not None else run_certificates(stage / RUN_CERTS)
+            sans = (console_bind,) if reachable and not ipaddress.ip_address(console_bind).is_unspecified else ()
+            certdir = None if insecure else secure if secure is not None else run_certificates(stage / RUN_CERTS, sans)
             write_link(stage, run_id, endpoint, None if certdir is None else RUN_CERTS if secure is None else str(certdir))
             _announce(progress, run_id, endpoint, out, direct)
+            if reachable:
+                say(True, f"warning: the operator's console listens on {console_bind}, reachable from other "
+                           "machines: whoever has its URL (and token) drives; TLS with the leader's certificate of "
+                           f"{'the run' if secure is None else secure} (a browser trusts it once given its ca.pem)")
             common = _child_args(rs, scenario_path, overrides, clock, run_id, certdir, rt_priority)
-            sup = Supervisor(rs, clock, stage, common, _plan(endpoint, direct, recording.for_children(rerun), level), progress)
+            plan = _plan(endpoint, direct, recording.for_children(rerun), level, console_bind)
+            sup = Supervisor(rs, clock, stage, common, plan, progress)
             try:
                 sup.start()
                 sup.watch()

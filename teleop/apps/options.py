@@ -64,8 +64,9 @@ def with_operator(args, overrides: list[str]) -> list[str]:
 
 def check_operator(args, sc, simulate: bool) -> None:
     """The run's operator source exists, with its argument (and, for a replay, its stream); a
-    live one only where a person can drive: a real-time launch."""
-    from teleop.operator import sources, stream
+    live one only where a person can drive: a real-time launch; a launch's --console-bind only for
+    the console, and off loopback only secured."""
+    from teleop.operator import console, sources, stream
 
     where = "--operator" if args.operator else f"{sc.source}: [operator] source"
     kind, arg = sources.kind_of(sc.operator.source, where)
@@ -76,6 +77,8 @@ def check_operator(args, sc, simulate: bool) -> None:
                             "a person drives a real-time launch")
     if kind.live and args.clock != "realtime":
         raise ScenarioError(f"{where} {sc.operator.source}: a live source needs --clock realtime")
+    if not simulate:
+        console.check_bind(args.console_bind, sc.operator.source, secured=not args.insecure)
 
 
 def with_link(args, overrides: list[str]) -> list[str]:

@@ -32,3 +32,16 @@ def test_a_wrong_source_is_one_line_naming_it(capsys, tmp_path, command, source,
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "compiling the kernels" not in ln]
     assert len(err) == 1 and all(w in err[0] for w in words), err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--operator", "console", "--console-bind", "nowhere"], ["--console-bind nowhere: not an IP address"]),
+    (["--console-bind", "0.0.0.0"], ["--console-bind 0.0.0.0: the run's operator source is 'script', not the console"]),
+    (["--operator", "console", "--console-bind", "0.0.0.0", "--insecure"],
+     ["--console-bind 0.0.0.0: a console other machines can reach serves TLS", "not with --insecure"]),
+])
+def test_a_console_bind_that_cannot_be_served_is_one_line(capsys, tmp_path, extra, words):
+    assert main(["launch", TEST_B, "--duration", "1", "--out", str(tmp_path / "r"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(w in err[0] for w in words), err
+    assert not (tmp_path / "r").exists()
