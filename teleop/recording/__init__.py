@@ -26,6 +26,7 @@ columns"). The proxy's and `teleop simulate`'s per-message delays are struct ent
 |----------------------------------------|----------------------------------------------------------|
 | /leader/series                         | the leader's row: q_m, q̇_m, τ_m and its parts τ_K, τ_nn, τ_δ, τ_damp, τ_h, e_m, r_m, ‖Ŵ_m‖, the channel, d1, age1, link1 (code), used1, due1, E_obs1; then k_g q_m (the coordination plot draws it against used1's z_s, the z_s(t − d1) the controller used) |
 | /follower/series                       | the follower's row: pose, v_s, v_y, z_s, u_s and its parts, f_e, e_s, r_s, ż_s, μ_c, μ_v, ‖Ŵ_s‖, the channel, the contact (f_ey, F_n, n_c), d2, age2, link2, used2, due2, E_obs2; then k_g q_m(t − d2) as the controller used it (used2; else e_s + z_s, (9)) |
+| /leader/operator                       | a live source's operator stream (teleop/operator/stream.py), a row per tick: input time, axes 0-3, buttons (bit i: button i), enable, engaged, q_d, input latency |
 | /<site>/link_state                     | the link monitor's state (StateChange, at each change)   |
 | /<site>/events                         | text log: link transitions, the end of the run           |
 | /leader/arm/links                      | the 2-DOF arm in 3D (links and joints), 20 Hz            |

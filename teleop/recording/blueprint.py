@@ -37,8 +37,9 @@ DELAY_TITLES = {"simulate": "delay [s]: imposed (sites, link), achieved (link)",
 def all_series(scheme, kind: str = "realtime") -> dict[str, list[entities.Series]]:
     """{entity path: its series} of every series entity of a run under the scheme, of the kind
     (entities.RUN_KINDS): the sites' always; the proxy's of a launch through it; the link's of
-    teleop simulate."""
+    teleop simulate; the operator's (a run with a live source only records it)."""
     out = {entities.path(site): entities.series(site, trajectory.columns(scheme, site)) for site in ("leader", "follower")}
+    out[entities.operator_path()] = entities.operator_series()
     for d in ("d1", "d2"):
         if kind in ("lockstep", "realtime"):
             out[entities.netem_path(d)] = entities.direction_series(d, entities.netem_series(kind == "realtime"), "proxy")
@@ -47,11 +48,18 @@ def all_series(scheme, kind: str = "realtime") -> dict[str, list[entities.Series
     return out
 
 
-def make_blueprint(scheme, live: bool = False, kind: str = "realtime"):
+# The operator's panels (a run with a live source): what the person did, what reached the device.
+OPERATOR_PANELS = (("operator: axes, enable, q_d", ("axis 0", "axis 1", "enable", "engaged", "q_d 1", "q_d 2")),
+                   ("operator: input time, buttons, input latency", ("input time [s]", "buttons (bit i: button i)",
+                                                                     "input latency [ms]")))
+
+
+def make_blueprint(scheme, live: bool = False, kind: str = "realtime", operator: bool = False):
     """The run's layout: a column per site (its drawing, the coordination plot, tabs of the rest)
     and one for the link (monitor states, delays, ages, events). live: the plots follow the cursor
     (a sliding window) instead of showing the whole run; kind: what the run records of its link
-    (entities.RUN_KINDS), which the delay plot draws and its title names."""
+    (entities.RUN_KINDS), which the delay plot draws and its title names; operator: the run has a
+    live source, whose stream the leader's tabs show (OPERATOR_PANELS)."""
     import rerun as rr
     import rerun.blueprint as rrb
     from rerun.blueprint.encodings import VisualizerComponentMapping
@@ -105,6 +113,7 @@ def make_blueprint(scheme, live: bool = False, kind: str = "realtime"):
             ts("q̇_m", of("leader", "qdot_m")),
             ts("‖Ŵ_m‖", of("leader", "W_m_norm"), legend="LeftTop"),
             *others("leader"),
+            *(ts(name, (entities.operator_path(), list(names))) for name, names in OPERATOR_PANELS if operator),
             active_tab=0),
         name="leader")
     follower = rrb.Vertical(

@@ -82,6 +82,15 @@ RUN_KINDS = ("simulate", "lockstep", "realtime", "direct")
 def netem_series(realtime: bool) -> tuple[str, ...]:
     """The series of the proxy's entity of a direction, by clock."""
     return NETEM_SERIES if realtime else NETEM_LOCKSTEP_SERIES
+
+
+# The leader's operator stream (teleop/operator/stream.py), a live source's runs only, an entity of
+# its own (operator_path): (field, name) per series. Axes 0-3 (NaN where the input has fewer), the
+# buttons as one number (bit i set: button i held), enable and engaged as 0/1.
+OPERATOR_SERIES = (("input_t", "input time [s]"), *((f"axis_{i}", f"axis {i}") for i in range(4)),
+                   ("buttons", "buttons (bit i: button i)"), ("enable", "enable"), ("engaged", "engaged"),
+                   ("q_d_1", "q_d 1"), ("q_d_2", "q_d 2"), ("latency_ms", "input latency [ms]"))
+OPERATOR_OWNER = "operator"
 # The component every series entity holds: a struct per row, one float64 field per series.
 ARCHETYPE, COMPONENT = "series", "series:values"
 
@@ -115,6 +124,15 @@ def netem_path(direction: str) -> str:
 def link_path(direction: str) -> str:
     """The entity of `teleop simulate`'s delays of a direction (LINK_SERIES)."""
     return f"/link/{direction}/delay"
+
+
+def operator_path() -> str:
+    """The entity of the leader's operator stream (OPERATOR_SERIES)."""
+    return "/leader/operator"
+
+
+def operator_series() -> list[Series]:
+    return [Series(field, name, OPERATOR_OWNER) for field, name in OPERATOR_SERIES]
 
 
 def _field(owner: str, width: int, i: int) -> str:

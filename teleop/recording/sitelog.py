@@ -1,6 +1,6 @@
 """What a site logs: its rows, block by block, as one entity of series (entities.path), the link
-monitor's state changes, and two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its
-trail)."""
+monitor's state changes, two drawings at VIEW_HZ (the arm in 3D, the robot's top view and its
+trail) and, on a leader with a live source, its operator stream (entities.operator_path)."""
 
 from collections import deque
 from dataclasses import dataclass
@@ -172,6 +172,32 @@ class SiteLog:
         self._queue_held()
         while self.pending and self.rec.ok:
             self.rec.guard(self._advance)
+
+    def operator(self, rows: dict[str, list], start: int, stop: int) -> None:
+        """The operator stream's ticks start..stop-1 (teleop/operator/stream.py's StreamWriter:
+        its columns, lists that only grow, one entry per tick from tick 0), queued for `step`."""
+        if self.rec.ok:
+            self.pending.append(self._sends_operator(rows, start, stop))
+
+    def _sends_operator(self, rows: dict[str, list], start: int, stop: int):
+        """Of ticks start..stop-1, those the record level keeps (j % stride == 0): the struct built
+        in one tick, sent in the next."""
+        first = start + (-start) % self.stride
+        pick = slice(first, stop, self.stride)
+        n = len(range(first, stop, self.stride))
+        if n == 0:
+            return
+        values = np.full((n, len(entities.OPERATOR_SERIES)), np.nan)
+        values[:, 0] = rows["input_t_s"][pick]
+        for k, axes in enumerate(rows["axes"][pick]):
+            values[k, 1:1 + min(4, len(axes))] = axes[:4]
+        values[:, 5] = [sum(1 << i for i, b in enumerate(bs) if b) for bs in rows["buttons"][pick]]
+        for col, name in ((6, "enable"), (7, "engaged"), (8, "q_d1"), (9, "q_d2"), (10, "latency_ms")):
+            values[:, col] = rows[name][pick]
+        struct = self.rec.struct(values, [s.field for s in entities.operator_series()])
+        times = self.rec._times(np.arange(first, stop, self.stride, dtype=np.int64) * self.period_ns, None)
+        yield
+        self.rec.send_series(entities.operator_path(), times, struct)
 
     def columns(self, first: int, cols: dict[str, np.ndarray], wall_ns: np.ndarray | None = None) -> None:
         """Rows first..first+n-1 as named columns (trajectory.split of the rows), sent now."""

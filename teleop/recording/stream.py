@@ -152,11 +152,12 @@ class Recording:
 
 
 def open_recording(sink: RerunSink, run_id: str, save_dir: Path | None, who: str,
-                   blueprint=None, kind: str = "realtime") -> Recording | None:
+                   blueprint=None, kind: str = "realtime", operator: bool = False) -> Recording | None:
     """The process's stream into the run's recording (None when off). save_dir: where `save`
     (and the fallbacks) write FILE_NAME; blueprint: the run's scheme (teleop.schemes.Scheme) to
     also send the run's layout (one process does), or None; kind: what the run records of its
-    link (entities.RUN_KINDS), for the layout's delay plot."""
+    link (entities.RUN_KINDS), for the layout's delay plot; operator: the layout shows the
+    operator's panels (a run with a live source)."""
     path = None if save_dir is None else Path(save_dir) / FILE_NAME
     sink = resolve(sink, who, None if path is None else str(path))
     if sink.mode == "off":
@@ -164,7 +165,8 @@ def open_recording(sink: RerunSink, run_id: str, save_dir: Path | None, who: str
     import rerun as rr
 
     stream = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=blueprint is not None)
-    bp = make_blueprint(blueprint, live=sink.mode != "save", kind=kind) if blueprint is not None else None
+    bp = (make_blueprint(blueprint, live=sink.mode != "save", kind=kind, operator=operator)
+          if blueprint is not None else None)
     try:
         if sink.mode == "save":
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -90,7 +90,8 @@ class Outputs:
         cfg.out.mkdir(parents=True, exist_ok=True)
         self.rec = (recording.open_recording(cfg.rerun, cfg.run_id, cfg.out, cfg.site,
                                              blueprint=rs.laws if cfg.site == "leader" else None,
-                                             kind="direct" if cfg.direct else cfg.clock)
+                                             kind="direct" if cfg.direct else cfg.clock,
+                                             operator=site.hands is not None)
                     if cfg.record != "summary" else None)
         self.sitelog = sitelog = (recording.SiteLog(self.rec, cfg.site, site.columns, recording.Geometry.of(rs),
                                                     rs.period_ns, record.stride(cfg.record, rs.period_ns))
@@ -103,6 +104,8 @@ class Outputs:
         self.timing = Recorder(cfg.out / "timing.f64", np.empty((FLUSH_ROWS, 1)))   # real time: each tick's lateness [ns]
         self.events = Events(cfg.out / "events.jsonl", cfg.site)
         self.events.rerun = sitelog
+        if sitelog and site.hands is not None:   # the leader's operator stream, block by block
+            site.hands.writer.sink = sitelog.operator
 
     def close(self, cfg: SiteConfig, rs, site: Site, outcome: str, counters: Counters, rejects, meta: dict) -> None:
         self.rows.close()

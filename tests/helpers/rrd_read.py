@@ -1,5 +1,7 @@
-"""Reading an .rrd back (tests only): scalars by entity, entity paths, whether the footer is there."""
+"""Reading an .rrd back (tests only): scalars by entity, entity paths, text logs, the blueprint's
+plots, whether the footer is there."""
 
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -76,3 +78,33 @@ def has_footer(path: Path) -> bool:
         except (RuntimeError, ValueError):
             return False
     return True
+
+
+def plots(rrd: Path) -> dict[str, list[tuple[str, str, str, str]]]:
+    """Each time-series view of the recording's blueprint: {its name: [(entity in its contents,
+    entity the series reads, the struct field it reads, the series' name)]}."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(rrd)
+    (store,) = reader.blueprints()
+    views, contents, lines = {}, {}, defaultdict(dict)
+    for chunk in reader.stream(store=store):
+        batch, path = chunk.to_record_batch(), chunk.entity_path
+        cols = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
+        view = path.split("/")[2] if path.startswith("/view/") else None
+        if cols.get("ViewBlueprint:class_identifier") == ["TimeSeries"]:
+            views[view] = cols["ViewBlueprint:display_name"][0]
+        if "ViewContents:query" in cols:
+            contents[view] = cols["ViewContents:query"]
+        if "/visualizers/" in path:   # /view/V/ViewContents/overrides/<entity>/visualizers/<id>
+            entity = path.split("/overrides", 1)[1].split("/visualizers/")[0]
+            lines[view].setdefault(path, {"entity": entity}).update(cols)
+    out = {}
+    for view, name in views.items():
+        out[name] = []
+        for line in lines[view].values():
+            (mapping,) = line["VisualizerInstruction:component_map"]
+            assert mapping["target"] == "Scalars:scalars" and mapping["source_component"] == entities.COMPONENT, (name, mapping)
+            in_view = line["entity"] if line["entity"] in contents[view] else None
+            out[name].append((in_view, line["entity"], mapping["selector"].lstrip("."), line["SeriesLines:names"][0]))
+    return out

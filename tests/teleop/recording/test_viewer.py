@@ -3,7 +3,6 @@ the entity it names (read back from the .rrd with the SDK), and the Rerun web vi
 browser (Debian's Chromium), loads the run, reports no view it failed to draw, opens on the whole
 run, and paints it: docs/figures/rerun.png is that picture."""
 
-from collections import defaultdict
 from pathlib import Path
 
 import host
@@ -19,40 +18,12 @@ FIGURE = Path(__file__).resolve().parents[3] / "docs" / "figures" / "rerun.png"
 VIEWER_TIMEOUT_S = 600      # loading a recording on two loaded cores with a software rasterizer
 
 
-def _plots(rrd: Path) -> dict[str, list[tuple[str, str, str, str]]]:
-    """Each time-series view of the recording's blueprint: {its name: [(entity in its contents,
-    entity the series reads, the struct field it reads, the series' name)]}."""
-    reader = RrdReader(rrd)
-    (store,) = reader.blueprints()
-    views, contents, lines = {}, {}, defaultdict(dict)
-    for chunk in reader.stream(store=store):
-        batch, path = chunk.to_record_batch(), chunk.entity_path
-        cols = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
-        view = path.split("/")[2] if path.startswith("/view/") else None
-        if cols.get("ViewBlueprint:class_identifier") == ["TimeSeries"]:
-            views[view] = cols["ViewBlueprint:display_name"][0]
-        if "ViewContents:query" in cols:
-            contents[view] = cols["ViewContents:query"]
-        if "/visualizers/" in path:   # /view/V/ViewContents/overrides/<entity>/visualizers/<id>
-            entity = path.split("/overrides", 1)[1].split("/visualizers/")[0]
-            lines[view].setdefault(path, {"entity": entity}).update(cols)
-    out = {}
-    for view, name in views.items():
-        out[name] = []
-        for line in lines[view].values():
-            (mapping,) = line["VisualizerInstruction:component_map"]
-            assert mapping["target"] == "Scalars:scalars" and mapping["source_component"] == entities.COMPONENT, (name, mapping)
-            in_view = line["entity"] if line["entity"] in contents[view] else None
-            out[name].append((in_view, line["entity"], mapping["selector"].lstrip("."), line["SeriesLines:names"][0]))
-    return out
-
-
 def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
     """Read back from the recording: each plot's series read a field the entity it lists holds,
     carry that series' own name (entities.Series), and are told apart; the link's plots name the
     sites' and the proxy's series (the legend lists these and nothing else)."""
     rrd = launched / recording.FILE_NAME
-    plots = _plots(rrd)
+    plots = rrd_read.plots(rrd)
     fields = {path: {s.field: s.name for s in series} for path, series in blueprint.all_series(PAPER, "lockstep").items()}
     recorded = {chunk.entity_path: chunk.to_record_batch().column(entities.COMPONENT).type.value_type
                 for chunk in RrdReader(rrd).stream() if entities.COMPONENT in chunk.to_record_batch().schema.names}
@@ -107,7 +78,7 @@ def test_the_web_viewer_draws_the_whole_run(launched):
     rrd = launched / recording.FILE_NAME
     _, series = rrd_read.read_scalars(rrd)
     last_ns = int(series[entities.path("leader")][0][-1])
-    plots = set(_plots(rrd))
+    plots = set(rrd_read.plots(rrd))
 
     def attempt(_k):
         with webviewer.serving(rrd) as viewer:
