@@ -21,6 +21,7 @@ from netem import messagelog
 from teleop.config import system
 from teleop.errors import UserError
 from teleop.link import supervision
+from teleop.operator.report import operator_metrics
 from teleop.results import realised, record, rowfiles, sitefiles
 from teleop.results.metrics import CHUNK_ROWS, channel_metrics, figure8, supervision_metrics
 from teleop.results.task import task_metrics
@@ -127,6 +128,7 @@ def assemble(stage: Path, rs: system.RunSpec, clock: str, direct: bool, processe
                    "direct": direct, "wall_s": wall_s,
                    "link": link,
                    "timing": timing_metrics(stage, period_s) if clock == "realtime" else None,
+                   "operator": operator_metrics(stage / "leader", period_s),
                    "processes": processes, "record": level}
         write_json(stage / "metrics.json", metrics)
         if level == "summary":
