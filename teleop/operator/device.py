@@ -11,8 +11,9 @@ Gamepad API gives too, so one [operator] mapping serves both:
              12-15 the d-pad (up, down, left, right, from ABS_HAT0X/Y), 16 BTN_MODE
 
 A sample is complete at each SYN_REPORT (the kernel's end of one report), stamped with the
-kernel's time of the report for the input latency. The reader thread keeps only the newest; an
-unplugged device ends the thread, so the samples stop and the input timeout takes the hands off.
+kernel's time of the report for the input latency; after REPEAT_S without a report the state it
+left is a sample again (a device reports changes only). The reader thread keeps only the newest;
+an unplugged device ends the thread, so the samples stop and the input timeout takes the hands off.
 
 A device with force feedback (EV_FF with FF_RUMBLE) rumbles the pattern of
 teleop/operator/feedback.py: a long full rumble at a safe stop, a short weak one when the link
@@ -24,7 +25,9 @@ tick only swaps a reference: no ioctl on its path); close erases it.
 from __future__ import annotations
 
 import math
+import select
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -35,6 +38,10 @@ from teleop.operator.safety import Sample
 
 EV_SYN, EV_KEY, EV_ABS, EV_FF, SYN_REPORT, FF_RUMBLE = 0, 1, 3, 0x15, 0, 0x50
 FF_PERIOD_S = 0.05
+# A device reports changes only: a stick held still sends nothing. Its state is a sample again
+# after this long without an event, so the input timeout ([operator] timeout_s, 0.1 s) measures
+# whether the device is there and read, not whether the hand moves.
+REPEAT_S = 0.02
 ABS_X, ABS_Y, ABS_RX, ABS_RY, ABS_HAT0X, ABS_HAT0Y = 0, 1, 3, 4, 16, 17
 AXES = (ABS_X, ABS_Y, ABS_RX, ABS_RY)
 # X and Y by the codes pads emit for them (0x133 BTN_X, 0x134 BTN_Y; newer headers name them
@@ -66,10 +73,14 @@ class PadState:
         elif type_ == EV_KEY and code in BUTTONS:
             self.buttons[BUTTONS[code]] = value != 0    # 1 pressed, 2 auto-repeat, 0 released
         elif type_ == EV_SYN and code == SYN_REPORT:
-            buttons = tuple(self.buttons)
-            return Sample(t_s, tuple(self.axes), buttons, buttons[self.enable_button]
-                          if self.enable_button < N_BUTTONS else False, wall_ms)
+            return self.sample(t_s, wall_ms)
         return None
+
+    def sample(self, t_s: float, wall_ms: float = math.nan) -> Sample:
+        """The device's state as the events left it, stamped t_s."""
+        buttons = tuple(self.buttons)
+        return Sample(t_s, tuple(self.axes), buttons, buttons[self.enable_button]
+                      if self.enable_button < N_BUTTONS else False, wall_ms)
 
 
 class EvdevSource:
@@ -99,18 +110,21 @@ class EvdevSource:
         self.rumbles = FF_RUMBLE in caps.get(EV_FF, [])
         self.rumble = Rumble(tau_max)
         self.effect_id = -1      # the uploaded rumble effect (-1: none yet)
-        self.played: list[tuple[float, float, int]] = []   # every effect played, in order
         self.stopping = threading.Event()
         self.threads: list[threading.Thread] = []
 
     def start(self, clock: Callable[[], float]) -> None:
         def read():
             try:
-                for ev in self.device.read_loop():
-                    sample = self.pad.apply(clock(), ev.type, ev.code, ev.value, ev.timestamp() * 1e3)
-                    if sample is not None:
-                        self.newest = sample
-            except OSError:   # unplugged, or closed by close(): no more samples
+                while not self.stopping.is_set():
+                    if not select.select([self.device.fd], [], [], REPEAT_S)[0]:
+                        self.newest = self.pad.sample(clock(), time.time() * 1e3)   # nothing changed: still so
+                        continue
+                    for ev in self.device.read():
+                        sample = self.pad.apply(clock(), ev.type, ev.code, ev.value, ev.timestamp() * 1e3)
+                        if sample is not None:
+                            self.newest = sample
+            except (OSError, ValueError):   # unplugged, or closed by close(): no more samples
                 pass
 
         def feel():
@@ -138,7 +152,6 @@ class EvdevSource:
                            ff.EffectType(ff_rumble_effect=rumble))
         self.effect_id = self.device.upload_effect(effect)
         self.device.write(EV_FF, self.effect_id, 1)
-        self.played.append((strong, weak, duration_ms))
 
     def poll(self) -> Sample | None:
         sample, self.newest = self.newest, None

@@ -4,7 +4,9 @@ pad's force feedback through a stand-in device that records what it is told."""
 
 import json
 import math
+import os
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -65,26 +67,39 @@ def test_a_device_source_needs_a_device():
 
 
 class FakePad:
-    """An evdev InputDevice stand-in: a pad with sticks, the shoulder buttons and FF_RUMBLE, whose
-    reads block until closed, and which records what is uploaded to it and played."""
+    """An evdev InputDevice stand-in: a pad with sticks, the shoulder buttons and FF_RUMBLE whose
+    events the test sends (`send`: readable through a pipe, as a device's fd), and which records
+    what is uploaded to it and played."""
 
     name = "fake rumble pad"
 
     def __init__(self, path):
-        from evdev import AbsInfo
+        from evdev import AbsInfo, InputEvent
 
-        self.path, self.closed = path, threading.Event()
+        self.path, self.event = path, InputEvent
+        self.fd, self._w = os.pipe()
         self.absinfo = AbsInfo(0, -32768, 32767, 16, 128, 0)
+        self.queued, self.closed = [], threading.Event()
         self.uploaded, self.writes, self.erased = [], [], []
 
     def capabilities(self, absinfo=True):
         return {device.EV_ABS: [(code, self.absinfo) for code in device.AXES], device.EV_KEY: [device.BTN_TR],
                 device.EV_FF: [device.FF_RUMBLE]}
 
-    def read_loop(self):
-        self.closed.wait()
-        raise OSError("closed")
-        yield
+    def send(self, *events):
+        """(type, code, value) events, then a SYN_REPORT."""
+        now = time.time()
+        self.queued += [self.event(int(now), int(now % 1 * 1e6), t, c, v) for t, c, v in
+                        (*events, (device.EV_SYN, device.SYN_REPORT, 0))]
+        os.write(self._w, b"x")
+
+    def read(self):
+        if self.closed.is_set():
+            os.close(self.fd)
+            raise OSError("closed")
+        os.read(self.fd, 64)
+        events, self.queued = self.queued, []
+        return iter(events)
 
     def upload_effect(self, effect):
         self.uploaded.append((effect.id, effect.type, effect.u.ff_rumble_effect.strong_magnitude,
@@ -98,16 +113,41 @@ class FakePad:
         self.erased.append(effect_id)
 
     def close(self):
-        self.closed.set()
+        if not self.closed.is_set():
+            self.closed.set()
+            os.close(self._w)
 
 
-def test_a_rumble_pad_is_rumbled_at_a_stop_at_the_return_and_by_the_torque(monkeypatch):
+@pytest.fixture
+def fake_pad(monkeypatch):
     import evdev
 
     monkeypatch.setattr(evdev, "InputDevice", FakePad)
     src = device.EvdevSource("/dev/input/event7", 5, 4.0)
-    src.start(lambda: 0.0)
-    pad = src.device
+    src.start(time.monotonic)
+    yield src
+    src.close()
+
+
+def test_a_stick_held_still_is_still_held_and_an_unplugged_device_s_samples_stop(fake_pad):
+    pad = fake_pad.device
+    pad.send((device.EV_KEY, device.BTN_TR, 1), (device.EV_ABS, device.ABS_Y, -32768))
+    first = waits.until(fake_pad.poll, 5.0, "the press")
+    assert first.enable and first.axes[1] == -1.0 and abs(first.wall_ms - time.time() * 1e3) < 1000
+    # No event since: the state again every REPEAT_S, fresh for the input timeout.
+    later = [waits.until(fake_pad.poll, 5.0, "a repeat") for _ in range(3)]
+    assert all(s.enable and s.axes == first.axes and s.t_s > first.t_s for s in later)
+    assert later[-1].t_s - later[0].t_s < 10 * device.REPEAT_S + 0.5
+    pad.close()                                            # unplugged: the reader ends
+    fake_pad.threads[0].join(5.0)
+    assert not fake_pad.threads[0].is_alive()
+    fake_pad.poll()
+    time.sleep(3 * device.REPEAT_S)
+    assert fake_pad.poll() is None
+
+
+def test_a_rumble_pad_is_rumbled_at_a_stop_at_the_return_and_by_the_torque(fake_pad):
+    src, pad = fake_pad, fake_pad.device
     for t, link, tau in ((0.0, "ok", (2.0, 0.0)), (0.5, "safe_stop", (4.0, 0.0)), (2.0, "ok", (0.0, 0.0))):
         src.show({"t_s": t, "link": link, "tau_h": tau})
         n = len(pad.uploaded)
