@@ -12,6 +12,7 @@ from teleop.apps.bench.flood import bench_flood
 from teleop.apps.bench.floor import bench_floor
 from teleop.apps.bench.host import bench_host, print_steal
 from teleop.apps.bench.inprocess import bench_inprocess, bench_schemes, bench_startup
+from teleop.apps.bench.operator import bench_operator
 from teleop.apps.bench.realtime import bench_impairments, bench_networked
 from teleop.apps.bench.recording import bench_recording
 from teleop.apps.bench.soak import bench_soak
@@ -22,7 +23,7 @@ from teleop.apps.bench.tls import bench_tls
 from teleop.host import cpu_ticks
 
 GROUPS = ("inprocess", "startup", "tick", "floor", "schemes", "sweep", "study", "networked", "recording", "tls", "flood",
-          "impairments", "soak")
+          "impairments", "operator", "soak")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,11 +52,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="pairs of plain and TLS runs the tls group alternates (default 2)")
     p.add_argument("--flood-duration", type=float, default=20.0, metavar="S",
                    help="seconds of each of the flood group's real-time runs (default 20)")
+    p.add_argument("--operator-duration", type=float, default=20.0, metavar="S",
+                   help="seconds of each of the operator group's real-time runs (default 20)")
+    p.add_argument("--operator-pairs", type=int, default=2, metavar="N",
+                   help="pairs of runs without and with the console the operator group alternates (default 2)")
     p.add_argument("--docs", type=Path, metavar="PAGE",
                    help=f"also write the figures into PAGE between the lines {docs.DOCS_BEGIN!r} and {docs.DOCS_END!r}")
     args = p.parse_args(argv)
     if args.docs is not None:
-        return docs.fill(args.docs, partial(_run, args))
+        alone = tuple(args.only) if args.only and set(args.only) != set(GROUPS) else ()
+        return docs.fill(args.docs, partial(_run, args), alone)
     return _run(args)
 
 
@@ -88,6 +94,8 @@ def _run(args) -> int:
         bench_flood(args.flood_duration)
     if "impairments" in only:
         bench_impairments()
+    if "operator" in only:
+        bench_operator(args.operator_duration, args.operator_pairs)
     if "soak" in only:
         bench_soak(args.soak_lockstep, args.soak_realtime)
     print_steal(steal0)

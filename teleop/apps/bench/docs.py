@@ -1,5 +1,7 @@
 """The --docs page: the bench's printed figures, as they print, written into the page between the
-lines DOCS_BEGIN and DOCS_END with the time and the number of cores (docs/performance.md)."""
+lines DOCS_BEGIN and DOCS_END with the time and the number of cores (docs/performance.md). The
+whole bench rewrites the whole block; some groups run alone (--only) rewrite their own part of it,
+between PART_BEGIN (naming them) and PART_END, and leave the rest as the last whole bench wrote it."""
 
 import contextlib
 import io
@@ -13,11 +15,15 @@ from teleop.results.outputs import write_text_atomic
 
 DOCS_BEGIN = "<!-- bench:begin -->"
 DOCS_END = "<!-- bench:end -->"
+PART_BEGIN = "<!-- bench:part {} -->"
+PART_END = "<!-- bench:part end -->"
 
 
-def fill(page_path: Path, run: Callable[[], int]) -> int:
-    """run() with its output both printed and written into the page's block; run's exit status,
-    or 2 (one line on stderr) for a page that cannot be read or holds no block, then not run."""
+def fill(page_path: Path, run: Callable[[], int], groups: tuple[str, ...] = ()) -> int:
+    """run() with its output both printed and written into the page's block (groups: the groups
+    run alone, whose part of the block it writes; none: the whole bench, the whole block); run's
+    exit status, or 2 (one line on stderr) for a page that cannot be read or holds no block, then
+    not run."""
     try:
         page = page_path.read_text()
     except OSError as exc:
@@ -30,10 +36,20 @@ def fill(page_path: Path, run: Callable[[], int]) -> int:
     with contextlib.redirect_stdout(_Tee(sys.stdout, lines)):
         rc = run()
     head, rest = page.split(DOCS_BEGIN, 1)
-    tail = rest.split(DOCS_END, 1)[1]
+    block, tail = rest.split(DOCS_END, 1)
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    write_text_atomic(page_path, f"{head}{DOCS_BEGIN}\n`make bench`, {stamp}, on {os.cpu_count()} cores:\n\n```text\n"
-                                 f"{lines.getvalue()}```\n{DOCS_END}{tail}")
+    command = "make bench" if not groups else "python -m teleop.apps.bench " + " ".join(f"--only {g}" for g in groups)
+    figures = f"`{command}`, {stamp}, on {os.cpu_count()} cores:\n\n```text\n{lines.getvalue()}```\n"
+    if groups:
+        begin = PART_BEGIN.format(" ".join(groups))
+        if begin in block:
+            before, after = block.split(begin, 1)
+            block = f"{before}{begin}\n{figures}{PART_END}{after.split(PART_END, 1)[1]}"
+        else:
+            block = f"{block}{begin}\n{figures}{PART_END}\n"
+    else:
+        block = f"\n{figures}"
+    write_text_atomic(page_path, f"{head}{DOCS_BEGIN}{block}{DOCS_END}{tail}")
     return rc
 
 

@@ -14,6 +14,10 @@ def target(figure: str, value: float, target: float, unit: str, fmt: str = ".2f"
     RESULTS.append((figure, f"{value:{fmt}} {unit}", f"<= {target:{fmt}} {unit}", value <= target))
 
 
+def target_at_least(figure: str, value: float, target: float, unit: str, fmt: str = ".2f") -> None:
+    RESULTS.append((figure, f"{value:{fmt}} {unit}", f">= {target:{fmt}} {unit}", value >= target))
+
+
 def print_targets() -> None:
     """The table of targets, one row each: the figure, what this run measured, the target, met."""
     if not RESULTS:

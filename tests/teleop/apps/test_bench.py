@@ -112,3 +112,20 @@ def test_the_floor_relays_the_clients_states_in_each_arrangement():
             assert all(0 < x < 1e4 for x in (router, leader, follower, put_router, put_client)), (arrangement, out)
 
     host.retried(attempt)   # real time on a shared host: tests/helpers/host.py
+
+
+@pytest.mark.slow
+def test_the_operator_group_compares_the_leader_with_and_without_a_real_page_on_the_console():
+    def attempt(k):
+        out = bench("--only", "operator", "--operator-duration", "4", "--operator-pairs", "1")
+        late0, late1, _, cpu0, cpu1, _ = row(
+            out, "operator, realtime 4 s x 1, the console and a headless chromium page -> without, leader:",
+            r"tick lateness p99 {n} -> {n} ms \({n} %.*CPU {n} -> {n} core \({n},")
+        assert 0 < late0 < 1e4 and 0 < late1 < 1e4 and 0 < cpu0 < 2 and 0 < cpu1 < 2, out
+        p50, p99, worst, n = row(out, "operator, input latency", r"p50 {n} / p99 {n} / max {n} ms over {n} inputs")
+        assert 0 < p50 <= p99 <= worst and n > 100, out   # an input a frame, a page drawing for seconds
+        hz, lowest, seconds = row(out, "operator, the page's redraw rate:", r"p50 {n} Hz, lowest second {n} Hz over {n} s")
+        assert 0 < lowest <= hz and seconds >= 1, out
+        assert "operator: input latency p99, page to tick" in out.split("targets:")[1]
+
+    host.retried(attempt)   # real time on a shared host: tests/helpers/host.py

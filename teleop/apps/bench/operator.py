@@ -1,0 +1,96 @@
+"""The `operator` group: what the web console costs the leader, and how fast it answers, with a
+real page connected: Debian's chromium, headless, driven by Playwright (the bench's only browser;
+docs/operator.md). Runs of Test B s2 with the console and without it (the script's operator)
+alternate `pairs` times (the host's load drifts); each figure is the median over the pairs.
+
+With the console the page holds W for 0.4 s, then lets go for 0.1 s, all run long: an input
+event every quarter second besides the input it sends at each of its frames. Read from each
+run's metrics.json: the leader's tick lateness p99 and its CPU (the browser's own CPU is not the
+leader's, but it shares the host's two cores, as a person's browser would); the input latency
+(the page's event or frame to the leader tick that took it, metrics.json["operator"]); the
+page's redraw rate (counted with requestAnimationFrame, reported each second).
+"""
+
+import statistics
+import tempfile
+import threading
+from pathlib import Path
+
+from teleop.apps.bench.realtime import run_launch
+from teleop.apps.bench.table import target, target_at_least
+
+CHROMIUM = "/usr/bin/chromium"
+CONSOLE = ("operator.source=console",)
+
+
+def _driven(duration_s: float, tmp: Path, tag: str) -> dict:
+    """A real-time launch with the console, a headless page driving it; its metrics."""
+    from playwright.sync_api import sync_playwright
+
+    result, errors = {}, []
+
+    def launch():
+        try:
+            result["m"] = run_launch("realtime", duration_s, tmp, overrides=CONSOLE, tag=tag)
+        except BaseException as exc:   # raised below, in the bench's thread
+            errors.append(exc)
+
+    run = threading.Thread(target=launch)
+    run.start()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            url = None
+            while url is None and run.is_alive():
+                found = next(iter(tmp.glob(f".realtime-{duration_s:g}{tag}.partial-*/leader/console.url")), None)
+                url = found.read_text().strip() if found else None
+                run.join(0.1)
+            if url is not None:
+                page = browser.new_page()
+                page.goto(url)
+                page.wait_for_selector("text=You control the robot.", timeout=60_000)
+                while run.is_alive():
+                    page.keyboard.down("KeyW")
+                    page.wait_for_timeout(400)
+                    page.keyboard.up("KeyW")
+                    page.wait_for_timeout(100)
+        finally:
+            browser.close()
+    run.join()
+    if errors:
+        raise errors[0]
+    return result["m"]
+
+
+def bench_operator(duration_s: float = 20.0, pairs: int = 2) -> None:
+    if not Path(CHROMIUM).exists():
+        print(f"operator: not run ({CHROMIUM} missing: apt-get install chromium)")
+        return
+    runs: dict[str, list[dict]] = {"without": [], "with": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(pairs):
+            runs["without"].append(run_launch("realtime", duration_s, Path(tmp), tag=f"-script{k}"))
+            runs["with"].append(_driven(duration_s, Path(tmp), f"-console{k}"))
+
+    def median(key, f):
+        return statistics.median(f(m) for m in runs[key])
+
+    late = {k: median(k, lambda m: m["timing"]["leader"]["tick_lateness_ms"]["p99"]) for k in runs}
+    cpu = {k: median(k, lambda m: m["processes"]["leader"]["cpu_s"] / duration_s) for k in runs}
+    head = f"operator, realtime {duration_s:g} s x {pairs}, the console and a headless chromium page -> without"
+    print(f"{head}, leader: tick lateness p99 {late['without']:.3f} -> {late['with']:.3f} ms "
+          f"({100 * (late['with'] / late['without'] - 1):+.0f} %, target <= +10 %); CPU {cpu['without']:.3f} -> "
+          f"{cpu['with']:.3f} core ({cpu['with'] - cpu['without']:+.3f}, target <= +0.1)")
+    ops = [m["operator"] for m in runs["with"]]
+    lat = {q: statistics.median(o["latency_ms"][q] for o in ops) for q in ("p50", "p99", "max")}
+    n = sum(o["count"] for o in ops)
+    print(f"operator, input latency (the page's event or frame to the leader tick that took it): p50 {lat['p50']:.2f} "
+          f"/ p99 {lat['p99']:.2f} / max {lat['max']:.2f} ms over {n} inputs (target p99 <= 20 ms)")
+    hz = {q: statistics.median(o["redraw_hz"][q] for o in ops) for q in ("p50", "min")}
+    seconds = sum(o["redraw_hz"]["count"] for o in ops)
+    print(f"operator, the page's redraw rate: p50 {hz['p50']:.1f} Hz, lowest second {hz['min']:.1f} Hz over {seconds} s "
+          "(target >= 30 Hz)")
+    target("operator: the console's leader tick lateness p99, with/without", late["with"] / late["without"], 1.10, "x")
+    target("operator: the console's leader CPU", cpu["with"] - cpu["without"], 0.1, "core", "+.3f")
+    target("operator: input latency p99, page to tick", lat["p99"], 20.0, "ms")
+    target_at_least("operator: the page's redraw rate, p50", hz["p50"], 30.0, "Hz", ".0f")
