@@ -16,7 +16,7 @@ The status (`LiveSource.show`, each tick):
 | engaged, reason | whether the hands drive, and why (teleop/operator/safety.py)           |
 | q_d, tau_h | the intended position [rad] and the arm's torque [N m]                      |
 | v, pose  | the follower as delivered to the leader: z_s (v [m/s], ω [rad/s]), and that velocity integrated into a pose [m, m, rad] from the origin |
-| d1       | the age of the follower's sample the leader holds [s]: the delay it came with, plus at most a tick (a dropout makes it grow) |
+| d1       | the follower → leader delay now [s]: the newest sample's achieved delay, its sending to its arrival (NaN before one) |
 | latency_ms | the input latency of the newest input a tick took [ms] (NaN before one)     |
 | terrain  | "before" or "after" [follower] t_terrain_s                                    |
 | follower | the follower's own report (`report`): its true pose, its velocity, d2 and its link state, or None before one |
@@ -62,11 +62,11 @@ class LiveOperator:
         self.source.start(clock)
 
     def tick(self, t_s: float, link_stopped: bool, link_state: str, x: np.ndarray, remote: np.ndarray,
-             age_s: float = math.nan) -> None:
+             d1_s: float = math.nan) -> None:
         """Before the leader's tick at t_s: its q_d from the newest input; x: the device's state
         [q_m, q̇_m] at t_s; remote: what the leader's law used of the follower at the last tick
         (teleop/kernels/body.py: [z_s, ...], z_s the follower's velocity (v, ω) as delivered);
-        age_s: the age of the follower's sample the leader holds [s] (NaN: none yet)."""
+        d1_s: the follower → leader delay now [s] (NaN: none yet)."""
         sample = self.source.poll()
         latency_ms = math.nan
         if sample is not None:
@@ -87,7 +87,7 @@ class LiveOperator:
                          phi + w * self.period_s]
         course = None if self.course is None else self.course.step(t_s, self.pose)
         self.source.show({"t_s": t_s, "link": link_state, "engaged": hands.engaged, "reason": hands.reason,
-                          "q_d": q_d, "tau_h": tau_h, "v": (v, w), "pose": tuple(self.pose), "d1": age_s,
+                          "q_d": q_d, "tau_h": tau_h, "v": (v, w), "pose": tuple(self.pose), "d1": d1_s,
                           "latency_ms": self.latency_ms,
                           "terrain": "before" if t_s < self.t_terrain_s else "after", "follower": self.follower,
                           "course": course})

@@ -98,10 +98,9 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
         if realtime:   # wait for t_j's deadline; its lateness recorded
             timing.row()[0] = pacing.pace(mono0 + t_ns)
             timing.commit()
-        if hands is not None:   # the live operator's input for t_j, told the link's state and d1's age
-            state, held_ns = int(sv.link_state(site.sup)), receiver.held_t_ns
-            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used,
-                       (t_ns - held_ns) * 1e-9 if held_ns >= 0 else np.nan)
+        if hands is not None:   # the live operator's input for t_j, told the link's state and d1 now
+            state = int(sv.link_state(site.sup))
+            hands.tick(t0, state == sv.SAFE_STOP, sv.STATES[state], site.state, used, receiver.delay_s)
         # 1. send the state at t_j
         b = body.tolist()   # teleop/kernels/body.py: pos, rate, wave, force, energy
         put(wire.encode_state(run_id, name, j, t_ns, now(), b[0], b[1], b[2], b[3], None, 0, False,
@@ -113,14 +112,13 @@ def _ticks(cfg: SiteConfig, rs, site: Site, link_setup, prof, ports: Ports, outp
         held_t_ns = receiver.held_t_ns
         # 3. supervise and integrate to t_{j+1}: the row of t_j and the next state written
         row = recorder.row()
-        age = (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan
-        site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof, age, receiver.due,
-                  used, ev, row, body)
+        site.step(receiver.arrived, n_arrived, held, t0, h, n_sub, liveness.alive(t_ns), prof,
+                  (t_ns - held_t_ns) * 1e-9 if held_t_ns >= 0 else np.nan, receiver.due, used, ev, row, body)
         if ev[0]:
             events.add(t0, ev)
         recorder.commit()
         if report_every and j % report_every == 0:
-            status.put(wire.encode_obj(site.truth(t0, age)))
+            status.put(wire.encode_obj(site.truth(t0, receiver.delay_s)))
         if j % 1000 == 0:
             # The epoch too: a restarted proxy learns the run's clock from it (netem/proxy.py).
             status.put(wire.encode_obj({"kind": "progress", "site": cfg.site, "t": t0, "start_wall_ns": start_wall_ns}))

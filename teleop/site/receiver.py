@@ -3,6 +3,7 @@ epochs (learnt from the proxy's announcements), tell copies from new messages, k
 ones in order and release those due, as the in-process runner delivers them."""
 
 import heapq
+import math
 from collections import deque
 from collections.abc import Callable
 
@@ -71,8 +72,15 @@ class Receiver:
         self.last_seq = -1
         self.last_release = -1
         self.held_t_ns = -1
+        self.delay_ns = -1   # the newest sample's achieved delay: its sending to its arrival (-1: none yet)
         self.due = np.nan if self.realtime else -1.0  # real time: lost messages leave no notice
         self.arrived = np.empty((INBOX_LEN, exchange.ARRIVED_WIDTH))   # delivered this tick (deliver)
+
+    @property
+    def delay_s(self) -> float:
+        """The newest sample's achieved delay [s] (each site's run clock): the inbound delay now; NaN
+        before one."""
+        return self.delay_ns * 1e-9 if self.delay_ns >= 0 else math.nan
 
     def take(self, j: int, t_ns: int) -> None:
         """Everything that arrived; in lockstep, wait until everything due by t_j is in hand
@@ -128,6 +136,7 @@ class Receiver:
             a[0], a[1], a[2] = m.seq, m.wall_ns, recv_ns
             a[3] = (m.release_ns - m.t_ns) if m.release_ns is not None else 0
             self.arrivals.commit()
+            self.delay_ns = recv_ns - m.wall_ns
 
     def plausible(self, m: wire.StateMessage, now_ns: int) -> bool:
         """Neither its time nor its sequence number (tick index) ahead of the receiver's time now_ns

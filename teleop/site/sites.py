@@ -73,14 +73,14 @@ class Follower(Site):
     def outgoing(self, out):
         fsite.outgoing(self.state, self.setup.site, out)
 
-    def truth(self, t: float, age_s: float) -> dict:
+    def truth(self, t: float, d2_s: float) -> dict:
         """The follower's own report for the operator's console (teleop/operator/live.py), sent on
         its status key, which the proxy forwards without the emulated link: its true pose
-        [x, y, φ] and velocity [v, ω], the age of the leader's sample it holds [s] (d2 now; None
+        [x, y, φ] and velocity [v, ω], d2 now (the newest leader sample's achieved delay [s]; None
         before one) and its link state."""
         s, P = self.state, skid_steer
         return {"kind": "truth", "t": t, "pose": [float(s[P.X]), float(s[P.Y]), float(s[P.PHI])],
-                "v": [float(s[P.V]), float(s[P.OMEGA])], "d2": age_s if age_s == age_s else None,
+                "v": [float(s[P.V]), float(s[P.OMEGA])], "d2": d2_s if d2_s == d2_s else None,
                 "link": sv.STATES[int(sv.link_state(self.sup))]}
 
     def initial_remote(self, out):

@@ -105,7 +105,7 @@ def test_hold_w_drives_forward_and_release_lets_go_at_once(open_page, leader):
     waits.until(lambda: leader.q_d == (0.0, 0.0) and leader.reason == "released", 5.0, "W released")
     assert time.monotonic() - released < 0.5
     shows(page, "hands", "off")
-    shows(page, "d1", "50 ms")   # the age of the follower's sample the leader holds (the Leader's 0.05 s)
+    shows(page, "d1", "50 ms")   # the follower -> leader delay now (the Leader's 0.05 s)
 
 
 def test_the_stick_dragged_forward_drives_and_let_go_stops(open_page, leader):
