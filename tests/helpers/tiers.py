@@ -11,6 +11,8 @@ REALTIME = (
     "tests/teleop/apps/test_secure_default.py::test_insecure_is_explicit_and_warned",
     "tests/teleop/net/test_security.py::test_only_the_operator_changes_the_profile_and_the_proxy_logs_denials",
     "tests/teleop/operator/test_console.py",
+    "tests/teleop/operator/test_console_run.py",
+    "tests/teleop/operator/test_device_run.py",
     "tests/teleop/recording/test_rerun.py::test_the_proxy_records_the_achieved_delay_of_what_it_forwarded_in_real_time",
     "tests/teleop/recording/test_rerun.py::test_sigterm_leaves_complete_recordings_and_sigkill_readable_ones",
     "tests/teleop/recording/test_viewer.py",
