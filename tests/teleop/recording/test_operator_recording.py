@@ -28,7 +28,7 @@ def _drive(writer: stream.StreamWriter) -> None:
 
 def test_the_operator_stream_is_recorded_as_it_is_written_and_its_panels_draw_it(tmp_path):
     rs = system.spec(scenario.load(SCENARIO), "s2", "B")
-    rec = recording.open_recording(recording.RerunSink("save"), "op", tmp_path, "leader", blueprint=rs.scheme,
+    rec = recording.open_recording(recording.RerunSink("save"), "op", tmp_path, "leader", blueprint=rs.laws,
                                    operator=True)
     log = recording.SiteLog(rec, "leader", sites.Leader(rs).columns, recording.Geometry.of(rs), rs.period_ns)
     writer = stream.StreamWriter(tmp_path / stream.FILE_NAME)
@@ -58,6 +58,6 @@ def test_the_operator_stream_is_recorded_as_it_is_written_and_its_panels_draw_it
 
 def test_a_run_without_a_live_source_has_no_operator_panel(tmp_path):
     rec = recording.open_recording(recording.RerunSink("save"), "no-op", tmp_path, "leader",
-                                   blueprint=system.spec(scenario.load(SCENARIO), "s2", "B").scheme)
+                                   blueprint=system.spec(scenario.load(SCENARIO), "s2", "B").laws)
     rec.close()
     assert not set(rrd_read.plots(tmp_path / recording.FILE_NAME)) & {p for p, _ in blueprint.OPERATOR_PANELS}
