@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from teleop.apps.launch import launch
+from teleop.apps.cli import main as teleop_main
 from teleop.config import scenario, system
 from teleop.operator import OperatorError, stream
 from teleop.operator.hand import hand_torque
@@ -33,7 +33,7 @@ def replay(tmp_path_factory):
     sc = scenario.load(SCENARIOS / "test_b.toml")
     run_dir = tmp_path_factory.mktemp("drive")
     _drive(sc, run_dir / stream.FILE_NAME)
-    return [f'operator.source="replay:{run_dir}"']
+    return f"replay:{run_dir}"
 
 
 def _spec(overrides, case, duration_s):
@@ -41,7 +41,7 @@ def _spec(overrides, case, duration_s):
 
 
 def test_two_replays_are_equal_and_the_drive_moves_the_robot(replay, same_trajectory):
-    rs = _spec(replay, "s0", END_S)
+    rs = _spec([f'operator.source="{replay}"'], "s0", END_S)
     a, b = runner.simulate(rs).trajectory, runner.simulate(rs).trajectory
     same_trajectory(a, b)
     v = a["v_s"][:, 0]
@@ -57,11 +57,17 @@ def test_two_replays_are_equal_and_the_drive_moves_the_robot(replay, same_trajec
     assert tuple(a["tau_h"][k]) == hand_torque(hp, (rows[k, 2], rows[k, 3]), (q[0], q[1]), (qd[0], qd[1]))[0]
 
 
-def test_a_lockstep_replay_equals_the_in_process_one(replay, tmp_path, same_trajectory):
-    rs = _spec(replay, "s2", 3.0)
-    launch(rs, SCENARIOS / "test_b.toml", replay, "lockstep", tmp_path / "run", direct=False, force=False,
-           progress=False)
-    same_trajectory(dict(np.load(tmp_path / "run" / "trajectory.npz")), runner.simulate(rs).trajectory)
+def test_two_lockstep_replays_are_equal_bit_for_bit_and_equal_teleop_simulate(replay, tmp_path, same_trajectory):
+    """The commands a user runs: `teleop simulate` and two lockstep launches with the same replay."""
+    common = [str(SCENARIOS / "test_b.toml"), "--case", "s2", "--duration", "3", "--operator", replay]
+    assert teleop_main(["simulate", *common, "--out", str(tmp_path / "sim")]) == 0
+    for k in (1, 2):
+        assert teleop_main(["launch", *common, "--clock", "lockstep", "--rerun", "off",
+                            "--out", str(tmp_path / f"lockstep{k}")]) == 0
+    first, second, simulated = (dict(np.load(tmp_path / d / "trajectory.npz")) for d in ("lockstep1", "lockstep2", "sim"))
+    assert np.abs(first["v_s"][:, 0]).max() > 0.1   # the replayed hands drove
+    same_trajectory(second, first)
+    same_trajectory(first, simulated)
 
 
 def test_a_stream_that_is_not_one_is_refused(tmp_path):
