@@ -69,6 +69,12 @@ class Leader:
         waits.until(lambda: self.ticks() >= n + more, 10.0, f"{more} ticks")
         return self.op.writer.rows["engaged"][n:n + more]
 
+    def first_off(self, since_s: float) -> int:
+        """The first tick at or after the leader's time since_s whose hands were off."""
+        rows = self.op.writer.rows
+        n = len(rows["latency_ms"])   # the ticks written whole (the last column a tick appends)
+        return next(k for k in range(n) if rows["t_s"][k] >= since_s and not rows["engaged"][k])
+
     @property
     def reason(self):
         return self.source.status and self.source.status["reason"]
@@ -160,22 +166,31 @@ def test_the_scenario_s_keys_and_the_page_s_own_drive_and_the_page_s_persist(ope
         lead.close()
 
 
-def test_a_hidden_page_and_a_closed_socket_take_the_hands_off(open_page, leader):
+def test_a_hidden_page_and_a_closed_socket_take_the_hands_off_within_the_timeout(open_page, leader):
     page = open_page(leader.source.url)
     waits.until(lambda: leader.reason == "released", 10.0, "the page's first input")
     page.keyboard.down("KeyW")
     waits.until(lambda: leader.q_d == FORWARD, 5.0, "W held")
+    hidden = leader.op.clock()
     page.evaluate("Object.defineProperty(document, 'hidden', {value: true, configurable: true});"
                   "document.dispatchEvent(new Event('visibilitychange'))")
     waits.until(lambda: leader.q_d == (0.0, 0.0), 5.0, "the page hidden")
+    rows = leader.op.writer.rows
+    off = leader.first_off(hidden)
+    assert rows["reason"][off] == "released" and rows["t_s"][off] - hidden < TIMEOUT_S   # the page let go at once
     page.evaluate("Object.defineProperty(document, 'hidden', {value: false, configurable: true})")
     page.keyboard.up("KeyW")
     page.keyboard.down("KeyW")
     waits.until(lambda: leader.q_d == FORWARD, 5.0, "visible again, W pressed anew")
+    closed = leader.op.clock()
     page.close()   # W still held: the socket closes, the input stops
-    closed = time.monotonic()
     waits.until(lambda: leader.reason == "timeout", 5.0, "the socket closed")
-    assert leader.q_d == (0.0, 0.0) and time.monotonic() - closed < TIMEOUT_S + 1.0
+    assert leader.q_d == (0.0, 0.0)
+    off = leader.first_off(closed)
+    newest = rows["input_t_s"][off]   # the page's last input: sent by the close (or in flight then)
+    assert rows["reason"][off] == "timeout" and newest - closed < 0.1
+    # Off at the first tick past the timeout after it, however late the test's ticks run.
+    assert rows["t_s"][off - 1] - newest <= TIMEOUT_S < rows["t_s"][off] - newest
 
 
 def test_an_input_that_waited_longer_than_the_timeout_is_never_applied(leader):
