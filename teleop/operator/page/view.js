@@ -11,6 +11,7 @@
 //   trail    [[x, y], ...] the ghost's path since it was switched on
 //   link     the leader's link state; terrain: 0 before [follower] t_terrain_s, 1 after
 //   scale    px per m; view: {x0, y0, x1, y1} the world rectangle on the canvas
+// and any other key the page puts in the scene (a course's geometry, say), as it is.
 "use strict";
 
 const ZONES = ["#7fc97f", "#fdc086"];          // the path's colour on each terrain (the legend's)
