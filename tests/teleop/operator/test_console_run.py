@@ -78,6 +78,7 @@ def _drive(open_page, tmp_path, k: int) -> dict:
         shows(page, "hands", "on")
         page.wait_for_timeout(1000)
         start = _time(page) + 1.0   # (the page shows the leader's time a status behind)
+        seen["set_wall_ns"] = time.time_ns()
         assert teleop_main(["netem", "set", "--run", str(out), "--direction", "both",
                             f"dropout={start:.3f}:{DROPOUT_S}"]) == 0
         page.wait_for_selector("#banner.stop", timeout=10_000)
@@ -117,7 +118,9 @@ class Drive:
         self.holds = _runs(np.array(self.ops["engaged"]))
         traj = np.load(out / "trajectory.npz")
         self.tv, self.v = traj["t"], traj["v_s"][:, 0]
-        self.events = [e for e in waits.events(out / "leader" / "events.jsonl")]
+        self.events = waits.events(out / "leader" / "events.jsonl")
+        # The leader's safe stop of the dropout: its first after the dropout was set.
+        self.stop = waits.safe_stop_after(out / "leader" / "events.jsonl", seen["set_wall_ns"])
 
     def v_between(self, t0: float, t1: float) -> np.ndarray:
         return self.v[(self.tv >= t0) & (self.tv <= t1)]
@@ -129,8 +132,8 @@ class Drive:
         assert self.v_between(self.t[first], self.t[last]).max() > HOLD_V
         released = self.t[last]   # and at rest from STOP_S after it until the next press
         assert np.abs(self.v_between(released + STOP_S, self.t[again])).max() < STOP_V
-        stop = next(e for e in self.events if e["to"] == "safe_stop")
-        late_s = (self.seen["banner_ms"] - stop["wall_ns"] * 1e-6) * 1e-3
+        assert self.stop is not None, "no safe stop after the dropout was set"
+        late_s = (self.seen["banner_ms"] - self.stop["wall_ns"] * 1e-6) * 1e-3
         assert -0.05 < late_s < BANNER_S, f"the banner {late_s:.3f} s after the leader's safe stop"
 
 
@@ -168,7 +171,7 @@ def test_w_held_drives_released_stops_and_a_dropout_shows_the_banner_in_time(dri
 
 
 def test_held_through_the_stop_nothing_moves_until_enable_is_pressed_anew(drive):
-    stop = next(e for e in drive.events if e["to"] == "safe_stop")
+    stop = drive.stop
     back = next(e for e in drive.events if e["t"] > stop["t"] and e["to"] == "ok")
     (_, driving), (anew, _) = [h for h in drive.holds if drive.t[h[0]] < stop["t"]][-1], \
         next(h for h in drive.holds if drive.t[h[0]] > stop["t"])
