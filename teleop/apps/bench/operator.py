@@ -77,7 +77,7 @@ def bench_operator(duration_s: float = 20.0, pairs: int = 2) -> None:
 
     late = {k: median(k, lambda m: m["timing"]["leader"]["tick_lateness_ms"]["p99"]) for k in runs}
     cpu = {k: median(k, lambda m: m["processes"]["leader"]["cpu_s"] / duration_s) for k in runs}
-    head = f"operator, realtime {duration_s:g} s x {pairs}, the console and a headless chromium page -> without"
+    head = f"operator, realtime {duration_s:g} s x {pairs}, without -> with the console and a headless chromium page"
     print(f"{head}, leader: tick lateness p99 {late['without']:.3f} -> {late['with']:.3f} ms "
           f"({100 * (late['with'] / late['without'] - 1):+.0f} %, target <= +10 %); CPU {cpu['without']:.3f} -> "
           f"{cpu['with']:.3f} core ({cpu['with'] - cpu['without']:+.3f}, target <= +0.1)")

@@ -119,7 +119,7 @@ def test_the_operator_group_compares_the_leader_with_and_without_a_real_page_on_
     def attempt(k):
         out = bench("--only", "operator", "--operator-duration", "4", "--operator-pairs", "1")
         late0, late1, _, cpu0, cpu1, _ = row(
-            out, "operator, realtime 4 s x 1, the console and a headless chromium page -> without, leader:",
+            out, "operator, realtime 4 s x 1, without -> with the console and a headless chromium page, leader:",
             r"tick lateness p99 {n} -> {n} ms \({n} %.*CPU {n} -> {n} core \({n},")
         assert 0 < late0 < 1e4 and 0 < late1 < 1e4 and 0 < cpu0 < 2 and 0 < cpu1 < 2, out
         p50, p99, worst, n = row(out, "operator, input latency", r"p50 {n} / p99 {n} / max {n} ms over {n} inputs")
