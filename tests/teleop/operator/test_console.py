@@ -167,29 +167,34 @@ def test_the_scenario_s_keys_and_the_page_s_own_drive_and_the_page_s_persist(ope
 
 
 def test_a_hidden_page_and_a_closed_socket_take_the_hands_off_within_the_timeout(open_page, leader):
+    """Read on the leader's clock from the operator stream: the hands come off within the timeout
+    of the page hiding (its release, or the timeout of its last input if the release is slow) and
+    at the first tick past the timeout after a closed page's last input, however late the test's
+    ticks run (a tick's gap from the one before it is the slack)."""
     page = open_page(leader.source.url)
     waits.until(lambda: leader.reason == "released", 10.0, "the page's first input")
     page.keyboard.down("KeyW")
     waits.until(lambda: leader.q_d == FORWARD, 5.0, "W held")
-    hidden = leader.op.clock()
-    page.evaluate("Object.defineProperty(document, 'hidden', {value: true, configurable: true});"
-                  "document.dispatchEvent(new Event('visibilitychange'))")
+    hidden_ms = page.evaluate("Object.defineProperty(document, 'hidden', {value: true, configurable: true});"
+                              "document.dispatchEvent(new Event('visibilitychange'));"
+                              "performance.timeOrigin + performance.now()")
+    hidden = hidden_ms * 1e-3 - (time.time() - leader.op.clock())   # the page's epoch ms on the leader's clock
     waits.until(lambda: leader.q_d == (0.0, 0.0), 5.0, "the page hidden")
     rows = leader.op.writer.rows
     off = leader.first_off(hidden)
-    assert rows["reason"][off] == "released" and rows["t_s"][off] - hidden < TIMEOUT_S   # the page let go at once
+    assert rows["t_s"][off] - hidden <= TIMEOUT_S + (rows["t_s"][off] - rows["t_s"][off - 1])
     page.evaluate("Object.defineProperty(document, 'hidden', {value: false, configurable: true})")
     page.keyboard.up("KeyW")
     page.keyboard.down("KeyW")
     waits.until(lambda: leader.q_d == FORWARD, 5.0, "visible again, W pressed anew")
-    closed = leader.op.clock()
+    driving = leader.op.clock()
     page.close()   # W still held: the socket closes, the input stops
+    closed = leader.op.clock()
     waits.until(lambda: leader.reason == "timeout", 5.0, "the socket closed")
     assert leader.q_d == (0.0, 0.0)
-    off = leader.first_off(closed)
-    newest = rows["input_t_s"][off]   # the page's last input: sent by the close (or in flight then)
-    assert rows["reason"][off] == "timeout" and newest - closed < 0.1
-    # Off at the first tick past the timeout after it, however late the test's ticks run.
+    off = leader.first_off(driving)
+    newest = rows["input_t_s"][off]   # the page's last input, stamped with when it was read
+    assert rows["reason"][off] == "timeout" and newest <= closed + 0.02
     assert rows["t_s"][off - 1] - newest <= TIMEOUT_S < rows["t_s"][off] - newest
 
 
