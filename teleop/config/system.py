@@ -130,6 +130,12 @@ def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return q_m, z_s, v_s
 
 
+def hands_on_device(sc) -> bool:
+    """Whether a person's hands hold the leader's device (a live source, or the replay of one's
+    stream): τ_h comes from the arm model pulling toward q_d, not from the script's windows."""
+    return sc.operator.source.partition(":")[0] != "script"
+
+
 def operator_rows(rs: RunSpec) -> tuple[np.ndarray, bool]:
     """The leader's operator input rows and whether they are q_d for the arm model
     (leader_site/site.py): the script's τ_h windows; a replay's recorded q_d, a row per tick; or
@@ -299,7 +305,10 @@ def supervision(rs: RunSpec, site: str) -> SupervisionParams:
         recover_after=sv.recover_after_s,
         # The leader's remote is z_s (velocity units); the follower's is q_m, scaled by k_g.
         rate=decel if leader_site else decel / k_g,
-        stop_to_zero=0.0 if leader_site else 1.0,
+        # The leader holds its picture of the robot through a stop, unless a person's hands are on
+        # the device (live or replayed): then it stops with the robot (teleop/link/supervision.py).
+        stop_to_zero=1.0 if not leader_site or hands_on_device(rs.scenario) else 0.0,
+        stop_from_own=0.0 if leader_site else 1.0,
         hold_damping=sv.hold_damping_Nms if leader_site else 0.0,
         brake_gain=0.0 if leader_site else sv.brake_gain_per_s,
         jerk=sv.kf_jerk_follower if leader_site else sv.kf_jerk_leader,

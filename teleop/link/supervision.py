@@ -30,7 +30,11 @@ What the controller gets as the remote signal y = [position(2), rate(2)]:
   starts from the robot's own velocity v_s (not from the stale command) and ramps to zero, and a
   braking law tracks it (follower_site/site.py: the teleoperation gains are far too soft to
   decelerate 31 kg at a stated rate), so the robot decelerates at decel_v, decel_w; the leader's is held where it was, with extra damping on
-  the device. A stop, once begun, is completed before recovery. Adaptation frozen;
+  the device. With a person's hands at the leader (a live source or its replay), the leader's
+  reference instead ramps from where it was to rest at the same rate, as the stopped robot does:
+  the device is pulled back to neutral during the stop, so the robot does not drive off again on
+  the device's offset when the link returns (it stays at rest until the operator re-engages:
+  teleop/operator/safety.py). A stop, once begun, is completed before recovery. Adaptation frozen;
 - recovering: the same bounded-rate reference, now moving toward the live delayed sample, so the
   commanded velocity k_g q_m never jumps; back to ok once it has caught up and the link has been
   healthy for resume_after. Adaptation stays frozen until ok.
@@ -69,6 +73,7 @@ class SupervisionParams(NamedTuple):
     recover_after: float  # s   healthy this long in safe_stop before recovering begins
     rate: np.ndarray      # (2,) bound on the reference's rate, in the remote position's units per s
     stop_to_zero: float   # 1: the stop target is zero (follower); 0: hold where it is (leader)
+    stop_from_own: float  # 1: the stop's reference starts from the site's own motion (follower); 0: from the signal
     hold_damping: float   # N m s/rad extra damping at the leader while the link is down
     brake_gain: float     # 1/s the follower's braking law during a safe stop (0 at the leader)
     jerk: float           # white-jerk spectral density of the Kalman model
@@ -256,7 +261,7 @@ def supervise(sup, kf, par, t, held, own, alive, out, ev):
         elif silence > stop_after:
             _enter(sup, t, SAFE_STOP, TIMEOUT, ev)
     state = int(sup[_STATE])
-    if ev[0] != 0.0 and state == SAFE_STOP and stop_to_zero:
+    if ev[0] != 0.0 and state == SAFE_STOP and par.stop_from_own != 0.0:
         sup[_REF], sup[_REF + 1] = own[0], own[1]
     # The controller's remote signal. The reference of safe_stop and recovering starts where the
     # signal last was (stored below at every ok or bridging tick), or, for the follower's stop,

@@ -80,6 +80,47 @@ def test_a_long_dropout_stops_the_robot_safely_and_recovers_without_a_jump():
     assert "safe_stop" in [e["to"] for e in lev] and lev[-1]["to"] == "ok"
 
 
+def _held_into_a_dropout(path: Path, let_go_s: float) -> str:
+    """A person's drive as a stream to replay: full forward from 1 s, let go at let_go_s (the hands
+    off at the stop, as the safety rules do, and not back on)."""
+    from teleop.operator import stream
+    from teleop.operator.safety import Hands, Sample
+
+    out = stream.StreamWriter(path / stream.FILE_NAME)
+    for j in range(12_000):
+        t = j * 1e-3
+        on = 1.0 <= t < let_go_s
+        out.add(t, Hands(on, "engaged" if on else "released", Sample(t, (0.0, -1.0 if on else 0.0), (), on)),
+                (1.0, 0.0) if on else (0.0, 0.0), (np.nan, np.nan))
+    out.close()
+    return f'operator.source="replay:{path}"'
+
+
+@pytest.mark.parametrize("scheme", ["pd", "B"])
+def test_with_hands_on_the_device_the_leader_stops_with_the_robot_and_the_return_drives_nothing(tmp_path, scheme):
+    """Driving full forward into a 2 s dropout, the hands off at the stop: the leader's picture of
+    the robot ramps to rest with it, the device comes back to neutral during the stop, and from the
+    link's return the robot's command k_g q_m stays at rest. The robot itself: at rest under P+d;
+    under the paper's adaptive law its weights, frozen since the stop at what driving taught them,
+    push it at up to 0.06 m/s until they unlearn it (docs/operator.md)."""
+    hands = _held_into_a_dropout(tmp_path, 3.8)
+    ov = ['link.dropouts=[["both", 3.5, 2.0]]', hands]
+    rs = system.spec(scenario.load(TEST_B, ov), "s0", scheme, 1, 12.0)
+    assert system.supervision(rs, "leader").stop_to_zero == 1.0
+    assert system.supervision(system.spec(scenario.load(TEST_B), "s0", scheme, 1, 1.0), "leader").stop_to_zero == 0.0
+    result = runner.simulate(rs)
+    tr = result.trajectory
+    t, v, q_m = np.arange(len(tr["v_s"])) * 1e-3, tr["v_s"][:, 0], tr["q_m"][:, 0]
+    leader = [e for e in result.metrics["events"] if e["site"] == "leader"]
+    stop, back = next(e["t"] for e in leader if e["to"] == "safe_stop"), next(e["t"] for e in leader if e["to"] == "recovering")
+    assert v[t < stop].max() > 0.5                                  # it drove
+    k_g = rs.scenario.coupling.k_g
+    # Held where it was, the device stood 0.2 rad (0.2 m/s of command) off neutral at the return.
+    assert abs(q_m[np.searchsorted(t, back)]) < 0.02               # the device back at neutral by the return
+    assert np.abs(k_g * tr["used2"][t >= back, 0]).max() < 0.03    # the robot's command at rest from then on
+    assert np.abs(v[t >= back]).max() < (0.01 if scheme == "pd" else 0.07)
+
+
 def test_losses_are_seeded_reproducible_and_independent_per_direction():
     rs = system.spec(scenario.load(TEST_B, ['link.loss_d1="ge:p=0.05,r=0.3"', 'link.loss_d2="bernoulli:p=0.1"']),
                      "s2", "B", 3, 10.0)
