@@ -55,7 +55,7 @@ from typing import Callable
 
 from teleop.operator import OperatorError
 from teleop.operator.course import geometry
-from teleop.operator.feedback import Rumble
+from teleop.operator.feedback import Rumble, touching
 from teleop.operator.safety import Sample
 
 PAGE = Path(__file__).with_name("page")
@@ -277,7 +277,7 @@ class ConsoleSource:
             follower = shown.pop("follower") or {}
             shown["d2"] = follower.get("d2")
             truth = {k: follower.get(k) for k in ("pose", "v", "link")} if follower else None
-            effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"])
+            effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"], touching(status))
             for ws in list(self.clients):
                 if ws.closed:
                     continue

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Callable
 
 from teleop.operator import OperatorError
-from teleop.operator.feedback import Rumble
+from teleop.operator.feedback import Rumble, touching
 from teleop.operator.safety import Sample
 
 EV_SYN, EV_KEY, EV_ABS, EV_FF, SYN_REPORT, FF_RUMBLE = 0, 1, 3, 0x15, 0, 0x50
@@ -132,7 +132,7 @@ class EvdevSource:
                 while not self.stopping.wait(FF_PERIOD_S):
                     status = self.status
                     if status is not None:
-                        effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"])
+                        effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"], touching(status))
                         if effect is not None:
                             self._play(*effect)
             except OSError:   # unplugged: no more rumble

@@ -6,6 +6,7 @@
 |--------------------------------------------------|--------------------------------|
 | the link goes into safe stop                     | 1, 1, 600 ms: a long full one  |
 | the link leaves safe stop                        | 0, 0.5, 200 ms: a short weak one |
+| a contact begins (a course's obstacle at the pose the leader sees) | 1, 0.3, 250 ms: a short strong one |
 | else every PERIOD_S, k = ‖τ_h‖ / τ_max > K_MIN   | k, k, 120 ms                   |
 
 k is the arm's torque (teleop/operator/hand.py) over its clamp: what the hand holds against,
@@ -22,6 +23,7 @@ EFFECT_MS = 120
 K_MIN = 0.02             # below this the pad stays still (a few per cent of τ_max: nothing felt)
 STOP = (1.0, 1.0, 600)
 RECOVERED = (0.0, 0.5, 200)
+CONTACT = (1.0, 0.3, 250)
 
 
 class Rumble:
@@ -30,15 +32,20 @@ class Rumble:
     def __init__(self, tau_max: float):
         self.tau_max = float(tau_max)
         self.link = "ok"
+        self.touching = False
         self.next_s = -math.inf   # no proportional effect before this [s, the leader's clock]
 
-    def step(self, t_s: float, link: str, tau_h) -> tuple[float, float, int] | None:
-        """The effect to play now, (strong, weak, duration ms) with magnitudes in [0, 1], or None."""
+    def step(self, t_s: float, link: str, tau_h, touching: bool = False) -> tuple[float, float, int] | None:
+        """The effect to play now, (strong, weak, duration ms) with magnitudes in [0, 1], or None;
+        touching: a course's obstacle is in contact at the pose the leader sees."""
         was, self.link = self.link, link
+        began, self.touching = touching and not self.touching, touching
         if link == "safe_stop" and was != "safe_stop":
             effect = STOP
         elif was == "safe_stop" and link != "safe_stop":
             effect = RECOVERED
+        elif began:
+            effect = CONTACT
         elif t_s >= self.next_s:
             k = min(1.0, math.hypot(tau_h[0], tau_h[1]) / self.tau_max)
             self.next_s = t_s + PERIOD_S
@@ -47,3 +54,9 @@ class Rumble:
             return None
         self.next_s = t_s + effect[2] * 1e-3   # the alert plays out
         return effect
+
+
+def touching(status: dict) -> bool:
+    """Whether the leader's status (teleop/operator/live.py) has a course's obstacle in contact."""
+    course = status.get("course")
+    return course is not None and course["contact_N"] > 0

@@ -13,7 +13,6 @@ const view = new TopView($("view"));
 view.add(COURSE_LAYER, "path");   // a course's gates and obstacles (course.js), under the path
 const now = () => performance.timeOrigin + performance.now();   // the page's clock, epoch ms
 let role = "connecting", setup = null, last = null, prevLink = "ok";
-let touching = false;   // whether the course's contact shows
 const path = [], trail = [];
 
 function sendJSON(m) { if (socket.readyState === WebSocket.OPEN) socket.send(JSON.stringify(m)); }
@@ -139,10 +138,8 @@ socket.addEventListener("message", (ev) => {
     prevLink = m.link;
   }
   if (m.rumble && role === "control") rumble(m.rumble);
-  if (m.course) {   // a contact begins: one short strong rumble
+  if (m.course) {   // (a contact's rumble comes with the status, as the others do)
     const on = m.course.contact_N > 0;
-    if (on && !touching && role === "control") rumble([1, 0.3, 250]);
-    touching = on;
     $("contact").textContent = on ? "touching an obstacle" : "clear";
     $("contact").className = on ? "on" : "";
     $("course").textContent = courseText(m.course, m.t_s);
