@@ -131,8 +131,9 @@ def _initial(rs: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def hands_on_device(sc) -> bool:
-    """Whether a person's hands hold the leader's device (a live source, or the replay of one's
-    stream): τ_h comes from the arm model pulling toward q_d, not from the script's windows."""
+    """Whether a person's hands hold the leader's device (a live source, the replay of one's
+    stream, the course source's scripted person): τ_h comes from the arm model pulling toward q_d,
+    not from the script's windows."""
     return sc.operator.source.partition(":")[0] != "script"
 
 
