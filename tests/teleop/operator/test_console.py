@@ -318,7 +318,11 @@ def test_the_ghost_reaches_only_a_page_that_asks_for_it_and_d2_reaches_every_pag
     page.reload()
     _controls(page)
     shows(page, "d2", "123 ms")
-    statuses = lambda: [f for f in frames if f["kind"] == "status"]
+
+    def statuses():   # Playwright hands over the frames while it runs: a short wait of its own first
+        page.wait_for_timeout(20)
+        return [f for f in frames if f["kind"] == "status"]
+
     waits.until(lambda: len(statuses()) > 3, 5.0, "statuses")
     assert all(f["truth"] is None for f in statuses())
     page.check("#ghost")
