@@ -15,7 +15,7 @@ from teleop.recording import blueprint, entities
 from teleop.schemes.paper import B as PAPER  # the `launched` run's scheme
 
 FIGURE = Path(__file__).resolve().parents[3] / "docs" / "figures" / "rerun.png"
-VIEWER_TIMEOUT_S = 600      # loading a recording on two loaded cores with a software rasterizer
+VIEWER_TIMEOUT_S = 240      # loading a 2 s recording with a software rasterizer: ~60 s on two quiet cores
 
 
 def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
