@@ -5,13 +5,13 @@ or `console:PORT`), served by aiohttp from the leader's process on a thread of i
     GET /page/NAME?token=T its scripts and style sheet
     GET /ws?token=T        the WebSocket: the page's messages in, the leader's status out (30 Hz)
 
-Security: the server binds 127.0.0.1 unless the launch names another address (--console-bind),
-which it then serves over TLS with the leader's certificate of the run. Every request carries the
-run's token (a random URL-safe string, compared in constant time) or gets 403; the WebSocket
-upgrade also checks that Origin is the page's own (the scheme and the Host the browser asked for),
-so another site's page in the same browser cannot drive. The first page to connect controls;
-every other page is a viewer (it sees the status, its input is ignored) until the controlling
-page has gone, when the next page to connect controls.
+Security (teleop/operator/loopback.py): the server binds 127.0.0.1 unless the launch names another
+address (--console-bind), which it then serves over TLS with the leader's certificate of the run.
+Every request carries the run's token (a random URL-safe string, compared in constant time) or
+gets 403; the WebSocket upgrade also checks that Origin is the page's own (the scheme and the Host
+the browser asked for), so another site's page in the same browser cannot drive. The first page
+to connect controls; every other page is a viewer (it sees the status, its input is ignored)
+until the controlling page has gone, when the next page to connect controls.
 
 The page's messages, JSON objects by `kind`:
 
@@ -40,22 +40,17 @@ CONSOLE_FILE beside the stream: the pages it served and the redraw rates they re
 from __future__ import annotations
 
 import asyncio
-import hmac
 import ipaddress
 import json
 import math
-import secrets
-import socket
-import ssl
-import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from teleop.operator import OperatorError
 from teleop.operator.course import geometry
 from teleop.operator.feedback import Rumble, touching
+from teleop.operator.loopback import LoopbackServer, Serving
 from teleop.operator.safety import Sample
 
 PAGE = Path(__file__).with_name("page")
@@ -69,28 +64,18 @@ HEARTBEAT_S = 5.0
 URL_FILE, CONSOLE_FILE = "console.url", "console.json"
 
 
-@dataclass(frozen=True)
-class Serving:
-    """Where a source that serves a page (the console) listens: bind, an IP address of this
-    machine; cert and key, PEM files to serve TLS with (None: plain HTTP, for loopback only)."""
-
-    bind: str = "127.0.0.1"
-    cert: Path | None = None
-    key: Path | None = None
-
-
 class ConsoleSource:
     """The console as a LiveSource (teleop/operator/sources.py), for the run's Scenario sc."""
 
     def __init__(self, port: int, sc, out: Path | None = None, serving: Serving = Serving()):
         m = sc.operator_mapping()
-        self.host, self.port, self.out, self.serving = serving.bind, port, out, serving
+        self.server = LoopbackServer("console", port, MAX_MESSAGE, serving)
+        self.out = out
         self.tau_max = sc.operator.tau_max_Nm
         # What the page needs to turn its keys and stick into the device's axes (mapping.py).
         self.setup = {"tau_max": self.tau_max, "enable_button": m.enable_button, "keys": m.keys.as_dict(),
                       "layout": {c: [getattr(m, c).axis, getattr(m, c).invert] for c in ("drive", "turn")},
                       "course": geometry(sc.task)}
-        self.token = secrets.token_urlsafe(24)
         self.newest: Sample | None = None
         self.status: dict | None = None         # the leader's newest (LiveOperator.tick), none before its first tick
         self.lag_floor_ms = math.inf            # the least arrival − t_ms of the controlling page's inputs
@@ -101,30 +86,24 @@ class ConsoleSource:
         self.pages = 0
         self.rumble = Rumble(self.tau_max)
         self.clock: Callable[[], float] | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._runner = None
-        self._thread: threading.Thread | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
-
-    @property
-    def tls(self) -> bool:
-        return self.serving.cert is not None
+        self._broadcaster = None
 
     @property
     def url(self) -> str:
-        host = socket.getfqdn() if ipaddress.ip_address(self.host).is_unspecified else self.host
-        host = f"[{host}]" if ":" in host else host
-        return f"{'https' if self.tls else 'http'}://{host}:{self.port}/?token={self.token}"
+        return self.server.url
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    @property
+    def token(self) -> str:
+        return self.server.token
 
     def serve(self) -> None:
         """Start serving (before the run's clock starts: importing aiohttp and binding take a
         moment the ticks must not wait for) and leave the URL in out/URL_FILE."""
-        self._thread = threading.Thread(target=self._serve, name="operator-console", daemon=True)
-        self._thread.start()
-        self._ready.wait(30.0)
-        if self._error is not None:
-            raise OperatorError(f"console: cannot serve on {self.host}:{self.port} ({self._error})")
+        self.server.serve(self._routes, self._started)
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / URL_FILE).write_text(self.url + "\n")
@@ -141,70 +120,29 @@ class ConsoleSource:
         self.status = status
 
     def close(self) -> None:
-        if self._loop is not None and self._thread is not None:
-            asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(10.0)
-            self._loop.call_soon_threadsafe(self._loop.stop)
-            self._thread.join(10.0)
+        self.server.close(self._shutdown)
         if self.out is not None:
             (self.out / CONSOLE_FILE).write_text(json.dumps({"pages": self.pages, "redraw": self.redraws}) + "\n")
 
-    # The server, on its own thread and event loop.
-    def _serve(self) -> None:
-        from aiohttp import web   # here: the one module that speaks aiohttp, loaded for a console only
-
-        self._loop = asyncio.new_event_loop()
-        asyncio.set_event_loop(self._loop)
-        app = web.Application(middlewares=[self._require_token], client_max_size=MAX_MESSAGE)
+    # The server, on its own thread and event loop (teleop/operator/loopback.py).
+    def _routes(self, app) -> None:
         app.router.add_get("/", self._index)
         app.router.add_get("/page/{name}", self._file)
         app.router.add_get("/ws", self._socket)
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
-        try:
-            context = None
-            if self.tls:
-                context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
-                context.load_cert_chain(self.serving.cert, self.serving.key)
-            self._loop.run_until_complete(self._runner.setup())
-            site = web.TCPSite(self._runner, self.host, self.port, ssl_context=context)
-            self._loop.run_until_complete(site.start())
-            self.port = self._runner.addresses[0][1]
-        except (OSError, ssl.SSLError) as exc:
-            self._error = getattr(exc, "strerror", None) or exc
-            self._ready.set()
-            return
-        self._broadcaster = self._loop.create_task(self._broadcast())
-        self._ready.set()
-        self._loop.run_forever()
-        self._loop.close()
+
+    def _started(self) -> None:
+        self._broadcaster = self.server.loop.create_task(self._broadcast())
 
     async def _shutdown(self) -> None:
         self._broadcaster.cancel()
         for ws in list(self.clients):
             await ws.close()
-        await self._runner.cleanup()
-
-    def _token_ok(self, request) -> bool:
-        given = request.query.get("token", "")
-        return hmac.compare_digest(given.encode(), self.token.encode())
-
-    @property
-    def _require_token(self):
-        """The middleware that answers 403 to any request without the token."""
-        from aiohttp import web
-
-        @web.middleware
-        async def require_token(request, handler):
-            if not self._token_ok(request):
-                raise web.HTTPForbidden(text="a valid token is needed (the URL the launch printed)")
-            return await handler(request)
-
-        return require_token
 
     async def _index(self, request):
         from aiohttp import web
 
         html = (PAGE / "index.html").read_text().replace("{{TOKEN}}", self.token)
-        ws = f"{'wss' if self.tls else 'ws'}://{request.host}"
+        ws = self.server.origin(request).replace("http", "ws", 1)
         return web.Response(text=html, content_type="text/html",
                             headers={"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
                                      "Content-Security-Policy": f"default-src 'self'; img-src data:; connect-src {ws}"})
@@ -221,8 +159,7 @@ class ConsoleSource:
     async def _socket(self, request):
         from aiohttp import WSMsgType, web
 
-        # The page's own origin: the scheme it was served on and the host the browser asked for.
-        if request.headers.get("Origin") != f"{'https' if self.tls else 'http'}://{request.host}":
+        if not self.server.origin_ok(request):
             raise web.HTTPForbidden(text="foreign origin")
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=HEARTBEAT_S)
         await ws.prepare(request)
