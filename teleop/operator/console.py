@@ -1,7 +1,9 @@
 """The web console: a page in the operator's browser that drives the leader (`--operator console`
 or `console:PORT`), served by aiohttp from the leader's process on a thread of its own.
 
-    GET /?token=T          the page (teleop/operator/page/: plain HTML, CSS and JS, no CDN)
+    GET /?token=T          the page (teleop/operator/page/: plain HTML, CSS and JS, no CDN); with
+                           &next=URL (a page on this machine: a trial's ready page) it goes there
+                           once the run has ended
     GET /page/NAME?token=T its scripts and style sheet
     GET /ws?token=T        the WebSocket: the page's messages in, the leader's status out (30 Hz)
 

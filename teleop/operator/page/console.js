@@ -178,3 +178,13 @@ function frame(t) {
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
+
+// --- back to a trial's ready page (teleop/trials/ready.py) ------------------
+// With next= a page of this machine, the tab goes there once the run has ended (its socket closed).
+const next = (() => {
+  try {
+    const u = new URL(new URLSearchParams(location.search).get("next"));
+    return u.protocol === "http:" && ["127.0.0.1", "localhost"].includes(u.hostname) ? u.href : null;
+  } catch (err) { return null; }
+})();
+if (next) socket.addEventListener("close", () => location.assign(next));
