@@ -128,8 +128,7 @@ class ConsoleSource:
 
     # The server, on its own thread and event loop (teleop/operator/loopback.py).
     def _routes(self, app) -> None:
-        app.router.add_get("/", self._index)
-        app.router.add_get("/page/{name}", self._file)
+        self.server.add_page(app, PAGE, FILES, self._policy)
         app.router.add_get("/ws", self._socket)
 
     def _started(self) -> None:
@@ -140,23 +139,9 @@ class ConsoleSource:
         for ws in list(self.clients):
             await ws.close()
 
-    async def _index(self, request):
-        from aiohttp import web
-
-        html = (PAGE / "index.html").read_text().replace("{{TOKEN}}", self.token)
+    def _policy(self, request) -> str:
         ws = self.server.origin(request).replace("http", "ws", 1)
-        return web.Response(text=html, content_type="text/html",
-                            headers={"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
-                                     "Content-Security-Policy": f"default-src 'self'; img-src data:; connect-src {ws}"})
-
-    async def _file(self, request):
-        from aiohttp import web
-
-        name = request.match_info["name"]
-        if name not in FILES:
-            raise web.HTTPNotFound()
-        return web.Response(body=(PAGE / name).read_bytes(), content_type=FILES[name],
-                            headers={"Cache-Control": "no-store"})
+        return f"default-src 'self'; img-src data:; connect-src {ws}"
 
     async def _socket(self, request):
         from aiohttp import WSMsgType, web

@@ -69,6 +69,28 @@ class LoopbackServer:
     def origin_ok(self, request) -> bool:
         return request.headers.get("Origin") == self.origin(request)
 
+    def add_page(self, app, page: Path, files: dict[str, str], policy: Callable[[object], str]) -> None:
+        """GET / (page/index.html, its {{TOKEN}} the token; policy(request): its
+        Content-Security-Policy) and GET /page/NAME (files: the other files of page/ served, name ->
+        content type)."""
+        from aiohttp import web
+
+        async def index(request):
+            html = (page / "index.html").read_text().replace("{{TOKEN}}", self.token)
+            return web.Response(text=html, content_type="text/html",
+                                headers={"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
+                                         "Content-Security-Policy": policy(request)})
+
+        async def file(request):
+            name = request.match_info["name"]
+            if name not in files:
+                raise web.HTTPNotFound()
+            return web.Response(body=(page / name).read_bytes(), content_type=files[name],
+                                headers={"Cache-Control": "no-store"})
+
+        app.router.add_get("/", index)
+        app.router.add_get("/page/{name}", file)
+
     def serve(self, routes: Callable, started: Callable[[], None] | None = None) -> None:
         """Bind and serve; started() runs on the server's loop once it listens (a task to create).
         A port it cannot bind, or a certificate it cannot load, is an OperatorError naming it."""
