@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
                    help="trial directory, shared by every participant: trial.json, DIR/ID/<condition>/, "
                         "trials.parquet, trials.png, summary.md")
     p.add_argument("--yes", action="store_true",
-                   help="start each condition at once: no ready screen before the runs of a person's trial")
+                   help="start each condition at once: no ready screen before the runs of a person's trial "
+                        "(by default the participant's ready page and the terminal wait before each)")
     p.add_argument("--summary", type=Path, metavar="DIR",
                    help="only redraw DIR/trials.png and DIR/summary.md from DIR/trials.parquet (no trial file)")
     add_rerun_args(p, default="save")
@@ -66,7 +67,13 @@ def cmd_trial(args) -> int:
         return launch(condition.spec, condition.course_file, list(condition.overrides), trial.clock, run_dir,
                       direct=False, force=False, rerun=args.rerun, level=args.record)
 
-    ran = runner.run_participant(trial, args.participant, index, args.out, run, wait=trial.live and not args.yes)
+    if trial.live and not args.yes:
+        from teleop.trials import ready
+
+        with ready.Screen(trial, args.participant) as screen:
+            ran = runner.run_participant(trial, args.participant, index, args.out, run, screen)
+    else:
+        ran = runner.run_participant(trial, args.participant, index, args.out, run)
     rows = table.read(args.out)
     summary.write(args.out, trial.describe(), rows)
     mine = [r for r in rows if r["participant"] == args.participant]

@@ -43,6 +43,15 @@ def failed_path(out: Path) -> Path:
     return out.with_name(out.name + ".failed")
 
 
+def _stage_prefix(out: Path) -> str:
+    return f".{out.name}.partial-"
+
+
+def staging(out: Path) -> list[Path]:
+    """The staging directories of `out` now (a run of it under way: staged's)."""
+    return sorted(out.parent.glob(_stage_prefix(out) + "*"))
+
+
 @contextmanager
 def staged(out: Path, force: bool = False, keep_on: tuple[type[BaseException], ...] = ()):
     """Yield a staging directory that becomes `out` when the block completes without error.
@@ -51,7 +60,7 @@ def staged(out: Path, force: bool = False, keep_on: tuple[type[BaseException], .
     an older one), so that what the run left can be read; any other removes it."""
     check_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    stage = Path(tempfile.mkdtemp(prefix=_stage_prefix(out), dir=out.parent))
     try:
         yield stage
     except keep_on:

@@ -7,7 +7,8 @@
 A run is the caller's `run(condition, run_dir) -> metrics` (a `teleop launch`: teleop/apps/trial.py),
 which writes run_dir whole or not at all and raises RunFailure for a run that failed (a process,
 the proxy or the link gone): that condition is a row with its error, and the trial goes on.
-Before each run of a person's trial a ready screen names the condition and waits for them.
+Before each run of a person's trial a ready screen (teleop.trials.ready: the participant's page
+and the experimenter's terminal) names the condition and waits for them.
 
 Resuming: a condition with a row is done; one whose run directory is complete without a row (the
 trial was killed between the two) gets its row from that directory; the others run.
@@ -18,7 +19,7 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Protocol
 
 from teleop.errors import RunFailure, UserError
 from teleop.results.outputs import OutputError, failed_path, write_text_atomic
@@ -60,6 +61,10 @@ def described(out: Path) -> dict:
         raise OutputError(f"{out}: not a trial directory ({DESCRIPTION} not found)") from None
 
 
+def say(text: str) -> None:
+    print(f"trial: {text}", file=sys.stderr, flush=True)
+
+
 def check_index(rows: list[dict], participant: str, index: int, out: Path) -> None:
     """One index per participant and one participant per index, across calls."""
     for r in rows:
@@ -69,23 +74,24 @@ def check_index(rows: list[dict], participant: str, index: int, out: Path) -> No
             raise UserError(f"--index {index}: participant {r['participant']} has it in {out / table.TABLE}")
 
 
-def say(text: str) -> None:
-    print(f"trial: {text}", file=sys.stderr, flush=True)
+class Screen(Protocol):
+    """The ready screen of a person's trial (teleop.trials.ready: the participant's page and the
+    experimenter's terminal). position: in the participant's order, 0 first."""
+
+    def ready(self, condition: Condition, position: int, total: int, run_dir: Path) -> bool:
+        """Wait until the participant is ready for the condition (True) or the trial stops here (False)."""
+
+    def ended(self, condition: Condition, position: int, error: str | None) -> None:
+        """Its run is over: completed (None) or failed (why)."""
+
+    def finished(self, stopped: bool) -> None:
+        """The participant's conditions are done, or stopped before one."""
 
 
-def ready(condition: Condition, position: int, total: int, participant: str) -> bool:
-    """The ready screen of a person's trial, on the terminal: the next condition, then Enter to
-    start it (True) or q to stop here (False; so does the end of the input)."""
-    say(f"{participant}, next: condition {position + 1} of {total}, {condition.name} (course {condition.course}, "
-        f"scheme {condition.scheme}, profile {condition.profile}, {condition.spec.duration_s:g} s)")
-    say("press Enter to start it, or q and Enter to stop here (the same command resumes with it)")
-    answer = sys.stdin.readline()
-    return bool(answer) and answer.strip().lower() not in ("q", "quit")
-
-
-def run_participant(trial: Trial, participant: str, index: int, out: Path, run: Run, wait: bool) -> int:
-    """The participant's conditions that have no row yet, in their order, a row each (wait: the
-    ready screen before each run); how many ran."""
+def run_participant(trial: Trial, participant: str, index: int, out: Path, run: Run,
+                    screen: Screen | None = None) -> int:
+    """The participant's conditions that have no row yet, in their order, a row each (the screen
+    before each run; None: each starts at once); how many ran."""
     ordered = trial.order(index)
     done = {r["condition"] for r in table.read(out) if r["participant"] == participant}
     size = order.size(len(ordered))
@@ -93,7 +99,7 @@ def run_participant(trial: Trial, participant: str, index: int, out: Path, run: 
         say(f"warning: {trial.count} participants planned ([trial] participants) for {len(ordered)} conditions: "
             f"the order is balanced over a multiple of {size}")
     say(f"{participant} (index {index}): " + ", ".join(c.name + (" (done)" if c.name in done else "") for c in ordered))
-    ran = 0
+    ran, stopped = 0, False
     for position, condition in enumerate(ordered):
         if condition.name in done:
             continue
@@ -104,8 +110,9 @@ def run_participant(trial: Trial, participant: str, index: int, out: Path, run: 
         if (run_dir / "metrics.json").is_file():   # it ran, and the trial was killed before its row
             table.append(out, completed(base, json.loads((run_dir / "metrics.json").read_text()), run_dir, out, None))
             continue
-        if wait and not ready(condition, position, len(ordered), participant):
+        if screen is not None and not screen.ready(condition, position, len(ordered), run_dir):
             say(f"stopped before {condition.name}")
+            stopped = True
             break
         say(f"{participant}: condition {position + 1} of {len(ordered)}, {condition.name}")
         started = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -119,6 +126,10 @@ def run_participant(trial: Trial, participant: str, index: int, out: Path, run: 
             say(f"{condition.name} failed: {exc}; going on")
         table.append(out, row)
         ran += 1
+        if screen is not None:
+            screen.ended(condition, position, row["error"])
+    if screen is not None:
+        screen.finished(stopped)
     return ran
 
 

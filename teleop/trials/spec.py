@@ -9,6 +9,7 @@ clock and the participants (docs/trials.md).
     case = "s0"                       # optional: each course's [run] case (the delay bounds T1, T2)
     participants = ["P01", "P02"]     # the IDs, a participant's index its position; or a count, = 8
     metrics = ["task_completion_time_s"]   # optional: what the summary figure draws
+    show = ["course", "duration_s"]   # optional: what the participant's ready page tells of a condition
     [trial.set]                       # optional: overrides of every run, as --set
     "supervision.stop_after_s" = 0.5
 
@@ -53,7 +54,9 @@ from teleop.trials import order, table
 FACTORS = ("profile", "scheme", "course")
 CLOCKS = ("realtime", "lockstep")
 TABLES = ("trial", "profiles", "courses", "product", "condition")
-HEAD_KEYS = ("name", "operator", "clock", "duration_s", "case", "participants", "metrics", "set")
+HEAD_KEYS = ("name", "operator", "clock", "duration_s", "case", "participants", "metrics", "show", "set")
+SHOWABLE = ("course", "scheme", "profile", "case", "duration_s")   # a condition's, besides its name
+SHOW = ("course", "duration_s")
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")   # a directory name: DIR/ID/, DIR/ID/<condition>/
 
 
@@ -72,6 +75,12 @@ class Condition:
     overrides: tuple[str, ...]         # of its run, as --set: [trial.set], the links, the operator
     spec: system.RunSpec
 
+    def shown(self, keys: tuple[str, ...]) -> list[tuple[str, str]]:
+        """(key, value as text) of the keys (of SHOWABLE) the participant is told."""
+        values = {"course": self.course, "scheme": self.scheme, "profile": self.profile, "case": self.spec.case,
+                  "duration_s": f"{self.spec.duration_s:g} s"}
+        return [(k, values[k]) for k in keys]
+
     def describe(self) -> dict:
         return {"name": self.name, "profile": self.profile, "links": dict(self.links), "scheme": self.scheme,
                 "course": self.course, "course_file": str(self.course_file), "case": self.spec.case,
@@ -88,6 +97,7 @@ class Trial:
     participants: tuple[str, ...] | int
     metrics: tuple[str, ...]           # the summary figure's; () for the task's, else the defaults
     conditions: tuple[Condition, ...]
+    show: tuple[str, ...] = SHOW       # what the ready page tells the participant of a condition (SHOWABLE)
 
     @property
     def count(self) -> int:
@@ -169,6 +179,10 @@ def _head(data: dict, src: str) -> dict:
         if m not in table.FIGURES and not m.startswith(table.TASK):
             raise TrialError(f"{src}: [trial] metrics: unknown column '{m}' (a task_* column, or one of "
                              f"{', '.join(table.FIGURES)})")
+    show = head.get("show", list(SHOW))
+    if not isinstance(show, list) or not all(isinstance(k, str) and k in SHOWABLE for k in show):
+        raise TrialError(f"{src}: [trial] show must be a list of {', '.join(SHOWABLE)} (what the participant's "
+                         f"ready page tells of a condition, besides its name), got {show!r}")
     if not isinstance(head.get("set", {}), dict):
         raise TrialError(f"{src}: [trial.set] must be a table of \"table.key\" = value")
     return head
@@ -351,4 +365,5 @@ def load(path: str | Path) -> Trial:
     resolver.check_unused({c.profile for c in conditions}, {c.course for c in conditions})
     return Trial(name=head.get("name", path.stem), source=src, operator=operator, live=live,
                  clock=head.get("clock", "realtime"), participants=participants,
-                 metrics=tuple(head.get("metrics", ())), conditions=tuple(conditions))
+                 metrics=tuple(head.get("metrics", ())), conditions=tuple(conditions),
+                 show=tuple(head.get("show", SHOW)))

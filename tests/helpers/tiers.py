@@ -9,6 +9,7 @@ REALTIME = (
     "tests/teleop/apps/test_launch_signals.py",
     "tests/teleop/apps/test_secure_default.py::test_a_default_launch_admits_only_its_own_certificates",
     "tests/teleop/apps/test_secure_default.py::test_insecure_is_explicit_and_warned",
+    "tests/teleop/apps/test_trial_page.py",
     "tests/teleop/net/test_security.py::test_only_the_operator_changes_the_profile_and_the_proxy_logs_denials",
     "tests/teleop/operator/test_console.py",
     "tests/teleop/operator/test_console_run.py",

@@ -5,9 +5,7 @@ duplicate row, wherever it was interrupted; a failed run is a row with its error
 goes on; a person's trial waits on its ready screen. The same with real launches:
 tests/teleop/apps/test_trial.py."""
 
-import io
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -65,9 +63,9 @@ class Launches:
         return metrics
 
 
-def _run(trial, out, launches, participant="P1", index=1, wait=False) -> int:
+def _run(trial, out, launches, participant="P1", index=1) -> int:
     runner.open_dir(out, trial)
-    return runner.run_participant(trial, participant, index, out, launches, wait=wait)
+    return runner.run_participant(trial, participant, index, out, launches)
 
 
 def test_a_trial_writes_a_row_per_condition_in_the_order_with_the_task_flattened(tmp_path):
@@ -153,18 +151,39 @@ def test_a_directory_of_another_trial_is_refused(tmp_path):
         runner.open_dir(tmp_path / "full", _trial(tmp_path))
 
 
-def test_a_persons_trial_waits_on_its_ready_screen(tmp_path, monkeypatch, capsys):
+class Screen:
+    """Stands in for the ready screen (teleop.trials.ready.Screen): answers, one per ready(), and
+    what the runner told it."""
+
+    def __init__(self, answers):
+        self.answers, self.told = list(answers), []
+
+    def ready(self, condition, position, total, run_dir):
+        self.told.append(("ready", condition.name, position, total, run_dir.name))
+        return self.answers.pop(0)
+
+    def ended(self, condition, position, error):
+        self.told.append(("ended", condition.name, position, error))
+
+    def finished(self, stopped):
+        self.told.append(("finished", stopped))
+
+
+def test_a_persons_trial_waits_on_its_ready_screen(tmp_path, capsys):
     trial, out = _trial(tmp_path, operator="console", clock="realtime"), tmp_path / "out"
     assert trial.live
     order = [c.name for c in trial.order(3)]
-    monkeypatch.setattr(sys, "stdin", io.StringIO("\nq\n"))   # start the first, stop before the second
-    launches = Launches()
-    assert _run(trial, out, launches, index=3, wait=True) == 1
+    screen, launches = Screen([True, False]), Launches(fail=(order[0],))   # start the first, stop before the second
+    runner.open_dir(out, trial)
+    assert runner.run_participant(trial, "P1", 3, out, launches, screen) == 1
     assert launches.ran == order[:1] and [r["condition"] for r in table.read(out)] == order[:1]
-    err = capsys.readouterr().err
-    assert f"next: condition 2 of 4, {order[1]} (course b, scheme" in err and f"stopped before {order[1]}" in err
-    monkeypatch.setattr(sys, "stdin", io.StringIO(""))   # no input: stops too
-    assert _run(trial, out, Launches(), index=3, wait=True) == 0
+    error = f"follower exited with status 1: injected fault in {order[0]}"
+    assert screen.told == [("ready", order[0], 0, 4, order[0]), ("ended", order[0], 0, error),
+                           ("ready", order[1], 1, 4, order[1]), ("finished", True)]
+    assert f"stopped before {order[1]}" in capsys.readouterr().err
+    screen = Screen([True, True, True])
+    assert runner.run_participant(trial, "P1", 3, out, Launches(), screen) == 3
+    assert [t[0] for t in screen.told] == ["ready", "ended"] * 3 + ["finished"] and screen.told[-1] == ("finished", False)
 
 
 def test_the_summary_redraws_from_the_directory_alone(tmp_path, capsys):

@@ -1,0 +1,104 @@
+"""A person's trial from the participant's browser (Debian's chromium, driven by Playwright): a
+`teleop trial` of two real-time console conditions of 3 s, its terminal input closed, so that the
+ready page alone drives it. The page names condition 1 of 2; Ready opens that run's console, W is
+held there; when the run ends the tab is back on the ready page, at condition 2; Enter (the key)
+starts it; then the done screen. trials.parquet has the two rows; the URL was printed once.
+The ready server alone, fast: tests/teleop/trials/test_ready.py."""
+
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from host import retried
+from playwright.sync_api import expect, sync_playwright
+
+import trialfiles
+import waits
+from teleop.trials import spec, table
+
+CHROMIUM = "/usr/bin/chromium"
+TRIAL = trialfiles.CONSOLE
+URL = re.compile(r"ready page .*: (http://127\.0\.0\.1:\d+/\?token=\S+)")
+# A condition's launch on the shared two-core host: its processes start, run 3 s, are assembled.
+RUN_S = 120
+
+
+class Trial:
+    """`teleop trial` as a process; its stderr (the experimenter's terminal) read as it comes."""
+
+    def __init__(self, path: Path, out: Path):
+        self.proc = subprocess.Popen([sys.executable, "-m", "teleop.apps.cli", "trial", str(path), "--participant",
+                                      "P1", "--out", str(out), "--rerun", "off", "--record", "summary"],
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.err: list[str] = []
+        self.reader = threading.Thread(target=lambda: self.err.extend(iter(self.proc.stderr.readline, "")), daemon=True)
+        self.reader.start()
+
+    def url(self) -> str:
+        return waits.until(lambda: next((m.group(1) for m in map(URL.search, list(self.err)) if m), None), 60.0,
+                           "the ready page's URL", procs=[self.proc])
+
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} missing: install Debian's chromium (apt-get install chromium)")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield b
+        b.close()
+
+
+def test_the_participant_goes_from_ready_page_to_console_and_back_through_the_trial(browser, tmp_path):
+    path = tmp_path / "trial.toml"
+    path.write_text(TRIAL)
+    first, second = (c.name for c in spec.load(path).order(0))
+
+    def attempt(k: int):
+        out = tmp_path / f"out-{k}"
+        trial = Trial(path, out)
+        context = browser.new_context()
+        try:
+            page = context.new_page()
+            page.goto(trial.url())
+            expect(page.locator("#who")).to_have_text("Participant P1, trial trial", timeout=10_000)
+            expect(page.locator("#ready-title")).to_have_text(f"Condition 1 of 2: {first}", timeout=10_000)
+            expect(page.locator("#shown")).to_have_text("course" + "b" + "duration" + "3 s")
+            page.get_by_role("button", name="Ready").click()
+            t0 = time.monotonic()
+            expect(page.get_by_text("You control the robot.")).to_be_visible(timeout=RUN_S * 1000)
+            t1 = time.monotonic()
+            assert "next=" in page.url and page.url.startswith("http://127.0.0.1:")
+            page.keyboard.down("KeyW")   # the console drives: held until the run ends
+            expect(page.locator("#hands")).to_have_text(re.compile("^on"), timeout=10_000)
+            expect(page.locator("#ready-title")).to_have_text(f"Condition 2 of 2: {second}", timeout=RUN_S * 1000)
+            t2 = time.monotonic()
+            page.keyboard.up("KeyW")
+            expect(page.locator("#failed")).to_be_hidden()
+            page.keyboard.press("Enter")   # the key, as the button
+            expect(page.get_by_text("You control the robot.")).to_be_visible(timeout=RUN_S * 1000)
+            expect(page.locator("#done-title")).to_have_text("Done, thank you!", timeout=RUN_S * 1000)
+            expect(page.locator("#done-text")).to_have_text("All 2 conditions are over.")
+            trial.proc.wait(timeout=60)
+            trial.reader.join(10)
+        finally:
+            context.close()
+            trial.proc.kill()
+        assert trial.proc.returncode == 0, trial.stderr()[-3000:]
+        err = trial.stderr()
+        assert len(URL.findall(err)) == 1 and "P1 is ready (the page)" in err
+        rows = table.read(out)
+        assert [(r["condition"], r["outcome"]) for r in rows] == [(first, "completed"), (second, "completed")]
+        # W held on the first console only: the first run drove, the second stood
+        assert rows[0]["path_length_m"] > 0.2 and rows[1]["path_length_m"] < 0.05, [r["path_length_m"] for r in rows]
+        print(f"Ready to the console {t1 - t0:.1f} s, the console to the next ready screen {t2 - t1:.1f} s "
+              f"(the first run's wall time {rows[0]['wall_s']:.1f} s)", file=sys.stderr)
+
+    retried(attempt)
