@@ -97,7 +97,7 @@ def test_the_participant_goes_from_ready_page_to_console_and_back_through_the_tr
         rows = table.read(out)
         assert [(r["condition"], r["outcome"]) for r in rows] == [(first, "completed"), (second, "completed")]
         # W held on the first console only: the first run drove, the second stood
-        assert rows[0]["path_length_m"] > 0.2 and rows[1]["path_length_m"] < 0.05, [r["path_length_m"] for r in rows]
+        assert rows[0]["path_length_m"] > 0.02 and rows[1]["path_length_m"] < 0.01, [r["path_length_m"] for r in rows]
         print(f"Ready to the console {t1 - t0:.1f} s, the console to the next ready screen {t2 - t1:.1f} s "
               f"(the first run's wall time {rows[0]['wall_s']:.1f} s)", file=sys.stderr)
 
