@@ -2,7 +2,8 @@
 `teleop trial` of two real-time console conditions of 3 s, its terminal input closed, so that the
 ready page alone drives it. The page names condition 1 of 2; Ready opens that run's console, W is
 held there; when the run ends the tab is back on the ready page, at condition 2; Enter (the key)
-starts it; then the done screen. trials.parquet has the two rows; the URL was printed once.
+starts it; then the done screen. trials.parquet has the two rows; the URL was printed once. And a
+failed condition as the page says it, the server in this process.
 The ready server alone, fast: tests/teleop/trials/test_ready.py."""
 
 import re
@@ -16,12 +17,12 @@ import pytest
 from host import retried
 from playwright.sync_api import expect, sync_playwright
 
-import trialfiles
+import readyscreen
 import waits
-from teleop.trials import spec, table
+from teleop.trials import ready, spec, table
 
 CHROMIUM = "/usr/bin/chromium"
-TRIAL = trialfiles.CONSOLE
+TRIAL = readyscreen.CONSOLE
 URL = re.compile(r"ready page .*: (http://127\.0\.0\.1:\d+/\?token=\S+)")
 # A condition's launch on the shared two-core host: its processes start, run 3 s, are assembled.
 RUN_S = 120
@@ -102,3 +103,41 @@ def test_the_participant_goes_from_ready_page_to_console_and_back_through_the_tr
               f"(the first run's wall time {rows[0]['wall_s']:.1f} s)", file=sys.stderr)
 
     retried(attempt)
+
+
+def test_a_failed_condition_is_said_on_the_next_screen_and_at_the_end(browser, tmp_path):
+    """The ready server in this process, the runner's calls made by the test (no launch)."""
+    path = tmp_path / "trial.toml"
+    path.write_text(TRIAL)
+    trial = spec.load(path)
+    first, second = trial.order(0)
+    terminal = readyscreen.Terminal()
+    context = browser.new_context()
+    try:
+        with ready.Screen(trial, "P1", stdin=terminal.stdin) as screen:
+            page = context.new_page()
+            waiting = readyscreen.Waiting(screen, first, 0, tmp_path / first.name)
+            page.goto(screen.url)
+            expect(page.locator("#ready-title")).to_have_text(f"Condition 1 of 2: {first.name}", timeout=10_000)
+            expect(page.locator("#failed")).to_be_hidden()
+            page.get_by_role("button", name="Ready").click()
+            assert waiting.result() is True
+            expect(page.locator("#running-text")).to_have_text("Starting…", timeout=10_000)   # no console yet
+            screen.ended(first, 0, "follower exited with status 1")
+            waiting = readyscreen.Waiting(screen, second, 1, tmp_path / second.name)
+            expect(page.locator("#ready-title")).to_have_text(f"Condition 2 of 2: {second.name}", timeout=10_000)
+            expect(page.locator("#failed")).to_have_text(
+                f"Condition 1 ({first.name}) could not finish: follower exited with status 1. "
+                "The trial goes on with the next one.")
+            expect(page.get_by_role("button", name="Ready")).to_be_focused()
+            terminal.type("")   # the experimenter starts this one
+            assert waiting.result() is True
+            expect(page.locator("#running-text")).to_have_text("This condition is running.", timeout=10_000)
+            screen.ended(second, 1, None)
+            screen.finished(stopped=False)
+            expect(page.locator("#done-text")).to_have_text(
+                f"All 2 conditions are over. (condition 1 ({first.name}) could not finish: the experimenter knows.)",
+                timeout=10_000)
+    finally:
+        context.close()
+        terminal.close()

@@ -6,17 +6,15 @@ page in a real browser through a whole trial: tests/teleop/apps/test_trial_page.
 
 import http.client
 import json
-import os
-import threading
 from pathlib import Path
 
 import pytest
 
-import trialfiles
+import readyscreen
 import waits
 from teleop.trials import ready, spec
 
-TRIAL = trialfiles.CONSOLE
+TRIAL = readyscreen.CONSOLE
 
 
 @pytest.fixture
@@ -25,24 +23,9 @@ def trial(tmp_path) -> spec.Trial:
     return spec.load(tmp_path / "trial.toml")
 
 
-class Terminal:
-    """The experimenter's terminal: a pipe the test writes lines to (close: the end of its input)."""
-
-    def __init__(self):
-        r, w = os.pipe()
-        self.stdin, self.w = os.fdopen(r), os.fdopen(w, "w")
-
-    def type(self, line: str) -> None:
-        self.w.write(line + "\n")
-        self.w.flush()
-
-    def close(self) -> None:
-        self.w.close()
-
-
 @pytest.fixture
 def screen(trial):
-    terminal = Terminal()
+    terminal = readyscreen.Terminal()
     with ready.Screen(trial, "P1", stdin=terminal.stdin) as s:
         s.terminal = terminal
         yield s
@@ -68,22 +51,6 @@ def _state(s: ready.Screen) -> dict:
     return json.loads(text)
 
 
-class Waiting:
-    """screen.ready(...) on a thread, as the runner's main thread waits on it."""
-
-    def __init__(self, s: ready.Screen, condition, position: int, run_dir: Path):
-        self.answer = None
-        self.thread = threading.Thread(target=lambda: setattr(self, "answer", s.ready(condition, position, 2, run_dir)),
-                                       daemon=True)
-        self.thread.start()
-        waits.until(lambda: s.state["phase"] == "ready" and s.state["position"] == position + 1, 5.0, "the ready screen")
-
-    def result(self) -> bool:
-        self.thread.join(5.0)
-        assert not self.thread.is_alive(), "ready() still waits"
-        return self.answer
-
-
 def test_no_token_a_wrong_one_and_a_foreign_origin_are_refused(screen):
     own = f"http://127.0.0.1:{screen.server.port}"
     for path in ("/", "/state", "/page/ready.js"):
@@ -103,7 +70,7 @@ def test_the_state_follows_the_runner_from_ready_to_done(screen, trial, tmp_path
     first, second = trial.order(0)
     assert _state(screen)["phase"] == "starting"
     run_dir = tmp_path / "out" / "P1" / first.name
-    waiting = Waiting(screen, first, 0, run_dir)
+    waiting = readyscreen.Waiting(screen, first, 0, run_dir)
     s = _state(screen)
     assert (s["phase"], s["position"], s["total"], s["condition"], s["participant"]) == ("ready", 1, 2, first.name, "P1")
     assert s["shown"] == [["course", "b"], ["duration_s", "3 s"]] and s["last"] is None
@@ -120,7 +87,7 @@ def test_the_state_follows_the_runner_from_ready_to_done(screen, trial, tmp_path
     assert _state(screen)["console"] == "http://127.0.0.1:1234/?token=t"
     screen.ended(first, 0, "follower exited with status 1")
 
-    waiting = Waiting(screen, second, 1, tmp_path / "out" / "P1" / second.name)
+    waiting = readyscreen.Waiting(screen, second, 1, tmp_path / "out" / "P1" / second.name)
     s = _state(screen)
     assert (s["phase"], s["position"], s["console"]) == ("ready", 2, None)
     assert s["last"] == {"position": 1, "condition": first.name, "error": "follower exited with status 1"}
@@ -135,12 +102,12 @@ def test_the_state_follows_the_runner_from_ready_to_done(screen, trial, tmp_path
 
 def test_q_on_the_terminal_stops_and_its_end_leaves_the_page_to_answer(screen, trial, tmp_path):
     first = trial.order(0)[0]
-    waiting = Waiting(screen, first, 0, tmp_path / first.name)
+    waiting = readyscreen.Waiting(screen, first, 0, tmp_path / first.name)
     screen.terminal.type("q")
     assert waiting.result() is False
     screen.finished(stopped=True)
     assert _state(screen)["phase"] == "stopped"
-    waiting = Waiting(screen, first, 0, tmp_path / first.name)
+    waiting = readyscreen.Waiting(screen, first, 0, tmp_path / first.name)
     screen.terminal.close()   # the end of the input is no answer
     waits.until(lambda: screen._terminal_over, 5.0, "the end of the terminal's input")
     assert waiting.thread.is_alive()
@@ -151,12 +118,12 @@ def test_q_on_the_terminal_stops_and_its_end_leaves_the_page_to_answer(screen, t
 
 def test_an_answer_given_while_a_condition_ran_does_not_start_the_next(screen, trial, tmp_path):
     first, second = trial.order(0)
-    waiting = Waiting(screen, first, 0, tmp_path / first.name)
+    waiting = readyscreen.Waiting(screen, first, 0, tmp_path / first.name)
     screen.terminal.type("")
     assert waiting.result() is True
     screen.terminal.type("")   # pressed during the run
     waits.until(lambda: not screen.answers.empty(), 5.0, "the stray Enter read")
-    waiting = Waiting(screen, second, 1, tmp_path / second.name)
+    waiting = readyscreen.Waiting(screen, second, 1, tmp_path / second.name)
     assert waiting.thread.is_alive() and screen.state["phase"] == "ready"
     screen.terminal.type("")
     assert waiting.result() is True
