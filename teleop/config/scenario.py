@@ -5,6 +5,9 @@ merged key by key over the base. Every key must be known and every value well ty
 raises ScenarioError naming the file, the table and the key. There are no defaults in code: the
 base file `scenarios/paper.toml` states every value with its reason.
 
+One cohesive thing, a little over ~400 lines for that reason: the schema of every table, its
+checks and the merge are read together (a key's type, its range and its error message side by side).
+
 Overrides: `--set table.key=value`, the value written as in TOML (`--set follower.kappa_F=1`,
 `--set delay.d1='"constant:0.2"'` or simply `--set delay.d1=constant:0.2`).
 """
