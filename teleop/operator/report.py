@@ -7,6 +7,7 @@ the leader's operator stream (stream.py) and, for the console, what its pages re
 | latency_ms     | input latency, p50 / p99 / max [ms]: from the input's reading (the page's event, the device's report) to the leader tick that took it |
 | count          | the inputs the ticks took (each one a latency above)                      |
 | engaged_s      | how long the hands drove [s]                                              |
+| refused_ticks  | ticks the stream's writer could not take (it fell behind: stream.py), 0 normally |
 | redraw_hz      | the controlling page's redraw rate, p50 / min over its reports (one a second), and their count; None without a console |
 | pages          | the pages the console served (None without a console)                     |
 
@@ -35,13 +36,10 @@ def operator_metrics(leader_dir: Path, period_s: float) -> dict | None:
     path = Path(leader_dir) / stream.FILE_NAME
     if not path.is_file():
         return None
-    table = stream.read(path)
-    names = table.column_names
-    latency = table.column("latency_ms").to_numpy() if "latency_ms" in names else np.empty(0)
+    latency, engaged, refused = stream.read_report(path)
     latency = latency[np.isfinite(latency)]
-    engaged = table.column("engaged").to_numpy(zero_copy_only=False) if "engaged" in names else np.empty(0)
     out = {"latency_ms": _spread(latency), "count": int(latency.size), "engaged_s": float(np.sum(engaged) * period_s),
-           "redraw_hz": None, "pages": None}
+           "refused_ticks": refused, "redraw_hz": None, "pages": None}
     console = Path(leader_dir) / CONSOLE_FILE
     if console.is_file():
         info = json.loads(console.read_text())

@@ -173,17 +173,18 @@ class SiteLog:
         while self.pending and self.rec.ok:
             self.rec.guard(self._advance)
 
-    def operator(self, rows: dict[str, list], start: int, stop: int) -> None:
-        """The operator stream's ticks start..stop-1 (teleop/operator/stream.py's StreamWriter:
-        its columns, lists that only grow, one entry per tick from tick 0), queued for `step`."""
+    def operator(self, block: dict[str, list], first: int) -> None:
+        """The operator stream's ticks first..first+n-1 (teleop/operator/stream.py's StreamWriter:
+        a block's columns, one entry per tick, never changed after), queued for `step`."""
         if self.rec.ok:
-            self.pending.append(self._sends_operator(rows, start, stop))
+            self.pending.append(self._sends_operator(block, first))
 
-    def _sends_operator(self, rows: dict[str, list], start: int, stop: int):
-        """Of ticks start..stop-1, those the record level keeps (j % stride == 0): the struct built
-        in one tick, sent in the next."""
+    def _sends_operator(self, rows: dict[str, list], start: int):
+        """Of the block's ticks start.., those the record level keeps (j % stride == 0): the struct
+        built in one tick, sent in the next."""
+        stop = start + len(rows["t_s"])
         first = start + (-start) % self.stride
-        pick = slice(first, stop, self.stride)
+        pick = slice(first - start, stop - start, self.stride)
         n = len(range(first, stop, self.stride))
         if n == 0:
             return

@@ -25,7 +25,7 @@ from pages import shows
 
 import waits
 from teleop.config import scenario
-from teleop.operator import OperatorError, console
+from teleop.operator import OperatorError, console, stream
 from teleop.operator.live import LiveOperator
 from teleop.site.course import CourseView
 
@@ -46,6 +46,8 @@ class Leader:
         self.op = LiveOperator(self.source, sc, self.rows, tmp / "operator.parquet",
                                CourseView(sc) if sc.task.active else None)   # as the leader site gives it
         self.x, self.remote, self.link = np.zeros(4), np.zeros(2), "ok"
+        self.written = {name: [] for name in stream.SCHEMA.names}   # the stream's ticks, as handed over
+        self.op.writer.sink = self._collect
         self.running = True
         t0 = time.monotonic()
         self.op.start(lambda: time.monotonic() - t0)
@@ -61,19 +63,35 @@ class Leader:
     def q_d(self):
         return tuple(self.rows[0, 2:])
 
+    def _collect(self, block: dict, first: int) -> None:
+        """The stream writer's sink: a block of ticks (stream.BLOCK), kept in order."""
+        assert first == len(self.written["t_s"])
+        for name in stream.SCHEMA.names:   # latency_ms last: kept() counts the ticks kept whole
+            self.written[name].extend(block[name])
+
     def ticks(self) -> int:
-        return len(self.op.writer.rows["t_s"])
+        """The ticks run so far."""
+        return self.op.writer.n
+
+    def kept(self) -> int:
+        """The ticks the writer has handed over (a block at a time)."""
+        return len(self.written["latency_ms"])
 
     def engaged_since(self, n: int, more: int = 200) -> list[bool]:
-        """Whether each tick from the n-th drove, once `more` ticks have run past it."""
-        waits.until(lambda: self.ticks() >= n + more, 10.0, f"{more} ticks")
-        return self.op.writer.rows["engaged"][n:n + more]
+        """Whether each tick from the n-th drove, once `more` ticks have run past it and been handed over."""
+        waits.until(lambda: self.kept() >= n + more, 10.0, f"{more} ticks")
+        return self.written["engaged"][n:n + more]
 
     def first_off(self, since_s: float) -> int:
-        """The first tick at or after the leader's time since_s whose hands were off."""
-        rows = self.op.writer.rows
-        n = len(rows["latency_ms"])   # the ticks written whole (the last column a tick appends)
-        return next(k for k in range(n) if rows["t_s"][k] >= since_s and not rows["engaged"][k])
+        """The first tick at or after the leader's time since_s whose hands were off (waiting for
+        the block that holds it)."""
+        rows = self.written
+
+        def find():
+            n = self.kept()
+            return next((k for k in range(n) if rows["t_s"][k] >= since_s and not rows["engaged"][k]), None)
+        waits.until(lambda: find() is not None, 10.0, f"a tick without hands after {since_s:.3f} s")
+        return find()
 
     @property
     def reason(self):
@@ -180,7 +198,7 @@ def test_a_hidden_page_and_a_closed_socket_take_the_hands_off_within_the_timeout
                               "performance.timeOrigin + performance.now()")
     hidden = hidden_ms * 1e-3 - (time.time() - leader.op.clock())   # the page's epoch ms on the leader's clock
     waits.until(lambda: leader.q_d == (0.0, 0.0), 5.0, "the page hidden")
-    rows = leader.op.writer.rows
+    rows = leader.written
     off = leader.first_off(hidden)
     assert rows["t_s"][off] - hidden <= TIMEOUT_S + (rows["t_s"][off] - rows["t_s"][off - 1])
     page.evaluate("Object.defineProperty(document, 'hidden', {value: false, configurable: true})")

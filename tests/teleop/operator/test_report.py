@@ -22,6 +22,7 @@ def test_the_operator_s_figures_come_from_the_stream_and_the_console_s_pages(tmp
     m = operator_metrics(tmp_path, 1e-3)
     assert m["count"] == 100 and m["latency_ms"]["max"] == 100.0 and m["latency_ms"]["p50"] == pytest.approx(50.5)
     assert m["engaged_s"] == pytest.approx(0.4) and m["redraw_hz"] is None and m["pages"] is None
+    assert m["refused_ticks"] == 0
     (tmp_path / console.CONSOLE_FILE).write_text(json.dumps({"pages": 2, "redraw": [
         {"t_s": 1.0, "hz": 60.0, "role": "control"}, {"t_s": 2.0, "hz": 45.0, "role": "control"},
         {"t_s": 2.0, "hz": 5.0, "role": "viewer"}]}))
