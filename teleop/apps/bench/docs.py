@@ -35,6 +35,15 @@ def fill(page_path: Path, run: Callable[[], int], groups: tuple[str, ...] = ()) 
     lines = io.StringIO()
     with contextlib.redirect_stdout(_Tee(sys.stdout, lines)):
         rc = run()
+    try:   # read again: the page may have been edited while the bench ran (the soak alone takes half an hour)
+        page = page_path.read_text()
+    except OSError as exc:
+        print(f"bench: error: --docs {page_path}: cannot read ({exc.strerror}) after the run", file=sys.stderr)
+        return rc or 2
+    if DOCS_BEGIN not in page or DOCS_END not in page:
+        print(f"bench: error: --docs {page_path}: its {DOCS_BEGIN!r} ... {DOCS_END!r} block went while the bench ran",
+              file=sys.stderr)
+        return rc or 2
     head, rest = page.split(DOCS_BEGIN, 1)
     block, tail = rest.split(DOCS_END, 1)
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())

@@ -3,7 +3,8 @@ real page connected: Debian's chromium, headless, driven by Playwright (the benc
 docs/operator.md). Runs of Test B s2 with the console and without it (the script's operator)
 alternate `pairs` times (the host's load drifts); each figure is the median over the pairs.
 
-With the console the page holds W for 0.4 s, then lets go for 0.1 s, all run long: an input
+The browser is started before the run (a person's is open already); the page opens the console's
+URL once the leader has written it. With the console the page holds W for 0.4 s, then lets go for 0.1 s, all run long: an input
 event every quarter second besides the input it sends at each of its frames. Read from each
 run's metrics.json: the leader's tick lateness p99 and its CPU (the browser's own CPU is not the
 leader's, but it shares the host's two cores, as a person's browser would); the input latency
@@ -36,9 +37,11 @@ def _driven(duration_s: float, tmp: Path, tag: str) -> dict:
             errors.append(exc)
 
     run = threading.Thread(target=launch)
-    run.start()
     with sync_playwright() as p:
+        # The browser is open before the run starts, as a person's is: its launch is not the console's cost.
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser.new_page().goto("about:blank")
+        run.start()
         try:
             url = None
             while url is None and run.is_alive():

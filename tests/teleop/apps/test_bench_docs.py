@@ -1,5 +1,5 @@
 """The bench's --docs block (teleop/apps/bench/docs.py): the whole bench rewrites it whole, groups
-run alone rewrite their own part of it and leave the rest."""
+run alone rewrite their own part of it and leave the rest, and prose edited meanwhile is kept."""
 
 from teleop.apps.bench import docs
 
@@ -25,3 +25,17 @@ def test_the_whole_bench_rewrites_the_block_and_a_group_alone_its_own_part(tmp_p
     docs.fill(page, run("whole 2"))
     block = page.read_text().split(docs.DOCS_BEGIN)[1]
     assert "whole 2" in block and docs.PART_END not in block and "operator 2" not in block
+
+
+def test_an_edit_of_the_page_while_the_bench_runs_is_kept(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text(f"head\n{docs.DOCS_BEGIN}\nold figures\n{docs.DOCS_END}\ntail\n")
+
+    def run():   # someone edits the page's prose while the figures are being taken
+        page.write_text(page.read_text().replace("head\n", "head, edited\n"))
+        print("figures")
+        return 0
+
+    assert docs.fill(page, run) == 0
+    text = page.read_text()
+    assert text.startswith("head, edited\n") and "figures" in text and "old figures" not in text
