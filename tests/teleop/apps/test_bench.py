@@ -119,9 +119,12 @@ def test_the_operator_group_compares_the_leader_with_and_without_a_real_page_on_
     def attempt(k):
         out = bench("--only", "operator", "--operator-duration", "4", "--operator-pairs", "1")
         late0, late1, _, cpu0, cpu1, _ = row(
-            out, "operator, realtime 4 s x 1, without -> with the console and a headless chromium page, leader:",
+            out, "operator, realtime 4 s x 1, without -> with the console and a headless chromium page (nice 19), leader:",
             r"tick lateness p99 {n} -> {n} ms \({n} %.*CPU {n} -> {n} core \({n},")
         assert 0 < late0 < 1e4 and 0 < late1 < 1e4 and 0 < cpu0 < 2 and 0 < cpu1 < 2, out
+        late2, cpu2, p99_2 = row(out, "operator, realtime 4 s, the page's browser at nice 0 (reference), leader:",
+                                 r"tick lateness p99 {n} ms, CPU {n} core; input latency p99 {n} ms")
+        assert 0 < late2 < 1e4 and 0 < cpu2 < 2 and 0 < p99_2 < 1e4, out
         p50, p99, worst, n = row(out, "operator, input latency", r"p50 {n} / p99 {n} / max {n} ms over {n} inputs")
         assert 0 < p50 <= p99 <= worst and n > 100, out   # an input a frame, a page drawing for seconds
         hz, lowest, seconds = row(out, "operator, the page's redraw rate:", r"p50 {n} Hz, lowest second {n} Hz over {n} s")
