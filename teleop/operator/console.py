@@ -45,6 +45,7 @@ import asyncio
 import ipaddress
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -63,6 +64,7 @@ MAX_MESSAGE = 4096        # bytes: an input message is ~100
 # A socket whose page answers no ping for half of this is closed, freeing the controlling seat
 # (its hands came off by the input timeout long before): long enough for a loaded machine.
 HEARTBEAT_S = 5.0
+SWITCH_S = 0.0005          # s: the GIL switch interval while a run has a console (start), Python's 0.005 otherwise
 URL_FILE, CONSOLE_FILE = "console.url", "console.json"
 
 
@@ -89,6 +91,7 @@ class ConsoleSource:
         self.rumble = Rumble(self.tau_max)
         self.clock: Callable[[], float] | None = None
         self._broadcaster = None
+        self._switch: float | None = None       # the switch interval before start (restored at close)
 
     @property
     def url(self) -> str:
@@ -113,6 +116,11 @@ class ConsoleSource:
     # The LiveSource protocol: called by the leader's loop.
     def start(self, clock: Callable[[], float]) -> None:
         self.clock = clock   # input before this (the run not started) is not taken
+        # The server's thread shares the GIL with the leader's loop, which lets it go at every
+        # Zenoh put: at Python's default switch interval (5 ms) the thread could keep it that
+        # long each time and the loop fell behind real time. SWITCH_S bounds the wait.
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_S)
 
     def poll(self) -> Sample | None:
         sample, self.newest = self.newest, None
@@ -122,6 +130,8 @@ class ConsoleSource:
         self.status = status
 
     def close(self) -> None:
+        if self._switch is not None:
+            sys.setswitchinterval(self._switch)
         self.server.close(self._shutdown)
         if self.out is not None:
             (self.out / CONSOLE_FILE).write_text(json.dumps({"pages": self.pages, "redraw": self.redraws}) + "\n")
@@ -148,7 +158,9 @@ class ConsoleSource:
 
         if not self.server.origin_ok(request):
             raise web.HTTPForbidden(text="foreign origin")
-        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=HEARTBEAT_S)
+        # No permessage-deflate: the messages are small, and compressing them costs the server's
+        # thread CPU under the GIL the leader's loop waits for.
+        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=HEARTBEAT_S, compress=False)
         await ws.prepare(request)
         self.clients.add(ws)
         self.pages += 1
