@@ -152,30 +152,34 @@ def find(where: str | Path) -> Path:
     raise OperatorError(f"replay:{where}: no operator stream there (looked for {FILE_NAME} in it and in its leader/)")
 
 
-def read(path: Path) -> pa.Table:
+def _open(path: Path) -> pq.ParquetFile:
+    """The stream file, its columns t_s, q_d1 and q_d2 there (OperatorError naming the path if not)."""
     try:
-        table = pq.read_table(path)
+        pf = pq.ParquetFile(path)
     except (OSError, pa.ArrowInvalid) as exc:
         raise OperatorError(f"{path}: not an operator stream ({exc})") from None
-    missing = [name for name in ("t_s", "q_d1", "q_d2") if name not in table.column_names]
+    missing = [name for name in ("t_s", "q_d1", "q_d2") if name not in pf.schema_arrow.names]
     if missing:
         raise OperatorError(f"{path}: not an operator stream (no column {missing[0]})")
-    return table
+    return pf
+
+
+def read(path: Path) -> pa.Table:
+    try:
+        return _open(path).read()
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise OperatorError(f"{path}: not an operator stream ({exc})") from None
 
 
 def read_report(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """(latency_ms, engaged, refused ticks) of a stream: the two columns alone (an hour's stream
     is 3.6 million rows), empty where a stream lacks one."""
-    try:
-        pf = pq.ParquetFile(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise OperatorError(f"{path}: not an operator stream ({exc})") from None
-    meta = pf.metadata.metadata or {}
+    pf = _open(path)
     names = [n for n in ("latency_ms", "engaged") if n in pf.schema_arrow.names]
     table = pf.read(columns=names)
     latency = table.column("latency_ms").to_numpy() if "latency_ms" in names else np.empty(0)
     engaged = table.column("engaged").to_numpy(zero_copy_only=False) if "engaged" in names else np.empty(0)
-    return latency, engaged, int(meta.get(REFUSED_KEY, b"0"))
+    return latency, engaged, int((pf.metadata.metadata or {}).get(REFUSED_KEY, b"0"))
 
 
 def replay_rows(path: Path, period_s: float, h: float) -> np.ndarray:

@@ -19,30 +19,32 @@ PART_BEGIN = "<!-- bench:part {} -->"
 PART_END = "<!-- bench:part end -->"
 
 
+def _page(page_path: Path, when: str = "") -> str | None:
+    """The page's text, or None (one line on stderr) if it cannot be read or holds no block."""
+    try:
+        page = page_path.read_text()
+    except OSError as exc:
+        print(f"bench: error: --docs {page_path}: cannot read ({exc.strerror}){when}", file=sys.stderr)
+        return None
+    if DOCS_BEGIN not in page or DOCS_END not in page:
+        print(f"bench: error: --docs {page_path}: no {DOCS_BEGIN!r} ... {DOCS_END!r} block to fill{when}", file=sys.stderr)
+        return None
+    return page
+
+
 def fill(page_path: Path, run: Callable[[], int], groups: tuple[str, ...] = ()) -> int:
     """run() with its output both printed and written into the page's block (groups: the groups
     run alone, whose part of the block it writes; none: the whole bench, the whole block); run's
     exit status, or 2 (one line on stderr) for a page that cannot be read or holds no block, then
     not run."""
-    try:
-        page = page_path.read_text()
-    except OSError as exc:
-        print(f"bench: error: --docs {page_path}: cannot read ({exc.strerror})", file=sys.stderr)
-        return 2
-    if DOCS_BEGIN not in page or DOCS_END not in page:
-        print(f"bench: error: --docs {page_path}: no {DOCS_BEGIN!r} ... {DOCS_END!r} block to fill", file=sys.stderr)
+    if _page(page_path) is None:
         return 2
     lines = io.StringIO()
     with contextlib.redirect_stdout(_Tee(sys.stdout, lines)):
         rc = run()
-    try:   # read again: the page may have been edited while the bench ran (the soak alone takes half an hour)
-        page = page_path.read_text()
-    except OSError as exc:
-        print(f"bench: error: --docs {page_path}: cannot read ({exc.strerror}) after the run", file=sys.stderr)
-        return rc or 2
-    if DOCS_BEGIN not in page or DOCS_END not in page:
-        print(f"bench: error: --docs {page_path}: its {DOCS_BEGIN!r} ... {DOCS_END!r} block went while the bench ran",
-              file=sys.stderr)
+    # Read again: the page may have been edited while the bench ran (the soak alone takes half an hour).
+    page = _page(page_path, " after the run")
+    if page is None:
         return rc or 2
     head, rest = page.split(DOCS_BEGIN, 1)
     block, tail = rest.split(DOCS_END, 1)
