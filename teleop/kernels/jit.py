@@ -192,6 +192,18 @@ def _ahead_or_jit(k: Kernel, exports: dict, *args, **kws):
     return fn(*args) if fn is not None else k.dispatcher(*args, **kws)
 
 
+def direct(k: Kernel, args: tuple):
+    """Kernel `k` compiled (or loaded from the cache) for the types of `args`, as a function that
+    runs it without Numba's dispatch. The dispatcher types every argument of every call, ~0.15 µs
+    apiece: 4 of the 5 µs a site's exchange (27 arguments) took from Python, its own work being
+    ~0.6 µs. The entry point types none and checks none, so this is for a call repeated with
+    arguments of these same types only (the same arrays, numbers of the same kind), which the
+    caller guarantees (teleop/site/sites.py); a float or a bool is converted as the dispatcher
+    would, an array of another dtype or layout would be misread."""
+    d = k.dispatcher
+    return d.compile(tuple(d.typeof_pyval(a) for a in args))
+
+
 def _module_kernel(module: str, qualname: str) -> Kernel:
     obj = sys.modules[module] if module in sys.modules else __import__(module, fromlist=["_"])
     for part in qualname.split("."):

@@ -9,8 +9,9 @@ in-process runner and the networked site processes both make.
     record the link                   (record_link: imposed delay, sample age, link state, used, due)
     the next message body             (outgoing: the state at t_{j+1}, sent at the next tick)
 
-Why one call: a networked site pays Numba's argument dispatch per call (about 3 µs per parameter
-tuple), and per tick it made seven; this makes one. The runner calls the same functions, so a
+Why one call: a call from Python has a fixed cost (a networked site calls the exchange compiled
+for its arguments' types directly, teleop.kernels.jit.direct: ~1 µs a tick, where Numba's dispatch
+typed each of its 27 arguments, 4 µs more), and a tick once made seven; this makes one. The runner calls the same functions, so a
 lockstep run equals `teleop simulate` to the bit, and with the same argument types (a row of a
 column-major record, `teleop.results.trajectory.records`; `alive` a bool), so one compiled exchange
 serves both: a launch after a run loads it instead of compiling it again. A control scheme (teleop/schemes) is compiled

@@ -8,6 +8,7 @@ from follower_site import site as fsite
 from follower_site import skid_steer
 from leader_site import site as lsite
 from teleop.config import system
+from teleop.kernels import jit
 from teleop.link import exchange
 from teleop.link import supervision as sv
 from teleop.results import trajectory
@@ -31,6 +32,7 @@ class Site:
         self.columns = trajectory.columns(rs.laws, self.name)
         self.width = trajectory.width(rs.laws, self.name)
         self._exchange = exchange_fn
+        self._call = None   # the exchange for this run's argument types, bound at the first step
         self._static = (*static, self.supervision)   # the exchange arguments fixed over a run
 
     def mutable(self) -> tuple[np.ndarray, ...]:
@@ -38,9 +40,15 @@ class Site:
         return self.state, self.c, self.sup, self.kf, self.chan
 
     def step(self, arrived, n_arrived, held, t0, h, n_sub, alive, prof, age, due, used, ev, row, out):
-        """One exchange tick after the receive: teleop.link.exchange, one compiled call."""
-        return self._exchange(arrived, n_arrived, held, self.state, self.c, *self._static, self.sup, self.kf,
-                              self.chan, t0, h, n_sub, alive, prof[0], prof[1], prof[2], prof[3], age, due, used, ev, row, out)
+        """One exchange tick after the receive: teleop.link.exchange, one compiled call. The first
+        call (the warm-up's, teleop/site/loop.py) binds the exchange compiled for its arguments'
+        types (teleop.kernels.jit.direct); every tick passes the same arrays and numbers of the
+        same kinds."""
+        args = (arrived, n_arrived, held, self.state, self.c, *self._static, self.sup, self.kf, self.chan, t0, h,
+                n_sub, alive, prof[0], prof[1], prof[2], prof[3], age, due, used, ev, row, out)
+        if self._call is None:
+            self._call = jit.direct(self._exchange, args)
+        return self._call(*args)
 
 
 class Leader(Site):
