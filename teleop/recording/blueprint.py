@@ -27,11 +27,26 @@ def picked(series: list[entities.Series], picks) -> list[entities.Series]:
     return [s for s in series if s.owner in picks or s.name in picks]
 
 
+# The link's plots (delay, age, channel energy) oscillate for the whole run: a legend, a box in a
+# corner of its plot (the only places the viewer offers), would hide their peaks. They have none:
+# each series takes a fixed colour, named in the plot's title (the series' names show on hover).
+# d1 is blue and d2 orange wherever they are drawn. In the delay plot the sites' own imposed delay
+# is a wide pale band of its direction's colour, under the line of the delay the proxy (or
+# teleop simulate's link) imposed (the two agree: the same profile, the same epochs; the viewer
+# draws a plot's entities in the order of their paths, the proxy's after the sites'), and the
+# delay it achieved is green (d1), red (d2).
+LINK_COLOURS = {"d1": PALETTE[0], "d2": PALETTE[1]}
+PALE = {"d1": (174, 199, 232), "d2": (255, 187, 120)}       # the light pair of each, Tableau 20
+ACHIEVED = {"d1": PALETTE[2], "d2": PALETTE[3]}
+BAND_WIDTH, LINE_WIDTH = 6.0, 1.5                             # the sites' band's and a line's [ui points]
+
 # The delay plot's title, by what the run records of its link (entities.RUN_KINDS).
-DELAY_TITLES = {"simulate": "delay [s]: imposed (sites, link), achieved (link)",
-                "realtime": "delay [s]: imposed (sites, proxy), achieved (proxy)",
-                "lockstep": "delay [s]: imposed (sites, proxy)",
-                "direct": "delay [s]: imposed (sites)"}
+DELAY_TITLES = {"simulate": "delay [s]: imposed d1 blue, d2 orange; achieved green, red",
+                "realtime": "delay [s]: imposed d1 blue, d2 orange; achieved green, red",
+                "lockstep": "delay [s]: imposed d1 blue, d2 orange (sites: pale)",
+                "direct": "delay [s]: imposed at the sites, d1 blue, d2 orange"}
+AGE_TITLE = "age of the sample held [s]: age1 blue, age2 orange"
+ENERGY_TITLE = "channel energy [J] (< 0 generated): E_obs1 blue, E_obs2 orange"
 
 
 def all_series(scheme, kind: str = "realtime") -> dict[str, list[entities.Series]]:
@@ -71,23 +86,40 @@ def make_blueprint(scheme, live: bool = False, kind: str = "realtime", operator:
                             end=rrb.TimeRangeBoundary.cursor_relative()) if live
               else rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()))
 
-    def line(s: entities.Series, colour):
-        return rr.SeriesLines(names=s.name, colors=[colour]).visualizer(mappings=[VisualizerComponentMapping(
-            target="Scalars:scalars", source_kind="SourceComponent", source_component=entities.COMPONENT,
-            selector=f".{s.field}")])
+    def line(s: entities.Series, colour, width=None):
+        return rr.SeriesLines(names=s.name, colors=[colour], widths=width).visualizer(mappings=[
+            VisualizerComponentMapping(target="Scalars:scalars", source_kind="SourceComponent",
+                                       source_component=entities.COMPONENT, selector=f".{s.field}")])
 
-    def ts(name, *picks, legend="RightTop"):
+    def ts(name, *picks, legend="RightTop", style=None):
         """picks: (entity path, columns or series names); legend: the corner it sits in (where the
         plot is empty in the paper's runs: most signals settle from an early transient, so the top
-        right; a norm that grows from 0, the top left)."""
+        right; a norm that grows from 0, the top left), None for none; style(path, series) -> (colour,
+        width) where the plot's colours are fixed (the link's), else the palette in order."""
         contents, overrides, k = [], {}, 0
         for path, wanted in picks:
             shown = picked(series[path], wanted)
             contents.append(path)
-            overrides[path] = [line(s, PALETTE[(k + i) % len(PALETTE)]) for i, s in enumerate(shown)]
+            overrides[path] = [line(s, *(style(path, s) if style else (PALETTE[(k + i) % len(PALETTE)],)))
+                               for i, s in enumerate(shown)]
             k += len(shown)
-        return rrb.TimeSeriesView(name=name, contents=contents, overrides=overrides,
-                                  plot_legend=rrb.PlotLegend(corner=legend), axis_x=rrb.TimeAxis(view_range=window))
+        shown_legend = rrb.PlotLegend(visible=False) if legend is None else rrb.PlotLegend(corner=legend)
+        return rrb.TimeSeriesView(name=name, contents=contents, overrides=overrides, plot_legend=shown_legend,
+                                  axis_x=rrb.TimeAxis(view_range=window))
+
+    # Each link series' direction, by its entity: what the leader receives is d1's (d1, age1,
+    # E_obs1), what the follower receives d2's; the proxy's and the link's entities are one each.
+    direction = {entities.path("leader"): "d1", entities.path("follower"): "d2",
+                 **{f(d): d for d in ("d1", "d2") for f in (entities.netem_path, entities.link_path)}}
+
+    def link_style(path: str, s: entities.Series):
+        """A link series' colour and width: by its direction and what it is (LINK_COLOURS)."""
+        d = direction[path]
+        if s.owner == "achieved":
+            return ACHIEVED[d], LINE_WIDTH
+        if s.owner in ("d1", "d2") and kind != "direct":   # the sites' imposed delay, under the proxy's
+            return PALE[d], BAND_WIDTH
+        return LINK_COLOURS[d], LINE_WIDTH
 
     def of(site, *columns):
         """Those series of the site's entity."""
@@ -135,14 +167,14 @@ def make_blueprint(scheme, live: bool = False, kind: str = "realtime", operator:
         name="follower")
     link = rrb.Vertical(
         rrb.StateTimelineView(name="link monitor", contents=["/leader/link_state", "/follower/link_state"]),
-        ts(DELAY_TITLES[kind], of("leader", "d1"), of("follower", "d2"),
-           *((path, ["imposed", "achieved"]) for path in series if path not in map(entities.path, ("leader", "follower")))),
-        ts("age of the sample held [s]", of("leader", "age1"), of("follower", "age2")),
-        ts("channel energy E_obs [J] (< 0: generated)", of("leader", "E_obs1"),
-           of("follower", "E_obs2")),
+        ts(DELAY_TITLES[kind],
+           *((path, ["imposed", "achieved"]) for path in series if path not in map(entities.path, ("leader", "follower"))),
+           of("leader", "d1"), of("follower", "d2"), legend=None, style=link_style),
+        ts(AGE_TITLE, of("leader", "age1"), of("follower", "age2"), legend=None, style=link_style),
+        ts(ENERGY_TITLE, of("leader", "E_obs1"), of("follower", "E_obs2"), legend=None, style=link_style),
         rrb.TextLogView(name="events", contents=["/leader/events", "/follower/events", "/netem/events"]),
         row_shares=[1.4, 2, 2, 2, 2],
         name="link")
-    return rrb.Blueprint(rrb.Horizontal(leader, follower, link, column_shares=[2, 2, 1.4]),
+    return rrb.Blueprint(rrb.Horizontal(leader, follower, link, column_shares=[2, 2, 1.8]),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
                          rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="following"))

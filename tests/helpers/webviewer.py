@@ -88,12 +88,18 @@ class Viewer:
 
     def _call(self, request: bytes) -> dict[int, list]:
         """One Viewer Control call: the response's fields (ViewerControlResponse's one field)."""
+        # Playwright's evaluate has no timeout of its own: a call the viewer never answers (seen
+        # while its server spun a core) would hang the test. The page's timer bounds it.
         answer = self.page.evaluate(
-            """async (bytes) => {
-                const out = await window._handle.viewer_control(new Uint8Array(bytes));
+            """async ([bytes, ms]) => {
+                const late = new Promise((resolve) => setTimeout(() => resolve(null), ms));
+                const out = await Promise.race([window._handle.viewer_control(new Uint8Array(bytes)), late]);
+                if (out === null) return null;
                 let s = ""; for (const b of out) s += String.fromCharCode(b);
                 return btoa(s);
-            }""", list(request))
+            }""", [list(request), CALL_TIMEOUT_MS])
+        if answer is None:
+            raise AssertionError(f"the web viewer did not answer a call within {CALL_TIMEOUT_MS / 1000:g} s")
         response = _fields(base64.b64decode(answer))
         (body,), = response.values()
         return _fields(body)

@@ -40,9 +40,9 @@ def test_every_plot_draws_its_own_series_from_the_entity_it_names(launched):
         assert len({n for *_, n in lines}) == len(lines), name   # no two series of a plot share a name
     named = {name: [n for *_, n in lines] for name, lines in plots.items()}
     # A lockstep proxy forwards at once: the plot draws the delays imposed, no achieved one.
-    assert named["delay [s]: imposed (sites, proxy)"] == ["d1 (leader)", "d2 (follower)", "d1 imposed (proxy)",
-                                                          "d2 imposed (proxy)"]
-    assert named["age of the sample held [s]"] == ["age1 (leader)", "age2 (follower)"]
+    assert named[blueprint.DELAY_TITLES["lockstep"]] == ["d1 imposed (proxy)", "d2 imposed (proxy)", "d1 (leader)",
+                                                         "d2 (follower)"]
+    assert named[blueprint.AGE_TITLE] == ["age1 (leader)", "age2 (follower)"]
     assert named["τ_m and its parts"] == [f"{s} {j}" for s in ("τ_m", "τ_K", "τ_nn", "τ_δ", "τ_damp") for j in (1, 2)]
 
 
@@ -77,7 +77,9 @@ def test_the_web_viewer_draws_the_whole_run(launched):
     failure, and a screenshot the viewer paints shows it."""
     rrd = launched / recording.FILE_NAME
     _, series = rrd_read.read_scalars(rrd)
-    last_ns = int(series[entities.path("leader")][0][-1])
+    # The run's end: its last row (t_{n-1}) or the sites' closing events (t_n), whichever is later.
+    last_ns = max(int(series[entities.path("leader")][0][-1]),
+                  *(t for lines in rrd_read.texts(rrd).values() for t, *_ in lines))
     plots = set(rrd_read.plots(rrd))
 
     def attempt(_k):
@@ -101,7 +103,9 @@ def test_the_web_viewer_draws_the_whole_run(launched):
             viewer.screenshot(FIGURE)
 
     # The viewer draws on a software rasterizer: on a starved host (tests/helpers/host.py) a
-    # viewer that has not loaded in VIEWER_TIMEOUT_S is inconclusive, not a failure.
-    host.retried(attempt, attempts=1, inconclusive_after=1)
+    # viewer that has not loaded in VIEWER_TIMEOUT_S is inconclusive, not a failure. Now and then
+    # a viewer does not load on a quiet host either (its server spinning a core): a second one,
+    # served afresh, is tried.
+    host.retried(attempt, attempts=2, inconclusive_after=1)
     png = FIGURE.read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 100_000   # a painted viewer, not a blank page
