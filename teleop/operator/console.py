@@ -1,5 +1,6 @@
 """The web console: a page in the operator's browser that drives the leader (`--operator console`
-or `console:PORT`), served by aiohttp from the leader's process on a thread of its own.
+or `console:PORT`), served by aiohttp from a process of its own beside the leader's
+(teleop/operator/console_server.py: no interpreter, so no GIL, shared with the leader's loop).
 
     GET /?token=T          the page (teleop/operator/page/: plain HTML, CSS and JS, no CDN); with
                            &next=URL (a page on this machine: a trial's ready page) it goes there
@@ -25,9 +26,9 @@ The page's messages, JSON objects by `kind`:
 An input is stamped on the leader's clock at its arrival less the time it waited on the way beyond
 the least any input of this page has (arrival − t_ms, both clocks read on arrival; the least is
 the transit when nothing queued): a burst that sat in a queue keeps its age, so the safety rules'
-timeout drops it instead of applying it late (teleop/operator/safety.py). The newest input is
-handed to the tick by one reference swapped under the GIL: the tick takes no lock and never waits
-for the server. A closed socket and a hidden page (which sends a release, then nothing) are hands
+timeout drops it instead of applying it late (teleop/operator/safety.py). The server passes each
+input to the leader over their socket pair, and the tick takes the newest that has arrived without
+ever waiting for the server (one poll(2) when nothing has). A closed socket and a hidden page (which sends a release, then nothing) are hands
 off within the input timeout.
 
 The role message, at connect, carries what the page needs to read its keys and stick, and the
@@ -41,74 +42,76 @@ CONSOLE_FILE beside the stream: the pages it served and the redraw rates they re
 
 from __future__ import annotations
 
-import asyncio
-import ipaddress
 import json
+import ipaddress
 import math
+import select
+import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Callable
 
-from teleop.operator import OperatorError
+from teleop.operator import OperatorError, console_server as server
 from teleop.operator.course import geometry
-from teleop.operator.feedback import Rumble, touching
-from teleop.operator.loopback import LoopbackServer, Serving
+from teleop.operator.loopback import Serving
 from teleop.operator.safety import Sample
 
-PAGE = Path(__file__).with_name("page")
-FILES = {"console.js": "application/javascript", "keys.js": "application/javascript",
-         "view.js": "application/javascript", "course.js": "application/javascript", "console.css": "text/css"}
-STATUS_HZ = 30.0
-MAX_MESSAGE = 4096        # bytes: an input message is ~100
-# A socket whose page answers no ping for half of this is closed, freeing the controlling seat
-# (its hands came off by the input timeout long before): long enough for a loaded machine.
-HEARTBEAT_S = 5.0
-SWITCH_S = 0.0005          # s: the GIL switch interval while a run has a console (start), Python's 0.005 otherwise
 URL_FILE, CONSOLE_FILE = "console.url", "console.json"
+START_S = 30.0     # the server process's start, import of aiohttp included, on a loaded machine
+CLOSE_S = 10.0     # its close (its pages told, its port released)
 
 
 class ConsoleSource:
-    """The console as a LiveSource (teleop/operator/sources.py), for the run's Scenario sc."""
+    """The console as a LiveSource (teleop/operator/sources.py), for the run's Scenario sc: its
+    server process (teleop/operator/console_server.py) and the leader's end of their socket."""
 
     def __init__(self, port: int, sc, out: Path | None = None, serving: Serving = Serving()):
         m = sc.operator_mapping()
-        self.server = LoopbackServer("console", port, MAX_MESSAGE, serving)
-        self.out = out
+        self.out, self.port_asked, self.serving = out, port, serving
         self.tau_max = sc.operator.tau_max_Nm
         # What the page needs to turn its keys and stick into the device's axes (mapping.py).
         self.setup = {"tau_max": self.tau_max, "enable_button": m.enable_button, "keys": m.keys.as_dict(),
                       "layout": {c: [getattr(m, c).axis, getattr(m, c).invert] for c in ("drive", "turn")},
                       "course": geometry(sc.task)}
-        self.newest: Sample | None = None
+        self.url = self.token = None
+        self.port = port
         self.status: dict | None = None         # the leader's newest (LiveOperator.tick), none before its first tick
-        self.lag_floor_ms = math.inf            # the least arrival − t_ms of the controlling page's inputs
-        self.controller = None                  # the controlling WebSocket
-        self.clients: set = set()
-        self.ghosts: set = set()                # the pages that asked for the follower's report
         self.redraws: list[dict] = []           # every page's redraw reports: {"t_s", "hz", "role"}
         self.pages = 0
-        self.rumble = Rumble(self.tau_max)
         self.clock: Callable[[], float] | None = None
-        self._broadcaster = None
-        self._switch: float | None = None       # the switch interval before start (restored at close)
-
-    @property
-    def url(self) -> str:
-        return self.server.url
-
-    @property
-    def port(self) -> int:
-        return self.server.port
-
-    @property
-    def token(self) -> str:
-        return self.server.token
+        self._started_ns = 0                    # CLOCK_MONOTONIC at start: what arrived before is not taken
+        self._sent_t = -math.inf                # the tick time of the last status sent
+        self._link: socket.socket | None = None
+        self._process: subprocess.Popen | None = None
+        self._poller = select.poll()
 
     def serve(self) -> None:
-        """Start serving (before the run's clock starts: importing aiohttp and binding take a
-        moment the ticks must not wait for) and leave the URL in out/URL_FILE."""
-        self.server.serve(self._routes, self._started)
+        """Start the server process and wait until it listens (before the run's clock starts:
+        importing aiohttp and binding take a moment the ticks must not wait for); leave the URL in
+        out/URL_FILE. A port it cannot bind, or a certificate it cannot load, is an OperatorError."""
+        mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._link = mine
+        try:
+            self._process = subprocess.Popen([sys.executable, "-m", "teleop.operator.console_server",
+                                              str(theirs.fileno())], pass_fds=(theirs.fileno(),))
+        finally:
+            theirs.close()
+        s = self.serving
+        mine.send(server.pack("setup", port=self.port_asked, bind=s.bind, cert=s.cert and str(s.cert),
+                              key=s.key and str(s.key), page=self.setup))
+        mine.settimeout(START_S)
+        try:
+            m = server.unpack(mine.recv(server.MAX_LINK_MESSAGE) or server.pack("error", why="it exited"))
+        except TimeoutError:
+            m = {"k": "error", "why": f"it did not listen within {START_S:g} s"}
+        if m["k"] != "ready":
+            self._stop()
+            raise OperatorError(m["why"])
+        mine.setblocking(False)
+        self._poller.register(mine, select.POLLIN)
+        self.url, self.port, self.token = m["url"], m["port"], m["token"]
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / URL_FILE).write_text(self.url + "\n")
@@ -116,122 +119,67 @@ class ConsoleSource:
     # The LiveSource protocol: called by the leader's loop.
     def start(self, clock: Callable[[], float]) -> None:
         self.clock = clock   # input before this (the run not started) is not taken
-        # The server's thread shares the GIL with the leader's loop, which lets it go at every
-        # Zenoh put: at Python's default switch interval (5 ms) the thread could keep it that
-        # long each time and the loop fell behind real time. SWITCH_S bounds the wait.
-        self._switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_S)
+        self._started_ns = time.monotonic_ns()
 
     def poll(self) -> Sample | None:
-        sample, self.newest = self.newest, None
-        return sample
+        """The newest input the server has passed on since the last poll, stamped on the leader's
+        clock at its arrival at the server (less the time it waited on the way); the pages' redraw
+        reports and connections noted. A poll finding nothing costs one poll(2)."""
+        newest = None
+        while self._poller.poll(0):
+            try:
+                data = self._link.recv(server.MAX_LINK_MESSAGE)
+            except (BlockingIOError, InterruptedError):
+                break
+            if not data:   # the server is gone: no more input (the hands come off by the timeout)
+                self._poller.unregister(self._link)
+                break
+            m = server.unpack(data)
+            if m["k"] == "page":
+                self.pages += 1
+                continue
+            if self.clock is None or m.get("mono_ns", 0) < self._started_ns:
+                continue
+            t_s = self.clock() - (time.monotonic_ns() - m["mono_ns"]) * 1e-9
+            if m["k"] == "input":
+                newest = Sample(t_s - m["queued_s"], tuple(m["axes"]), tuple(m["buttons"]), m["enable"], m["t_ms"])
+            elif m["k"] == "redraw":
+                self.redraws.append({"t_s": t_s, "hz": m["hz"], "role": m["role"]})
+        return newest
 
     def show(self, status: dict) -> None:
+        """Keep the status; send it to the server at twice the pages' rate (STATUS_HZ)."""
         self.status = status
+        if status["t_s"] - self._sent_t >= 0.5 / server.STATUS_HZ:
+            self._sent_t = status["t_s"]
+            try:
+                self._link.send(server.pack("status", s=status))
+            except (BlockingIOError, InterruptedError):
+                pass    # the server is behind: the next one supersedes it
+            except OSError:
+                pass    # the server is gone
 
     def close(self) -> None:
-        if self._switch is not None:
-            sys.setswitchinterval(self._switch)
-        self.server.close(self._shutdown)
+        if self._link is not None:
+            self._stop()
         if self.out is not None:
             (self.out / CONSOLE_FILE).write_text(json.dumps({"pages": self.pages, "redraw": self.redraws}) + "\n")
 
-    # The server, on its own thread and event loop (teleop/operator/loopback.py).
-    def _routes(self, app) -> None:
-        self.server.add_page(app, PAGE, FILES, self._policy)
-        app.router.add_get("/ws", self._socket)
-
-    def _started(self) -> None:
-        self._broadcaster = self.server.loop.create_task(self._broadcast())
-
-    async def _shutdown(self) -> None:
-        self._broadcaster.cancel()
-        for ws in list(self.clients):
-            await ws.close()
-
-    def _policy(self, request) -> str:
-        ws = self.server.origin(request).replace("http", "ws", 1)
-        return f"default-src 'self'; img-src data:; connect-src {ws}"
-
-    async def _socket(self, request):
-        from aiohttp import WSMsgType, web
-
-        if not self.server.origin_ok(request):
-            raise web.HTTPForbidden(text="foreign origin")
-        # No permessage-deflate: the messages are small, and compressing them costs the server's
-        # thread CPU under the GIL the leader's loop waits for.
-        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=HEARTBEAT_S, compress=False)
-        await ws.prepare(request)
-        self.clients.add(ws)
-        self.pages += 1
-        if self.controller is None:
-            self.controller, self.lag_floor_ms = ws, math.inf
-        role = "control" if ws is self.controller else "viewer"
-        await ws.send_str(json.dumps({"kind": "role", "role": role, **self.setup}))
+    def _stop(self) -> None:
+        """Tell the server to close its pages and exit; wait for it (CLOSE_S), else kill it."""
         try:
-            async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
-                    self._take(ws, msg.data)
-        finally:
-            self.clients.discard(ws)
-            self.ghosts.discard(ws)
-            if ws is self.controller:
-                self.controller = None   # its hands come off by the input timeout
-        return ws
-
-    def _take(self, ws, text: str) -> None:
-        """A page's message; a malformed one, or a viewer's input, is ignored."""
-        arrived_ms = time.time() * 1e3
-        try:
-            m = json.loads(text)
-            kind = m["kind"]
-            if kind == "ghost":
-                (self.ghosts.add if m["on"] is True else self.ghosts.discard)(ws)
-            elif kind == "redraw" and self.clock is not None:
-                self.redraws.append({"t_s": self.clock(), "hz": float(m["hz"]),
-                                     "role": "control" if ws is self.controller else "viewer"})
-            elif kind == "input" and ws is self.controller and self.clock is not None:
-                axes = tuple(max(-1.0, min(1.0, float(a))) for a in m["axes"][:8])
-                buttons = tuple(bool(b) for b in m.get("buttons", [])[:32])
-                enable, t_ms = bool(m["enable"]), float(m["t_ms"])
-                if not math.isfinite(t_ms):
-                    return
-                lag = arrived_ms - t_ms
-                self.lag_floor_ms = min(self.lag_floor_ms, lag)
-                queued_s = (lag - self.lag_floor_ms) * 1e-3
-                self.newest = Sample(self.clock() - queued_s, axes, buttons, enable, t_ms)
-        except (ValueError, KeyError, TypeError, AttributeError):
-            return
-
-    async def _broadcast(self) -> None:
-        while True:
-            await asyncio.sleep(1.0 / STATUS_HZ)
-            status = self.status
-            if not self.clients or status is None:
-                continue
-            shown = dict(status)
-            follower = shown.pop("follower") or {}
-            shown["d2"] = follower.get("d2")
-            truth = {k: follower.get(k) for k in ("pose", "v", "link")} if follower else None
-            effect = self.rumble.step(status["t_s"], status["link"], status["tau_h"], touching(status))
-            for ws in list(self.clients):
-                if ws.closed:
-                    continue
-                message = {"kind": "status", **shown, "truth": truth if ws in self.ghosts else None}
-                if ws is self.controller and effect is not None:
-                    message["rumble"] = effect
-                await ws.send_str(json.dumps(_finite(message)))
-
-
-def _finite(value):
-    """value with every non-finite float as None: JSON has no NaN (the page's parser refuses it)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
+            self._link.setblocking(True)
+            self._link.send(server.pack("close"))
+        except OSError:
+            pass
+        if self._process is not None:
+            try:
+                self._process.wait(CLOSE_S)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait()
+        self._link.close()
+        self._link = None
 
 
 def open_source(arg: str, sc, out_dir: Path, serving: Serving = Serving()) -> ConsoleSource:

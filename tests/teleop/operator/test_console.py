@@ -186,9 +186,10 @@ def test_the_scenario_s_keys_and_the_page_s_own_drive_and_the_page_s_persist(ope
 
 def test_a_hidden_page_and_a_closed_socket_take_the_hands_off_within_the_timeout(open_page, leader):
     """Read on the leader's clock from the operator stream: the hands come off within the timeout
-    of the page hiding (its release, or the timeout of its last input if the release is slow) and
-    at the first tick past the timeout after a closed page's last input, however late the test's
-    ticks run (a tick's gap from the one before it is the slack)."""
+    of the page hiding (its release, or the timeout of its last input if the release is slow) and,
+    for a closed page, at its closing release (its blur) or else at the first tick past the
+    timeout after its last input, however late the test's ticks run (a tick's gap from the one
+    before it is the slack)."""
     page = open_page(leader.source.url)
     waits.until(lambda: leader.reason == "released", 10.0, "the page's first input")
     page.keyboard.down("KeyW")
@@ -212,8 +213,14 @@ def test_a_hidden_page_and_a_closed_socket_take_the_hands_off_within_the_timeout
     assert leader.q_d == (0.0, 0.0)
     off = leader.first_off(driving)
     newest = rows["input_t_s"][off]   # the page's last input, stamped with when it was read
-    assert rows["reason"][off] == "timeout" and newest <= closed + 0.02
-    assert rows["t_s"][off - 1] - newest <= TIMEOUT_S < rows["t_s"][off] - newest
+    assert newest <= closed + 0.02
+    if rows["reason"][off] == "released":
+        # The closing page's blur sent its release first (console.js): that input took the hands
+        # off when it came, and nothing came after it.
+        assert not rows["engaged"][off] and rows["t_s"][off] - newest <= TIMEOUT_S
+    else:   # the socket closed first: the timeout of its last input, at the first tick past it
+        assert rows["reason"][off] == "timeout"
+        assert rows["t_s"][off - 1] - newest <= TIMEOUT_S < rows["t_s"][off] - newest
 
 
 def test_an_input_that_waited_longer_than_the_timeout_is_never_applied(leader):
