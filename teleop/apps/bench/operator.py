@@ -12,6 +12,7 @@ of its frames. Read from each run's metrics.json: the leader's tick lateness p99
 page's redraw rate (counted with requestAnimationFrame, reported each second).
 """
 
+import shutil
 import statistics
 import tempfile
 import threading
@@ -31,11 +32,14 @@ BROWSER_NICE = 19
 
 def _browser(tmp: Path, nice: int) -> str:
     """The browser's executable: chromium itself, or a script that starts it at that nice value
-    (its every process inherits it)."""
+    (its every process inherits it). Chromium raises the priority of its compositor and I/O
+    threads where it may (nice -8, as root): the script takes that right from it first
+    (CAP_SYS_NICE, with setpriv where there is one), so that all of it stays at `nice`."""
     if not nice:
         return CHROMIUM
+    keep_nice = "setpriv --inh-caps=-sys_nice --bounding-set=-sys_nice " if shutil.which("setpriv") else ""
     script = tmp / f"chromium-nice{nice}"
-    script.write_text(f'#!/bin/sh\nexec nice -n {nice} {CHROMIUM} "$@"\n')
+    script.write_text(f'#!/bin/sh\nexec {keep_nice}nice -n {nice} {CHROMIUM} "$@"\n')
     script.chmod(0o755)
     return str(script)
 
