@@ -77,6 +77,10 @@ def test_the_participant_goes_from_ready_page_to_console_and_back_through_the_tr
             expect(page.get_by_text("You control the robot.")).to_be_visible(timeout=RUN_S * 1000)
             t1 = time.monotonic()
             assert "next=" in page.url and page.url.startswith("http://127.0.0.1:")
+            # The console's server answers as soon as it listens, before the run has started; the
+            # leader's first status says it has (hands off, released: no key held yet). A key
+            # pressed before that is held since the start, which the safety rules make re-arm.
+            expect(page.locator("#hands")).to_have_text(re.compile("^off"), timeout=RUN_S * 1000)
             page.keyboard.down("KeyW")   # the console drives: held until the run ends
             expect(page.locator("#hands")).to_have_text(re.compile("^on"), timeout=10_000)
             expect(page.locator("#ready-title")).to_have_text(f"Condition 2 of 2: {second}", timeout=RUN_S * 1000)
