@@ -155,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         transport.log_to_stderr()  # TLS handshakes and access-control denials
     process.install_sigterm_handler()
     pacing.tighten_timer_slack()  # likewise
+    if a.clock == "realtime" and a.rt_priority is None:
+        pacing.short_slice()   # the loop's thread, which releases the messages
     try:
         return run(rs, a.run_id, a.clock, tuple(a.listen) or (transport.DEFAULT_ENDPOINT,), a.out, a.secure,
                    a.rerun)

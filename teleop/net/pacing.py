@@ -7,10 +7,15 @@ sleeper up to the thread's timer slack (50 µs by default) after the deadline; `
 sets it to 1 µs (measured: median lateness of a 1 kHz loop 98 → 46 µs).
 
 `--rt-priority N` (use_priority) runs a process under SCHED_FIFO, where the system allows it.
+Under the normal scheduler, `short_slice` asks for the shortest time slice (Linux 6.12 and later,
+EEVDF): a loop woken at its deadline then preempts what runs on its core at once, instead of
+waiting out that task's slice (0.75 ms and more), which it did whenever both cores were busy
+(a browser drawing the console's page beside the run: single ticks late by 0.5-1 ms).
 """
 
 import ctypes
 import os
+import platform
 import sys
 import time
 
@@ -28,6 +33,36 @@ def tighten_timer_slack() -> bool:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(TIMER_SLACK_NS), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+# sched_setattr(2): a fair task's sched_runtime is the slice it asks for (Linux 6.12+; earlier
+# kernels accept and ignore it). SLICE_NS is the least the kernel grants.
+SLICE_NS = 100_000
+_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}   # the syscall's number
+_SCHED_OTHER = 0
+
+
+class _SchedAttr(ctypes.Structure):
+    _fields_ = [("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32), ("sched_flags", ctypes.c_uint64),
+                ("sched_nice", ctypes.c_int32), ("sched_priority", ctypes.c_uint32),
+                ("sched_runtime", ctypes.c_uint64), ("sched_deadline", ctypes.c_uint64),
+                ("sched_period", ctypes.c_uint64)]
+
+
+def short_slice() -> bool:
+    """Ask for a time slice of SLICE_NS for this thread under the normal scheduler (its nice kept;
+    threads created later do not inherit it). Returns whether the kernel took the request (a
+    kernel before 6.12 takes it and keeps its own slice)."""
+    number = _SCHED_SETATTR.get(platform.machine())
+    if not sys.platform.startswith("linux") or number is None:
+        return False
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=_SCHED_OTHER,
+                      sched_nice=os.getpriority(os.PRIO_PROCESS, 0), sched_runtime=SLICE_NS)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.syscall(number, 0, ctypes.byref(attr), 0) == 0
     except (OSError, AttributeError):
         return False
 

@@ -218,6 +218,8 @@ def site_main(site: str, argv: list[str] | None = None) -> int:
         transport.log_to_stderr()
     process.install_sigterm_handler()
     pacing.tighten_timer_slack()  # likewise
+    if cfg.clock == "realtime" and scheduling == "normal" and pacing.short_slice():   # the loop's thread
+        scheduling = f"normal, slice {pacing.SLICE_NS / 1e6:g} ms asked"
     try:
         return run(cfg, scheduling)
     except USER_ERRORS as exc:

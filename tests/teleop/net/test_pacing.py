@@ -53,3 +53,34 @@ def test_the_probe_leaves_the_process_as_it_was(monkeypatch):
     state.update(policy=os.SCHED_OTHER, priority=0)
     pacing.probe_priority(5)
     assert state == {"policy": os.SCHED_OTHER, "priority": 0}
+
+
+def test_a_short_slice_is_asked_for_the_calling_thread_only():
+    """In a thread of its own (the test's process keeps its slice): the kernel takes the request,
+    and where it reports a thread's slice (/proc/thread-self/sched, Linux 6.12+) the slice is
+    SLICE_NS and the nice value is kept; the process's other threads keep theirs."""
+    import sys
+    import threading
+
+    def slice_ns(where="thread-self"):
+        for line in open(f"/proc/{where}/sched"):
+            if line.startswith("se.slice"):
+                return int(line.split(":")[1])
+        return None
+
+    if not sys.platform.startswith("linux"):
+        assert not pacing.short_slice()
+        return
+    seen = {}
+
+    def ask():
+        seen["before"], seen["nice"] = slice_ns(), os.getpriority(os.PRIO_PROCESS, 0)
+        seen["took"] = pacing.short_slice()
+        seen["after"], seen["nice after"] = slice_ns(), os.getpriority(os.PRIO_PROCESS, 0)
+
+    worker = threading.Thread(target=ask)
+    worker.start()
+    worker.join()
+    assert seen["took"] and seen["nice after"] == seen["nice"]
+    if seen["before"] is not None:
+        assert seen["after"] == pacing.SLICE_NS and slice_ns() != pacing.SLICE_NS
