@@ -18,8 +18,12 @@ numbers from that file, so the tests need no protobuf package:
 """
 
 import base64
+import functools
+import http.server
 import json
 import subprocess
+import threading
+import urllib.parse
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -135,6 +139,21 @@ class Viewer:
         path.write_bytes(self._call(_message(5))[1][0])
 
 
+class _FileServer(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+
+
+class _Cors(http.server.SimpleHTTPRequestHandler):
+    """The recording's directory, readable by the viewer's page (another port: another origin)."""
+
+    def end_headers(self):
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, *args):
+        pass
+
+
 @contextmanager
 def serving(rrd: Path, width: int = 1600, height: int = 1000):
     """A web viewer on rrd in headless Chromium, width × height: yields a Viewer once the viewer
@@ -142,10 +161,15 @@ def serving(rrd: Path, width: int = 1600, height: int = 1000):
     and the plots' lines frames later, so a picture taken then shows empty plots.)"""
     from playwright.sync_api import sync_playwright
 
-    web, grpc = free_port(), free_port()
+    web, grpc, files = free_port(), free_port(), free_port()
+    # The viewer is served without a file and fetches the .rrd over HTTP itself (`?url=` of the
+    # file): serving a file, rerun 0.41's server spins a core for as long as it runs (100 % CPU
+    # from its start, with or without a viewer), which starved the browser's software drawing.
     server = subprocess.Popen([rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
-                               "--port", str(grpc), str(rrd)],
+                               "--port", str(grpc)],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    data = _FileServer(("127.0.0.1", files), functools.partial(_Cors, directory=str(rrd.parent)))
+    threading.Thread(target=data.serve_forever, daemon=True).start()
     try:
         waits.wait_listening(web)
         with sync_playwright() as pw:
@@ -154,12 +178,14 @@ def serving(rrd: Path, width: int = 1600, height: int = 1000):
                 page = browser.new_page(viewport={"width": width, "height": height})
                 page.set_default_timeout(CALL_TIMEOUT_MS)
                 page.goto(f"http://127.0.0.1:{web}/?hide_welcome_screen&persist=0"
-                          f"&url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy")
+                          f"&url={urllib.parse.quote(f'http://127.0.0.1:{files}/{rrd.name}', safe='')}")
                 viewer = Viewer(page)
                 waits.until(viewer.started, CALL_TIMEOUT_MS / 1000, "the web viewer starting", poll_s=0.5)
                 yield viewer
             finally:
                 browser.close()
     finally:
+        data.shutdown()
+        data.server_close()
         server.terminate()
         server.wait(timeout=10)

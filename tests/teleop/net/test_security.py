@@ -270,15 +270,20 @@ def test_only_the_operator_changes_the_profile_and_the_proxy_logs_denials(tmp_pa
 # Isolation between runs.
 
 def _stray(endpoint: str, run_id: str, other_run: str, stop: threading.Event, report: dict) -> None:
-    """Until `stop`: states of `other_run` put on run `run_id`'s follower inbound key."""
+    """Until `stop`: states of `other_run` put on run `run_id`'s follower inbound key, from the
+    moment its proxy listens (a session opened before would back off and connect after a short
+    lockstep run is over). What it met goes to report["error"]."""
     k = keys(run_id)
-    with zenoh.open(make_config("client", connect=[endpoint], connect_timeout_ms=60_000)) as session:
-        seq = 0
-        while not stop.is_set():
-            session.put(k.delivered("follower"), forged(other_run, seq))
-            seq += 1
-            stop.wait(0.001)
-        report["puts"] = seq
+    report["puts"] = 0
+    try:
+        waits.wait_listening(int(endpoint.rsplit(":", 1)[1]))
+        with zenoh.open(make_config("client", connect=[endpoint], connect_timeout_ms=60_000)) as session:
+            while not stop.is_set():
+                session.put(k.delivered("follower"), forged(other_run, report["puts"]))
+                report["puts"] += 1
+                stop.wait(0.001)
+    except BaseException as exc:   # said by the test's assertion
+        report["error"] = repr(exc)
 
 
 def test_two_lockstep_runs_side_by_side_equal_their_twins(tmp_path, same_trajectory):
