@@ -1,4 +1,5 @@
-"""The Rerun web viewer in a real browser (tests only): `rerun --serve-web` serves a recording,
+"""The Rerun web viewer in a real browser (tests only): `rerun --serve-web` serves the viewer, which
+fetches the recording over HTTP from a file server of the test's,
 Debian's Chromium (headless, software WebGL: SwiftShader) shows it, driven by Playwright, and the
 viewer is asked what it shows through its Viewer Control API (`WebHandle.viewer_control`, the page's
 `window._handle`).
