@@ -42,8 +42,8 @@ CONSOLE_FILE beside the stream: the pages it served and the redraw rates they re
 
 from __future__ import annotations
 
-import json
 import ipaddress
+import json
 import math
 import select
 import socket
@@ -69,14 +69,13 @@ class ConsoleSource:
 
     def __init__(self, port: int, sc, out: Path | None = None, serving: Serving = Serving()):
         m = sc.operator_mapping()
-        self.out, self.port_asked, self.serving = out, port, serving
-        self.tau_max = sc.operator.tau_max_Nm
+        self.out, self.serving = out, serving
         # What the page needs to turn its keys and stick into the device's axes (mapping.py).
-        self.setup = {"tau_max": self.tau_max, "enable_button": m.enable_button, "keys": m.keys.as_dict(),
+        self.setup = {"tau_max": sc.operator.tau_max_Nm, "enable_button": m.enable_button, "keys": m.keys.as_dict(),
                       "layout": {c: [getattr(m, c).axis, getattr(m, c).invert] for c in ("drive", "turn")},
                       "course": geometry(sc.task)}
         self.url = self.token = None
-        self.port = port
+        self.port = port                        # the one asked for (0: any), then the one bound
         self.status: dict | None = None         # the leader's newest (LiveOperator.tick), none before its first tick
         self.redraws: list[dict] = []           # every page's redraw reports: {"t_s", "hz", "role"}
         self.pages = 0
@@ -99,7 +98,7 @@ class ConsoleSource:
         finally:
             theirs.close()
         s = self.serving
-        mine.send(server.pack("setup", port=self.port_asked, bind=s.bind, cert=s.cert and str(s.cert),
+        mine.send(server.pack("setup", port=self.port, bind=s.bind, cert=s.cert and str(s.cert),
                               key=s.key and str(s.key), page=self.setup))
         mine.settimeout(START_S)
         try:
@@ -154,10 +153,8 @@ class ConsoleSource:
             self._sent_t = status["t_s"]
             try:
                 self._link.send(server.pack("status", s=status))
-            except (BlockingIOError, InterruptedError):
-                pass    # the server is behind: the next one supersedes it
             except OSError:
-                pass    # the server is gone
+                pass    # the server is behind (the next one supersedes it) or gone
 
     def close(self) -> None:
         if self._link is not None:
